@@ -1,0 +1,19 @@
+"""Unit constants. SI everywhere in fieldbci; these exist for the boundaries (JSBSim, MAVLink)."""
+
+from __future__ import annotations
+
+FT_TO_M = 0.3048
+M_TO_FT = 1.0 / FT_TO_M
+NS_PER_S = 1_000_000_000
+G_MPS2 = 9.80665
+DEG_TO_RAD = 0.017453292519943295
+RAD_TO_DEG = 1.0 / DEG_TO_RAD
+
+
+def s_to_ns(t_s: float) -> int:
+    """Seconds to integer nanoseconds (rounded, so 0.0025 s is exactly 2_500_000 ns)."""
+    return int(round(t_s * NS_PER_S))
+
+
+def ns_to_s(t_ns: int) -> float:
+    return t_ns / NS_PER_S
