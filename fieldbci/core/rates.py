@@ -1,0 +1,10 @@
+"""The world's fixed rates. Physics at 400 Hz (JSBSim's ground contact is unstable at 150 Hz
+and below); guidance, policies and offboard setpoints at 20 Hz (PX4 offboard practice)."""
+
+from __future__ import annotations
+
+PHYSICS_HZ = 400
+PHYSICS_DT_NS = 1_000_000_000 // PHYSICS_HZ  # 2_500_000
+CONTROL_HZ = 20
+CONTROL_DT_NS = 1_000_000_000 // CONTROL_HZ  # 50_000_000
+SUBSTEPS_PER_CONTROL = PHYSICS_HZ // CONTROL_HZ  # 20
