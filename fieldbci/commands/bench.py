@@ -1,0 +1,29 @@
+"""`fieldbci bench NAME`: run one of the project's benchmarks and print its figures."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+from typing import Any
+
+from fieldbci.bench import BENCHES
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("bench", help="run a benchmark (dynamics, sitl, scoring, learning, trial)")
+    sub = p.add_subparsers(dest="bench", metavar="NAME", required=True)
+    for name in BENCHES:
+        try:
+            module = importlib.import_module(f"fieldbci.bench.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"fieldbci.bench.{name}":
+                continue
+            raise
+        bp = sub.add_parser(name, help=(module.__doc__ or "").strip().splitlines()[0])
+        module.add_arguments(bp)
+        bp.set_defaults(func=module.run)
+    p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
+
+
+def run(args: argparse.Namespace) -> int:  # pragma: no cover - replaced by each bench's run
+    return 2
