@@ -26,3 +26,38 @@ class VelocitySetpoint:
     t_ns: int
     vel_ned_mps: tuple[float, float, float]
     yaw_rad: float | None = None
+
+
+@dataclass(frozen=True)
+class MasterBroadcast:
+    """What the master puts on the radio at `broadcast_hz`: its state and commanded action.
+
+    A follower only ever learns these through the radio model: lost below the SINR
+    threshold, delivered `bits / R` later otherwise.
+    """
+
+    t_sent_ns: int
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_mps: tuple[float, float, float]
+    yaw_rad: float
+    vel_cmd_ned_mps: tuple[float, float, float]
+    phase: int  # fieldbci.mission.guidance.Phase value
+
+
+@dataclass(frozen=True)
+class FollowerView:
+    """Everything a (non-privileged) follower policy may see at one control step.
+
+    Built by whoever flies the follower (headless runner, SITL controller) from the
+    follower's own noisy sensors and the broadcasts its link delivered; never from truth.
+    """
+
+    t_ns: int
+    follower_index: int  # 0..N-1; vehicle k = follower_index + 1
+    pos_ned_m: tuple[float, float, float]  # own GPS position (with the mission's noise)
+    vel_ned_mps: tuple[float, float, float]  # own velocity estimate (with noise)
+    yaw_rad: float
+    slot_offset_frd_m: tuple[float, float, float]
+    last_broadcast: MasterBroadcast | None  # newest delivered, None before the first
+    broadcast_age_s: float  # t_ns - last_broadcast.t_sent_ns in s; inf when none
+    prev_action_ned_mps: tuple[float, float, float]
