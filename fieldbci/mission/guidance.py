@@ -110,19 +110,30 @@ class MasterGuidance:
             self.phase[at_end] = Phase.DONE
             finished |= at_end
 
+        # The correction compares the master with the carrot *now*; the feed-forward then
+        # carries both along for the coming step, so a perfect tracker sees no error.
+        ref_now = self.mission.spiral.position_ned(self.s_m)
+        s_before = self.s_m.copy()
         cru = self.phase == Phase.CRUISE
         if cru.any():
             stop = self._stop_s()
             dist = np.maximum(stop - self.s_m, 0.0)
-            v_brake = np.sqrt(2.0 * self.accel * dist)
+            # Fastest speed from which a discrete-time stop at accel_mps2 still ends at the
+            # stop: v dt + v^2 / (2 a) <= d.
+            half = 0.5 * self.accel * dt_s
+            v_brake = -half + np.sqrt(half * half + 2.0 * self.accel * dist)
             v_target = np.minimum(self.v_cruise, v_brake)
-            v_new = np.minimum(self.speed_mps + self.accel * dt_s, v_target)
+            # Braking may exceed accel_mps2 by half in discrete time so the carrot still
+            # stops at the hover point; speeding up never does.
+            v_new = np.maximum(
+                np.minimum(self.speed_mps + self.accel * dt_s, v_target),
+                self.speed_mps - 1.5 * self.accel * dt_s,
+            )
             self.speed_mps = np.where(cru, v_new, self.speed_mps)
             s_new = np.minimum(self.s_m + self.speed_mps * dt_s, stop)
             self.s_m = np.where(cru, s_new, self.s_m)
-            # Arrived when within 5 cm of the stop: the sqrt profile approaches it asymptotically
-            # in discrete time.
-            arrived = cru & (stop - self.s_m < 0.05)
+            # Arrived within 1 mm: the braking profile approaches the stop geometrically.
+            arrived = cru & (stop - self.s_m < 1e-3)
             self.s_m[arrived] = stop[arrived]
             self.speed_mps[arrived] = 0.0
             is_hover = arrived & (self.hover_index < n_hover)
@@ -133,10 +144,10 @@ class MasterGuidance:
             self.phase[is_end] = Phase.DONE
             finished |= is_end
 
-        ref = self.mission.spiral.position_ned(self.s_m)
-        tangent = self.mission.spiral.tangent_ned(self.s_m)
+        ref = ref_now
+        tangent = self.mission.spiral.tangent_ned(0.5 * (s_before + self.s_m))
         yaw = np.arctan2(tangent[:, 1], tangent[:, 0])
-        ff = tangent * self.speed_mps[:, None]
+        ff = tangent * ((self.s_m - s_before) / dt_s)[:, None]
         corr = self.KP_POS_PER_S * (ref - master_pos_ned_m)
         norm = np.linalg.norm(corr, axis=1, keepdims=True)
         corr = corr * np.minimum(1.0, self.MAX_CORRECTION_MPS / np.maximum(norm, 1e-9))
