@@ -1,0 +1,412 @@
+"""The formation POMDP, vectorised over E environments x N followers (numpy).
+
+One control step is `1 / CONTROL_HZ` = 0.05 s. In each step:
+
+1. the followers' velocity setpoints (the actions) and the master's guidance command are
+   applied to a point-mass model of every vehicle: the closed-loop velocity response of
+   the flight controller, a first-order lag (`vel_tau_s`) with horizontal and vertical
+   acceleration limits (the tilt limit), plus gusts (a first-order Gauss-Markov velocity
+   disturbance per vehicle; a steady wind is rejected by the controller's integrator and
+   is left out). The JSBSim rigid body at 400 Hz is ~20x slower per control step than
+   needed here, so this model stands in for it; `fieldbci bench learning` reports its gap;
+2. the master's guidance (`MasterGuidance`) advances and yields the next command: the action
+   the followers imitate;
+3. at `radio.broadcast_hz` the master broadcasts its state and command; each
+   master->follower link draws its fate from `fieldbci.radio.link.transmit` (Rayleigh
+   fading, lost below the SINR threshold, delayed by bits / R), and additionally loses it
+   with `extra_loss_prob`. A delivered message becomes visible once its delay has passed;
+   each follower keeps the newest visible one, with its age in the observation;
+4. the followers' sensors: GPS position and velocity with the mission's white noise;
+5. observation (`fieldbci.learning.obs`), privileged expert action (master TRUE state and
+   command), slot errors and the scorer's imitation-hit rule.
+
+Episodes have a fixed horizon (`horizon_steps`), no early termination; finished
+environments reset automatically (the returned `obs` is then the new episode's first,
+`final_obs` the last of the old). Starts are randomised along the spiral and off-slot.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fieldbci.core.frames import wrap_pi
+from fieldbci.core.rates import CONTROL_HZ
+from fieldbci.learning.obs import OBS_DIM, obs_from_arrays
+from fieldbci.mission.formation import expert_follower_velocity, formation_settled, slot_errors_m
+from fieldbci.mission.guidance import MasterGuidance
+from fieldbci.mission.loader import Mission
+from fieldbci.mission.slots import slot_positions_ned
+from fieldbci.radio.link import outage_probability, transmit
+
+F32 = NDArray[np.float32]
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Configuration of `FormationEnv`. All randomisation is drawn from `seed`."""
+
+    n_envs: int = 64
+    """Number of independent environments E stepped together."""
+    horizon_steps: int = 400
+    """Fixed episode length in control steps (0.05 s each); no early termination."""
+    seed: int = 0
+    """Seed of every random draw (starts, noise, radio, gusts)."""
+    random_start: bool = True
+    """Start each episode at a uniformly random arc length of the spiral (else at s = 0)."""
+    start_offslot_std_m: float = 1.0
+    """Std of each follower's initial displacement from its slot (m, per axis)."""
+    start_vel_std_mps: float = 0.5
+    """Std of each follower's initial velocity (m/s, per axis); the master starts at rest."""
+    gust_std_max_mps: float = 0.5
+    """Per episode, gust std ~ U(0, this) is added to the mission's `gust_std_mps`."""
+    gust_tau_s: float = 2.0
+    """Correlation time of the gust process (s)."""
+    gust_coupling_per_s: float = 0.5
+    """How strongly a gust velocity accelerates a vehicle the controller flies (1/s)."""
+    extra_loss_prob: float = 0.0
+    """Extra probability that a broadcast the radio delivered is lost anyway (memory tests)."""
+    vel_tau_s: float = 0.45
+    """Time constant of the closed-loop velocity response (s)."""
+    max_accel_xy_mps2: float = 5.0
+    """Horizontal acceleration limit (m/s^2): g tan(tilt limit) less drag."""
+    max_accel_z_mps2: float = 3.0
+    """Vertical acceleration limit (m/s^2)."""
+    yaw_tau_s: float = 0.3
+    """Time constant of the master's heading response to the guidance yaw (s)."""
+    max_yaw_rate_radps: float = 1.5
+    """Yaw rate limit (rad/s)."""
+    max_speed_mps: float = 12.0
+    """Actions are clipped to this speed (vector norm, m/s)."""
+
+    def __post_init__(self) -> None:
+        if self.n_envs < 1 or self.horizon_steps < 1:
+            raise ValueError("EnvConfig: n_envs and horizon_steps must be >= 1")
+        if not 0.0 <= self.extra_loss_prob <= 1.0:
+            raise ValueError("EnvConfig: extra_loss_prob must be in [0, 1]")
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One vectorised step. Shapes: E envs, N followers."""
+
+    obs: F32  # (E, N, OBS_DIM) after the step (first obs of the next episode where done)
+    expert_action: F32  # (E, N, 3) privileged expert's action for `obs`
+    master_cmd: F32  # (E, 3) master commanded velocity for the state of `obs`
+    slot_error_m: F32  # (E, N) true distance to the slot after the step
+    done: NDArray[np.bool_]  # (E,) the horizon was reached (and the env was reset)
+    imitation_hit: NDArray[np.bool_]  # (E, N) the action just taken scored +1 (scorer's rule)
+    final_obs: F32  # (E, N, OBS_DIM) last obs of the finished episode where done, else == obs
+
+
+@dataclass
+class _Links:
+    """Per link (E, N): the newest visible broadcast and one in flight."""
+
+    has: NDArray[np.bool_]
+    pos: F64
+    vel: F64
+    yaw: F64
+    cmd: F64
+    phase: NDArray[np.int64]
+    t_sent: F64
+    # In flight: delivered by the radio, visible at t_arrive.
+    p_has: NDArray[np.bool_]
+    p_pos: F64
+    p_vel: F64
+    p_yaw: F64
+    p_cmd: F64
+    p_phase: NDArray[np.int64]
+    p_t_sent: F64
+    p_t_arrive: F64
+
+    @classmethod
+    def empty(cls, e: int, n: int) -> _Links:
+        z3, z1 = np.zeros((e, n, 3)), np.zeros((e, n))
+        zi, zb = np.zeros((e, n), dtype=np.int64), np.zeros((e, n), dtype=bool)
+        return cls(zb, z3, z3.copy(), z1, z3.copy(), zi, z1.copy(),
+                   zb.copy(), z3.copy(), z3.copy(), z1.copy(), z3.copy(), zi.copy(), z1.copy(), z1.copy())
+
+    def clear(self, mask: NDArray[np.bool_]) -> None:
+        self.has[mask] = False
+        self.p_has[mask] = False
+
+    def promote(self, t_s: F64) -> None:
+        """Make in-flight messages that have arrived by `t_s` (E,) the newest visible ones."""
+        arr = self.p_has & (self.p_t_arrive <= t_s[:, None] + 1e-12)
+        if not arr.any():
+            return
+        self.has |= arr
+        a3 = arr[..., None]
+        self.pos = np.where(a3, self.p_pos, self.pos)
+        self.vel = np.where(a3, self.p_vel, self.vel)
+        self.cmd = np.where(a3, self.p_cmd, self.cmd)
+        self.yaw = np.where(arr, self.p_yaw, self.yaw)
+        self.phase = np.where(arr, self.p_phase, self.phase)
+        self.t_sent = np.where(arr, self.p_t_sent, self.t_sent)
+        self.p_has &= ~arr
+
+
+class FormationEnv:
+    """The formation POMDP over `mission`, vectorised over `config.n_envs` environments.
+
+    One actor is shared by all followers; they differ by the slot offset in their
+    observation. Actions: (E, N, 3) float32 velocity setpoints NED (m/s), clipped to
+    `max_speed_mps`. Use `last_action` (E, N, 3) as the previous action of a recurrent
+    policy (zeros at an episode's start).
+    """
+
+    def __init__(self, mission: Mission, config: EnvConfig | None = None) -> None:
+        self.mission = mission
+        self.config = config or EnvConfig()
+        c = self.config
+        self.n_envs = c.n_envs
+        self.n_followers = mission.n_followers
+        self.obs_dim = OBS_DIM
+        self.act_dim = 3
+        self.dt_s = 1.0 / CONTROL_HZ
+        self.offsets_frd_m = mission.slot_offsets_frd_m()
+        self.rng = np.random.default_rng(c.seed)
+        self.guidance = MasterGuidance(mission, c.n_envs)
+        self.broadcast_period_s = 1.0 / mission.radio.broadcast_hz
+        self.tol_mps = mission.scoring.action_tolerance_mps
+        # The scorer's window: the master's commands of the last `action_delay_s`, now included.
+        self.hist_len = max(1, round(mission.scoring.action_delay_s * CONTROL_HZ)) + 1
+        self.gust_std_base = mission.environment.gust_std_mps
+        e, n = c.n_envs, self.n_followers
+        self.t_s = np.zeros(e)
+        self.step_count = np.zeros(e, dtype=np.int64)
+        self.next_broadcast_s = np.zeros(e)
+        self.m_pos = np.zeros((e, 3))
+        self.m_vel = np.zeros((e, 3))
+        self.m_yaw = np.zeros(e)
+        self.m_yaw_rate = np.zeros(e)
+        self.m_cmd = np.zeros((e, 3))
+        self.m_yaw_cmd = np.zeros(e)
+        self.m_phase = np.zeros(e, dtype=np.int64)
+        self.f_pos = np.zeros((e, n, 3))
+        self.f_vel = np.zeros((e, n, 3))
+        self.gust = np.zeros((e, n + 1, 3))
+        self.gust_std = np.zeros(e)
+        self.cmd_hist = np.zeros((e, self.hist_len, 3))
+        self.hist_pos = 0
+        self.links = _Links.empty(e, n)
+        self.last_action = np.zeros((e, n, 3), dtype=np.float32)
+        self._obs = np.zeros((e, n, OBS_DIM), dtype=np.float32)
+        self._expert = np.zeros((e, n, 3), dtype=np.float32)
+        # Counters for tests and figures: broadcasts sent per link, delivered by the radio.
+        self.n_sent = np.zeros((e, n), dtype=np.int64)
+        self.n_delivered = np.zeros((e, n), dtype=np.int64)
+        self.expected_loss_sum = np.zeros((e, n))
+        self.obs_age_s = np.full((e, n), np.inf)
+
+    # ------------------------------------------------------------------ reset
+    def reset(self) -> F32:
+        """Reset every environment; returns the first observations (E, N, OBS_DIM)."""
+        self._reset_mask(np.ones(self.n_envs, dtype=bool))
+        return self._obs.copy()
+
+    def _reset_mask(self, mask: NDArray[np.bool_]) -> None:
+        c, rng = self.config, self.rng
+        k = int(mask.sum())
+        if k == 0:
+            return
+        n = self.n_followers
+        g = self.guidance
+        g.reset(mask, 0.0)
+        length = self.mission.spiral.length_m
+        s0 = rng.uniform(0.0, length, size=k) if c.random_start else np.zeros(k)
+        g.s_m[mask] = s0
+        g.hover_index[mask] = np.searchsorted(g.hover_s_m, s0 - 1e-9)
+        pos0 = self.mission.spiral.position_ned(s0).reshape(k, 3)
+        tan0 = self.mission.spiral.tangent_ned(s0).reshape(k, 3)
+        yaw0 = np.arctan2(tan0[:, 1], tan0[:, 0])
+        self.t_s[mask] = 0.0
+        self.step_count[mask] = 0
+        self.next_broadcast_s[mask] = 0.0
+        self.m_pos[mask] = pos0
+        self.m_vel[mask] = 0.0
+        self.m_yaw[mask] = yaw0
+        self.m_yaw_rate[mask] = 0.0
+        slots = slot_positions_ned(pos0, yaw0, self.offsets_frd_m)  # (k, N, 3)
+        self.f_pos[mask] = slots + rng.normal(0.0, c.start_offslot_std_m, size=(k, n, 3))
+        self.f_vel[mask] = rng.normal(0.0, c.start_vel_std_mps, size=(k, n, 3))
+        self.gust_std[mask] = self.gust_std_base + rng.uniform(0.0, c.gust_std_max_mps, size=k)
+        self.gust[mask] = rng.normal(size=(k, n + 1, 3)) * self.gust_std[mask][:, None, None]
+        self.links.clear(mask)
+        self.last_action[mask] = 0.0
+        self._guide(mask, self.dt_s)
+        self.cmd_hist[mask] = self.m_cmd[mask][:, None, :]
+        self._broadcast(mask)
+        self._observe(mask)
+
+    # ------------------------------------------------------------------ step
+    def step(self, action: NDArray[np.floating]) -> StepResult:
+        """Apply (E, N, 3) velocity setpoints for one control step; see the module docstring."""
+        a = np.asarray(action, dtype=np.float64)
+        e, n = self.n_envs, self.n_followers
+        if a.shape != (e, n, 3):
+            raise ValueError(f"action shape {a.shape}, expected {(e, n, 3)}")
+        a = np.nan_to_num(a)
+        speed = np.linalg.norm(a, axis=-1, keepdims=True)
+        a = a * np.minimum(1.0, self.config.max_speed_mps / np.maximum(speed, 1e-9))
+
+        hit = self._imitation_hit(a)
+        self._physics(a)
+        self.t_s += self.dt_s
+        self.step_count += 1
+        every = np.ones(e, dtype=bool)
+        self._guide(every, self.dt_s)
+        self.hist_pos = (self.hist_pos + 1) % self.hist_len
+        self.cmd_hist[:, self.hist_pos] = self.m_cmd
+        self._broadcast(every)
+        self.last_action = a.astype(np.float32)
+        self._observe(every)
+        err = slot_errors_m(self.m_pos, self.m_yaw, self.f_pos, self.offsets_frd_m).astype(np.float32)
+        done = self.step_count >= self.config.horizon_steps
+        final_obs = self._obs.copy()
+        expert = self._expert.copy()
+        cmd = self.m_cmd.astype(np.float32)
+        if done.any():
+            self._reset_mask(done)
+            expert[done] = self._expert[done]
+            cmd[done] = self.m_cmd[done]
+        return StepResult(
+            obs=self._obs.copy(), expert_action=expert, master_cmd=cmd, slot_error_m=err,
+            done=done, imitation_hit=hit, final_obs=final_obs,
+        )
+
+    @property
+    def expert_action(self) -> F32:
+        """(E, N, 3) the privileged expert's action for the current observation."""
+        return self._expert.copy()
+
+    @property
+    def master_cmd(self) -> F32:
+        """(E, 3) the master's command now (what the followers should imitate)."""
+        return self.m_cmd.astype(np.float32)
+
+    # ------------------------------------------------------------------ parts
+    def _imitation_hit(self, a: F64) -> NDArray[np.bool_]:
+        """+1 where the action is within tolerance of the master's command at some instant of
+        the last `action_delay_s` (the scorer's normalized-reward rule)."""
+        d = np.linalg.norm(a[:, :, None, :] - self.cmd_hist[:, None, :, :], axis=-1)  # (E, N, H)
+        return d.min(axis=-1) <= self.tol_mps
+
+    def _physics(self, a: F64) -> None:
+        c, dt = self.config, self.dt_s
+        # Gauss-Markov gusts: exact discretisation keeps the stationary std at gust_std.
+        phi = np.exp(-dt / c.gust_tau_s)
+        sig = self.gust_std[:, None, None] * np.sqrt(1.0 - phi * phi)
+        self.gust = phi * self.gust + sig * self.rng.normal(size=self.gust.shape)
+        cmd = np.concatenate([self.m_cmd[:, None, :], a], axis=1)  # (E, N+1, 3), master first
+        pos = np.concatenate([self.m_pos[:, None, :], self.f_pos], axis=1)
+        vel = np.concatenate([self.m_vel[:, None, :], self.f_vel], axis=1)
+        # First-order lag, exact over dt, then the acceleration (tilt) limit on the change.
+        alpha = 1.0 - np.exp(-dt / c.vel_tau_s)
+        dv = alpha * (cmd - vel)
+        dv_xy = dv[..., :2]
+        lim_xy = c.max_accel_xy_mps2 * dt
+        nxy = np.linalg.norm(dv_xy, axis=-1, keepdims=True)
+        dv[..., :2] = dv_xy * np.minimum(1.0, lim_xy / np.maximum(nxy, 1e-9))
+        lim_z = c.max_accel_z_mps2 * dt
+        dv[..., 2] = np.clip(dv[..., 2], -lim_z, lim_z)
+        new_vel = vel + dv + c.gust_coupling_per_s * self.gust * dt
+        pos = pos + 0.5 * (vel + new_vel) * dt
+        self.m_pos, self.f_pos = pos[:, 0], pos[:, 1:]
+        self.m_vel, self.f_vel = new_vel[:, 0], new_vel[:, 1:]
+        # Master heading: first-order toward the guidance yaw, rate limited.
+        err = wrap_pi(self.m_yaw_cmd - self.m_yaw)
+        rate = np.clip(err * (1.0 - np.exp(-dt / c.yaw_tau_s)) / dt, -c.max_yaw_rate_radps, c.max_yaw_rate_radps)
+        self.m_yaw = wrap_pi(self.m_yaw + rate * dt)
+        self.m_yaw_rate = rate
+
+    def _guide(self, mask: NDArray[np.bool_], dt_s: float) -> None:
+        """Advance the master's guidance by `dt_s` where `mask` and read its command.
+
+        Each call yields the command for the coming control step (at a reset: the first).
+        `MasterGuidance` steps all its trials at once; for a partial (auto-)reset the state
+        of the other trials is restored afterwards, so they do not move twice.
+        """
+        g = self.guidance
+        errs = slot_errors_m(self.m_pos, self.m_yaw, self.f_pos, self.offsets_frd_m)
+        settled = formation_settled(errs, self.mission.path.settle_tolerance_m)
+        partial = not bool(mask.all())
+        snap = {k: np.copy(getattr(g, k)) for k in _GUIDANCE_STATE} if partial else {}
+        out = g.step(self.t_s, dt_s, self.m_pos, settled)
+        if partial:
+            keep = ~mask
+            for k, old in snap.items():
+                getattr(g, k)[keep] = old[keep]
+        self.m_cmd[mask] = out.vel_cmd_ned_mps[mask]
+        self.m_yaw_cmd[mask] = out.yaw_cmd_rad[mask]
+        self.m_phase[mask] = out.phase[mask]
+
+    def _broadcast(self, mask: NDArray[np.bool_]) -> None:
+        """Where a broadcast is due, send the master's state to every follower through the radio."""
+        links = self.links
+        links.promote(self.t_s)
+        due = mask & (self.t_s >= self.next_broadcast_s - 1e-9)
+        if not due.any():
+            return
+        n = self.n_followers
+        dist = np.linalg.norm(self.f_pos[due] - self.m_pos[due][:, None, :], axis=-1)  # (k, N)
+        tx = transmit(dist.ravel(), self.mission.radio, self.rng)
+        ok = tx.delivered.reshape(-1, n)
+        if self.config.extra_loss_prob > 0.0:
+            ok = ok & (self.rng.random(ok.shape) >= self.config.extra_loss_prob)
+        self.n_sent[due] += 1
+        self.n_delivered[due] += ok
+        self.expected_loss_sum[due] += outage_probability(dist, self.mission.radio)
+        idx = np.flatnonzero(due)
+        rows, cols = np.nonzero(ok)
+        er = idx[rows]
+        links.p_has[er, cols] = True
+        links.p_pos[er, cols] = self.m_pos[er]
+        links.p_vel[er, cols] = self.m_vel[er]
+        links.p_yaw[er, cols] = self.m_yaw[er]
+        links.p_cmd[er, cols] = self.m_cmd[er]
+        links.p_phase[er, cols] = self.m_phase[er]
+        links.p_t_sent[er, cols] = self.t_s[er]
+        links.p_t_arrive[er, cols] = self.t_s[er] + tx.delay_s.reshape(-1, n)[rows, cols]
+        self.next_broadcast_s[due] += self.broadcast_period_s
+
+    def _observe(self, mask: NDArray[np.bool_]) -> None:
+        """Sensors, observation and expert action; written for the envs in `mask`."""
+        links = self.links
+        links.promote(self.t_s)
+        sens = self.mission.sensors
+        e, n = self.n_envs, self.n_followers
+        gps = self.f_pos + self.rng.normal(0.0, sens.gps_noise_m, size=(e, n, 3))
+        vel = self.f_vel + self.rng.normal(0.0, sens.vel_noise_mps, size=(e, n, 3))
+        age = self.t_s[:, None] - links.t_sent
+        obs = obs_from_arrays(
+            gps, vel, links.pos, links.vel, links.yaw, links.cmd, links.phase, links.has, age,
+            self.offsets_frd_m,
+        )
+        expert = expert_follower_velocity(
+            self.m_pos, self.m_yaw, self.m_yaw_rate, self.m_cmd, self.f_pos, self.offsets_frd_m,
+            self.config.max_speed_mps,
+        ).astype(np.float32)
+        if mask.all():
+            self._obs, self._expert = obs, expert
+        else:
+            self._obs[mask] = obs[mask]
+            self._expert[mask] = expert[mask]
+        self.obs_age_s = np.where(links.has, age, np.inf)
+
+    def radio_loss_fraction(self) -> float:
+        """Measured fraction of broadcasts lost over all links since construction."""
+        sent = int(self.n_sent.sum())
+        return 1.0 - float(self.n_delivered.sum()) / sent if sent else float("nan")
+
+    def expected_loss_fraction(self) -> float:
+        """Mean outage probability of the links at the instants broadcasts were sent."""
+        sent = int(self.n_sent.sum())
+        return float(self.expected_loss_sum.sum()) / sent if sent else float("nan")
+
+
+_GUIDANCE_STATE = ("s_m", "speed_mps", "phase", "hover_index", "hover_t0_s")

@@ -1,0 +1,134 @@
+"""The follower's observation: ONE implementation for the vectorised env and the policy runtime.
+
+A follower sees only its own noisy GPS position/velocity, the newest master broadcast its
+radio link delivered (and how old it is), and its slot offset. The observation is relative,
+so one actor serves every point of the spiral and every follower:
+
+| index | name | meaning | clip |
+|---|---|---|---|
+| 0-2 | `slot_err_{n,e,d}_m` | predicted slot position minus own GPS position, NED (m). The slot is predicted from the broadcast: master position + master velocity x age + slot offset rotated by the broadcast yaw | +-20 |
+| 3-5 | `master_vel_{n,e,d}_mps` | master velocity from the broadcast, NED | +-15 |
+| 6-8 | `master_cmd_{n,e,d}_mps` | master commanded velocity from the broadcast, NED (the action to imitate, as the master sent it) | +-15 |
+| 9-11 | `own_vel_{n,e,d}_mps` | own velocity estimate (noisy), NED | +-15 |
+| 12 | `age_s` | age of the newest delivered broadcast (s); `AGE_CLIP_S` when none | 0..5 |
+| 13 | `has_broadcast` | 1 once any broadcast arrived, else 0 | |
+| 14-15 | `yaw_cos`, `yaw_sin` | master heading from the broadcast | |
+| 16-18 | `slot_{f,r,d}_m` | slot offset in the master's heading frame (FRD, m) | |
+| 19-21 | `slot_{n,e,d}_m` | the same offset rotated into NED by the broadcast yaw | |
+| 22-24 | `phase_{cruise,hover,done}` | master phase from the broadcast, one-hot (zeros when none) | |
+
+Without any broadcast, every master-derived feature is 0. Values are float32. Bump
+`OBS_VERSION` whenever this layout or its meaning changes: checkpoints store it and refuse
+to load under another version.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from fieldbci.core.records import FollowerView
+
+OBS_VERSION = 1
+OBS_LAYOUT: tuple[str, ...] = (
+    "slot_err_n_m", "slot_err_e_m", "slot_err_d_m",
+    "master_vel_n_mps", "master_vel_e_mps", "master_vel_d_mps",
+    "master_cmd_n_mps", "master_cmd_e_mps", "master_cmd_d_mps",
+    "own_vel_n_mps", "own_vel_e_mps", "own_vel_d_mps",
+    "age_s", "has_broadcast", "yaw_cos", "yaw_sin",
+    "slot_f_m", "slot_r_m", "slot_d_m",
+    "slot_n_m", "slot_e_m", "slot_d_ned_m",
+    "phase_cruise", "phase_hover", "phase_done",
+)
+OBS_DIM = len(OBS_LAYOUT)
+N_PHASES = 3
+
+POS_CLIP_M = 20.0
+VEL_CLIP_MPS = 15.0
+AGE_CLIP_S = 5.0
+
+
+def obs_from_arrays(
+    own_pos_ned_m: ArrayLike,
+    own_vel_ned_mps: ArrayLike,
+    bc_pos_ned_m: ArrayLike,
+    bc_vel_ned_mps: ArrayLike,
+    bc_yaw_rad: ArrayLike,
+    bc_cmd_ned_mps: ArrayLike,
+    bc_phase: ArrayLike,
+    has_broadcast: ArrayLike,
+    age_s: ArrayLike,
+    slot_offset_frd_m: ArrayLike,
+) -> NDArray[np.float32]:
+    """Observations (..., OBS_DIM) float32 from arrays that broadcast against each other.
+
+    Vectors are (..., 3), scalars (...): e.g. (E, N, 3) and (E, N) in the env, (N, 3) and
+    (N,) in the runtime. `slot_offset_frd_m` may be (N, 3). Where `has_broadcast` is False
+    the broadcast fields are ignored (may hold anything finite).
+    """
+    own_pos = np.asarray(own_pos_ned_m, dtype=np.float64)
+    own_vel = np.asarray(own_vel_ned_mps, dtype=np.float64)
+    has = np.asarray(has_broadcast, dtype=bool)
+    age = np.where(has, np.minimum(np.asarray(age_s, dtype=np.float64), AGE_CLIP_S), AGE_CLIP_S)
+    yaw = np.asarray(bc_yaw_rad, dtype=np.float64)
+    offset = np.asarray(slot_offset_frd_m, dtype=np.float64)
+    c, s = np.cos(yaw), np.sin(yaw)
+    # Offset rotated into NED by the broadcast heading (the heading frame is forward-right-down).
+    off_n = c * offset[..., 0] - s * offset[..., 1]
+    off_e = s * offset[..., 0] + c * offset[..., 1]
+    off_ned = np.stack(np.broadcast_arrays(off_n, off_e, offset[..., 2]), axis=-1)
+    bc_pos = np.asarray(bc_pos_ned_m, dtype=np.float64)
+    bc_vel = np.asarray(bc_vel_ned_mps, dtype=np.float64)
+    # Dead-reckon the master over the age of the message: stale state is the POMDP's point,
+    # but a constant-velocity guess is what any follower would do with it.
+    pred_slot = bc_pos + bc_vel * age[..., None] + off_ned
+    hm = has[..., None]
+    slot_err = np.where(hm, np.clip(pred_slot - own_pos, -POS_CLIP_M, POS_CLIP_M), 0.0)
+    m_vel = np.where(hm, np.clip(bc_vel, -VEL_CLIP_MPS, VEL_CLIP_MPS), 0.0)
+    m_cmd = np.where(hm, np.clip(np.asarray(bc_cmd_ned_mps, dtype=np.float64), -VEL_CLIP_MPS, VEL_CLIP_MPS), 0.0)
+    v_own = np.clip(own_vel, -VEL_CLIP_MPS, VEL_CLIP_MPS)
+    hf = has.astype(np.float64)
+    phase = np.asarray(bc_phase, dtype=np.int64)
+    onehot = (phase[..., None] == np.arange(N_PHASES)) & hm
+    shape = np.broadcast_shapes(slot_err.shape, v_own.shape, off_ned.shape)
+    lead = shape[:-1]
+    parts = [
+        slot_err, m_vel, m_cmd, v_own,
+        age[..., None], hf[..., None],
+        (c * hf)[..., None], (s * hf)[..., None],
+        offset, np.where(hm, off_ned, 0.0), onehot.astype(np.float64),
+    ]
+    out = np.concatenate([np.broadcast_to(p, (*lead, p.shape[-1])) for p in parts], axis=-1)
+    return out.astype(np.float32)
+
+
+def obs_from_views(views: Sequence[FollowerView]) -> NDArray[np.float32]:
+    """Observations (N, OBS_DIM) for one control step of N followers (the policy runtime)."""
+    n = len(views)
+    own_pos = np.zeros((n, 3))
+    own_vel = np.zeros((n, 3))
+    bc_pos = np.zeros((n, 3))
+    bc_vel = np.zeros((n, 3))
+    bc_cmd = np.zeros((n, 3))
+    bc_yaw = np.zeros(n)
+    bc_phase = np.zeros(n, dtype=np.int64)
+    has = np.zeros(n, dtype=bool)
+    age = np.full(n, AGE_CLIP_S)
+    offset = np.zeros((n, 3))
+    for i, v in enumerate(views):
+        own_pos[i] = v.pos_ned_m
+        own_vel[i] = v.vel_ned_mps
+        offset[i] = v.slot_offset_frd_m
+        b = v.last_broadcast
+        if b is not None:
+            has[i] = True
+            bc_pos[i] = b.pos_ned_m
+            bc_vel[i] = b.vel_ned_mps
+            bc_cmd[i] = b.vel_cmd_ned_mps
+            bc_yaw[i] = b.yaw_rad
+            bc_phase[i] = b.phase
+            age[i] = v.broadcast_age_s if math.isfinite(v.broadcast_age_s) else AGE_CLIP_S
+    return obs_from_arrays(own_pos, own_vel, bc_pos, bc_vel, bc_yaw, bc_cmd, bc_phase, has, age, offset)
