@@ -1,0 +1,166 @@
+"""One JSBSim F450 quadrotor: the `FGFDMExec`, silent, with cached property nodes.
+
+The model is loaded from the `jsbsim` wheel's own aircraft folder (never copied). Every
+read and write goes through `FGPropertyNode`s looked up once: a node access costs a
+fraction of `fdm['...']`'s string lookup, and the swarm touches ~25 properties per
+vehicle per 400 Hz step.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+
+import jsbsim
+import numpy as np
+from numpy.typing import NDArray
+
+from fieldbci.core.frames import Geodetic
+
+log = logging.getLogger(__name__)
+
+FT_M = 0.3048
+LBF_N = 4.4482216152605
+HP_W = 745.69987158227022
+MODEL = "F450"
+# CG height on the ground: the gear's contact points sit 0.1524 m below the CG; a couple of
+# millimetres more keeps the gear from starting compressed (which launches the vehicle).
+GROUND_CG_HEIGHT_M = 0.1544
+SETTLE_FRAMES = 200  # 0.5 s at 400 Hz
+MOTOR_CMD_PROPS = ("fcs/cmdFR_ext_nd", "fcs/cmdAL_ext_nd", "fcs/cmdFL_ext_nd", "fcs/cmdAR_ext_nd")
+
+# Read every step, in this order, into one row of the swarm's state matrix.
+STATE_PROPS: tuple[str, ...] = (
+    "position/lat-geod-deg",
+    "position/long-gc-deg",
+    "position/h-sl-meters",
+    "velocities/v-north-fps",
+    "velocities/v-east-fps",
+    "velocities/v-down-fps",
+    "attitude/phi-rad",
+    "attitude/theta-rad",
+    "attitude/psi-rad",
+    "velocities/p-rad_sec",
+    "velocities/q-rad_sec",
+    "velocities/r-rad_sec",
+    "sensor/imu/accelX_mps2",
+    "sensor/imu/accelY_mps2",
+    "sensor/imu/accelZ_mps2",
+    "gear/wow",
+)
+N_STATE = len(STATE_PROPS)
+
+
+class QuietLogger(jsbsim.FGLogger):  # type: ignore[misc]
+    """Swallows JSBSim's banner and load-time chatter; errors go to `logging` at debug."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._parts: list[str] = []
+
+    def set_level(self, level: object) -> None:
+        self._parts = []
+
+    def file_location(self, filename: str, line: int) -> None:
+        return None
+
+    def message(self, message: str) -> None:
+        self._parts.append(message)
+
+    def format(self, format: object) -> None:  # noqa: A002 - JSBSim's callback name
+        return None
+
+    def flush(self) -> None:
+        if self._parts:
+            log.debug("jsbsim: %s", "".join(self._parts).strip())
+        self._parts = []
+
+
+_quiet = threading.local()
+
+
+def install_quiet_logger() -> None:
+    """Install the quiet logger for this thread (JSBSim's logger is per thread)."""
+    if getattr(_quiet, "logger", None) is None:
+        _quiet.logger = QuietLogger()
+        jsbsim.set_logger(_quiet.logger)
+
+
+class JSBSimVehicle:
+    """One F450 at `dt_s`, started on the ground at `home` + `offset_ned_m` facing `yaw_rad`."""
+
+    def __init__(self, home: Geodetic, offset_ned_m: NDArray[np.float64], *, dt_s: float = 0.0025,
+                 yaw_rad: float = 0.0) -> None:
+        install_quiet_logger()
+        fdm = jsbsim.FGFDMExec(jsbsim.get_default_root_dir())
+        fdm.set_debug_level(0)
+        if not fdm.load_model(MODEL):
+            raise RuntimeError(f"JSBSim could not load the {MODEL} model from the jsbsim wheel")
+        fdm.set_dt(dt_s)
+        self.fdm = fdm
+        self.home = home
+        lat, lon = _offset_latlon(home, float(offset_ned_m[0]), float(offset_ned_m[1]))
+        fdm["ic/lat-geod-deg"] = lat
+        fdm["ic/long-gc-deg"] = lon
+        fdm["ic/terrain-elevation-ft"] = home.alt_m / FT_M
+        fdm["ic/h-agl-ft"] = GROUND_CG_HEIGHT_M / FT_M
+        fdm["ic/psi-true-rad"] = yaw_rad % (2.0 * math.pi)
+        for p in ("ic/u-fps", "ic/v-fps", "ic/w-fps", "ic/p-rad_sec", "ic/q-rad_sec", "ic/r-rad_sec"):
+            fdm[p] = 0.0
+        fdm["fcs/ScasEngage"] = 0.0
+        fdm["fcs/throttle-cmd-norm"] = 0.0
+        if not fdm.run_ic():
+            raise RuntimeError("JSBSim run_ic failed for the F450")
+        fdm["propulsion/set-running"] = -1  # all engines running (electric: no start-up)
+        pm = fdm.get_property_manager()
+
+        def node(path: str) -> jsbsim.FGPropertyNode:
+            n = pm.get_node(path, False)
+            if n is None:
+                raise RuntimeError(f"JSBSim {MODEL} has no property {path}")
+            return n
+
+        self._state_nodes = [node(p) for p in STATE_PROPS]
+        self._cmd_nodes = [node(p) for p in MOTOR_CMD_PROPS]
+        self._power_nodes = [node(f"propulsion/engine[{i}]/power-hp") for i in range(4)]
+        self._gust_nodes = [node(f"atmosphere/gust-{a}-fps") for a in ("north", "east", "down")]
+        self._wind_nodes = [node(f"atmosphere/wind-{a}-fps") for a in ("north", "east", "down")]
+        # Let the gear settle (motors off) so that at the world's t = 0 the vehicle rests on
+        # the ground with weight on wheels, as a real one does before arming.
+        for _ in range(SETTLE_FRAMES):
+            fdm.run()
+
+    def set_wind_ned(self, wind_ned_mps: NDArray[np.float64]) -> None:
+        for node, v in zip(self._wind_nodes, wind_ned_mps, strict=True):
+            node.set_double_value(float(v) / FT_M)
+
+    def set_gust_ned(self, g_n: float, g_e: float, g_d: float) -> None:
+        n = self._gust_nodes
+        n[0].set_double_value(g_n / FT_M)
+        n[1].set_double_value(g_e / FT_M)
+        n[2].set_double_value(g_d / FT_M)
+
+    def set_motor_cmd(self, fr: float, al: float, fl: float, ar: float) -> None:
+        c = self._cmd_nodes
+        c[0].set_double_value(fr)
+        c[1].set_double_value(al)
+        c[2].set_double_value(fl)
+        c[3].set_double_value(ar)
+
+    def run(self) -> None:
+        self.fdm.run()
+
+    def read_raw(self) -> list[float]:
+        """The STATE_PROPS values, in JSBSim's units (deg, m, fps, rad, rad/s, m/s^2, bool)."""
+        return [n.get_double_value() for n in self._state_nodes]
+
+    def propulsion_power_w(self) -> float:
+        return float(sum(n.get_double_value() for n in self._power_nodes)) * HP_W
+
+
+def _offset_latlon(home: Geodetic, north_m: float, east_m: float) -> tuple[float, float]:
+    from fieldbci.core.frames import ned_to_geodetic
+
+    g = ned_to_geodetic(home, np.array([north_m, east_m, 0.0]))
+    return float(g[0]), float(g[1])

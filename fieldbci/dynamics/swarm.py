@@ -1,0 +1,111 @@
+"""The swarm on JSBSim: one `FGFDMExec` F450 per vehicle, stepped together at 400 Hz.
+
+Each step: the flight controller (vectorised over the swarm) turns the last state into
+motor commands, gusts are written, every FDM runs one frame, and the new state is read
+back through cached property nodes into one (n, 16) matrix, converted to SI/NED with a
+handful of array operations.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fieldbci.core.rates import PHYSICS_DT_NS
+from fieldbci.dynamics.controller import FlightController
+from fieldbci.dynamics.gusts import GaussMarkovGusts
+from fieldbci.dynamics.jsbsim_vehicle import FT_M, N_STATE, JSBSimVehicle
+from fieldbci.dynamics.state import SwarmState
+from fieldbci.mission.loader import Mission
+from fieldbci.mission.slots import ground_offsets_ned_m as default_ground_offsets
+
+_WGS84_A_M = 6378137.0
+_WGS84_E2 = 6.69437999014e-3
+
+
+class JSBSimSwarm:
+    """All vehicles of a mission on JSBSim, started on the ground at home + offsets."""
+
+    def __init__(self, mission: Mission, *, seed: int = 0,
+                 ground_offsets_ned_m: NDArray[np.float64] | None = None) -> None:
+        self.mission = mission
+        self.n_vehicles = mission.n_vehicles
+        self.dt_ns = PHYSICS_DT_NS
+        self.dt_s = self.dt_ns * 1e-9
+        self.t_ns = 0
+        home = mission.home
+        self.home = home
+        offsets = (default_ground_offsets(self.n_vehicles, mission.swarm.slot_spacing_m)
+                   if ground_offsets_ned_m is None else np.asarray(ground_offsets_ned_m, dtype=np.float64))
+        if offsets.shape != (self.n_vehicles, 3):
+            raise ValueError(f"ground_offsets_ned_m must be ({self.n_vehicles}, 3), got {offsets.shape}")
+        self.ground_offsets_ned_m = offsets
+        self.vehicles = [JSBSimVehicle(home, offsets[k], dt_s=self.dt_s) for k in range(self.n_vehicles)]
+        wind = np.asarray(mission.environment.wind_ned_mps, dtype=np.float64)
+        for v in self.vehicles:
+            v.set_wind_ned(wind)
+        self.gusts = GaussMarkovGusts(self.n_vehicles, mission.environment.gust_std_mps, seed=seed)
+        self._gusty = mission.environment.gust_std_mps > 0.0
+        self._write_gusts()
+        self.controller = FlightController(self.n_vehicles, dt_s=self.dt_s,
+                                           ground_down_m=offsets[:, 2])
+        # Geodetic -> local NED is linear over a mission's extent (see core.frames).
+        s = math.sin(math.radians(home.lat_deg))
+        w = math.sqrt(1.0 - _WGS84_E2 * s * s)
+        r_n = _WGS84_A_M * (1.0 - _WGS84_E2) / w**3
+        r_e = _WGS84_A_M / w * math.cos(math.radians(home.lat_deg))
+        self._geo0 = np.array([home.lat_deg, home.lon_deg, home.alt_m])
+        self._geo_scale = np.array([math.radians(1.0) * r_n, math.radians(1.0) * r_e, -1.0])
+        self._raw = np.empty((self.n_vehicles, N_STATE))
+        self._read()
+
+    # --- internals ---------------------------------------------------------------------
+    def _write_gusts(self) -> None:
+        g = self.gusts.gust_ned_mps
+        for k, v in enumerate(self.vehicles):
+            v.set_gust_ned(float(g[k, 0]), float(g[k, 1]), float(g[k, 2]))
+
+    def _read(self) -> None:
+        self._raw = np.array([v.read_raw() for v in self.vehicles])
+        r = self._raw
+        self._pos = (r[:, 0:3] - self._geo0) * self._geo_scale
+        self._vel = r[:, 3:6] * FT_M
+        rpy = r[:, 6:9].copy()
+        rpy[:, 2] = (rpy[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+        self._rpy = rpy
+        self._rates = r[:, 9:12]
+        self._wow = r[:, 15] > 0.5
+
+    # --- API ---------------------------------------------------------------------------
+    def step(self, n_steps: int = 1) -> None:
+        """Advance `n_steps` physics frames of 2.5 ms: controller, gusts, JSBSim, read back."""
+        ctrl = self.controller
+        vehicles = self.vehicles
+        for _ in range(n_steps):
+            cmd = ctrl.compute(self._pos, self._vel, self._rpy, self._rates, self._wow).tolist()
+            for v, c in zip(vehicles, cmd, strict=True):
+                v.set_motor_cmd(c[0], c[1], c[2], c[3])
+            if self._gusty:
+                self.gusts.step(self.dt_s)
+                self._write_gusts()
+            for v in vehicles:
+                v.run()
+            self._read()
+            self.t_ns += self.dt_ns
+
+    def state(self) -> SwarmState:
+        r = self._raw
+        return SwarmState(
+            t_ns=self.t_ns,
+            pos_ned_m=self._pos.copy(),
+            vel_ned_mps=self._vel.copy(),
+            rpy_rad=self._rpy.copy(),
+            rates_frd_radps=self._rates.copy(),
+            accel_frd_mps2=r[:, 12:15].copy(),
+            motor_cmd=self.controller.motor_cmd.copy(),
+            propulsion_power_w=np.array([v.propulsion_power_w() for v in self.vehicles]),
+            on_ground=self._wow.copy(),
+            geodetic=r[:, 0:3].copy(),
+        )
