@@ -1,0 +1,202 @@
+"""Behaviour cloning: supervised regression of the expert's actions from the followers' observations.
+
+"bc" trains the feed-forward `MlpActor` on (observation, action) pairs; "bc_rnn" trains the
+recurrent `BeliefActor` on whole demonstration sequences with truncated backpropagation
+through time, the previous action being the expert's previous action (noised in training so
+the belief cannot just copy it: the "copycat" shortcut of recurrent BC). BC never learns
+from interaction; its env steps are spent only on the per-iteration evaluation rollout,
+which is what `total_env_steps` budgets.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from fieldbci.learning.algos import Callback, register_trainer
+from fieldbci.learning.demos import Demos
+from fieldbci.learning.env import FormationEnv
+from fieldbci.learning.nets import BeliefActor, MlpActor
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class BCConfig:
+    """Behaviour-cloning hyper-parameters (override any field through `config`)."""
+
+    lr: float = 1e-3
+    """Adam learning rate."""
+    batch_size: int = 512
+    """Samples per update (bc) or sequences per update (bc_rnn)."""
+    updates_per_iter: int = 200
+    """Gradient updates between two evaluation rollouts."""
+    hidden: tuple[int, ...] = (128, 128)
+    """Hidden layer sizes of the MLP actor (bc)."""
+    belief_dim: int = 128
+    """GRU belief size (bc_rnn)."""
+    rnn_hidden: int = 128
+    """Encoder and head width (bc_rnn)."""
+    tbptt_steps: int = 50
+    """Truncation length of backpropagation through time (bc_rnn)."""
+    rnn_batch_sequences: int = 32
+    """Sequences per update (bc_rnn)."""
+    prev_action_noise_mps: float = 0.5
+    """Std of noise on the previous action fed to the belief in training (bc_rnn)."""
+    eval_steps: int = 0
+    """Steps of the evaluation rollout per iteration (0: one horizon)."""
+    max_iters: int = 1_000_000
+    """Hard cap on iterations."""
+
+
+def make_config(overrides: dict[str, Any], cls: type[Any] = BCConfig) -> Any:
+    """A frozen config from field overrides; an unknown key is a ValueError naming it."""
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(overrides) - names)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} keys {unknown} (known: {sorted(names)})")
+    vals = dict(overrides)
+    if "hidden" in vals:
+        vals["hidden"] = tuple(int(h) for h in vals["hidden"])
+    return cls(**vals)
+
+
+def evaluate_actor(
+    actor: Any, env: FormationEnv, n_steps: int, *, deterministic: bool = True,
+    rng: torch.Generator | None = None,
+) -> dict[str, float]:
+    """Reset `env` and fly `actor` for `n_steps`; mean imitation hit and slot error.
+
+    Recurrent actors get `env.last_action` as their previous action and a fresh belief
+    wherever an episode restarts.
+    """
+    e, n = env.n_envs, env.n_followers
+    obs = env.reset()
+    hits, errs = 0.0, 0.0
+    recurrent = bool(getattr(actor, "recurrent", False))
+    h = actor.initial_state(e * n) if recurrent else None
+    with torch.inference_mode():
+        for _ in range(n_steps):
+            o = torch.from_numpy(obs).reshape(e * n, -1)
+            if recurrent:
+                prev = torch.from_numpy(env.last_action).reshape(e * n, 3)
+                mean, h = actor.step(o, prev, h)
+            else:
+                mean = actor(o)
+            if not deterministic:
+                mean = mean + torch.exp(actor.log_std) * torch.randn(mean.shape, generator=rng)
+            r = env.step(mean.reshape(e, n, 3).numpy())
+            hits += float(r.imitation_hit.mean())
+            errs += float(r.slot_error_m.mean())
+            if h is not None and r.done.any():
+                keep = torch.from_numpy(np.repeat(~r.done, n)).float()[:, None]
+                h = h * keep
+            obs = r.obs
+    return {"normalized_reward": hits / n_steps, "slot_error_m": errs / n_steps}
+
+
+class _BCBase:
+    """Shared loop: updates on the demonstrations, then an evaluation rollout."""
+
+    recurrent = False
+    actor: Any
+
+    def __init__(self, *, env: FormationEnv, demos: Demos, config: dict[str, Any], seed: int) -> None:
+        if demos.obs_dim != env.obs_dim:
+            raise ValueError(f"demos obs_dim {demos.obs_dim} != env obs_dim {env.obs_dim}")
+        self.env, self.demos, self.seed = env, demos, seed
+        self.cfg: BCConfig = make_config(config)
+        torch.manual_seed(seed)
+        self.gen = torch.Generator().manual_seed(seed)
+        self.actor = self._make_actor()
+        self.obs = torch.from_numpy(demos.obs)  # (M, T, D)
+        self.act = torch.from_numpy(demos.act)  # (M, T, 3)
+        self.actor.obs_norm.update(self.obs)
+        self.opt = torch.optim.Adam(self.actor.parameters(), lr=self.cfg.lr)
+        self.history: list[dict[str, float]] = []
+        self.env_steps = 0
+
+    def _make_actor(self) -> nn.Module:
+        raise NotImplementedError
+
+    def _update(self) -> float:
+        raise NotImplementedError
+
+    def config_dict(self) -> dict[str, Any]:
+        return asdict(self.cfg)
+
+    def train(self, total_env_steps: int, callback: Callback | None = None) -> None:
+        c, env = self.cfg, self.env
+        horizon = c.eval_steps or env.config.horizon_steps
+        it = 0
+        while it < c.max_iters and (it == 0 or self.env_steps < total_env_steps):
+            losses = [self._update() for _ in range(c.updates_per_iter)]
+            remaining = max(total_env_steps - self.env_steps, env.n_envs)
+            n_steps = max(1, min(horizon, math.ceil(remaining / env.n_envs)))
+            figs = evaluate_actor(self.actor, env, n_steps)
+            self.env_steps += n_steps * env.n_envs
+            it += 1
+            figs.update(
+                iteration=float(it), env_steps=float(self.env_steps), bc_loss=float(np.mean(losses)),
+                bc_loss_first=float(losses[0]), bc_loss_last=float(losses[-1]),
+            )
+            self.history.append(figs)
+            if callback is not None:
+                callback(figs)
+
+
+@register_trainer("bc")
+class BCTrainer(_BCBase):
+    """Feed-forward BC: MSE between the actor's mean and the expert's action, per sample."""
+
+    def _make_actor(self) -> nn.Module:
+        return MlpActor(self.env.obs_dim, 3, hidden=self.cfg.hidden)
+
+    def _update(self) -> float:
+        m, t = self.obs.shape[:2]
+        k = self.cfg.batch_size
+        i = torch.randint(0, m, (k,), generator=self.gen)
+        j = torch.randint(0, t, (k,), generator=self.gen)
+        loss = (self.actor(self.obs[i, j]) - self.act[i, j]).pow(2).sum(-1).mean()
+        self.opt.zero_grad()
+        loss.backward()
+        self.opt.step()
+        return float(loss.detach())
+
+
+@register_trainer("bc_rnn")
+class BCRNNTrainer(_BCBase):
+    """Recurrent BC: the belief actor unrolled over whole demonstration sequences."""
+
+    recurrent = True
+
+    def _make_actor(self) -> nn.Module:
+        return BeliefActor(self.env.obs_dim, 3, belief_dim=self.cfg.belief_dim, hidden=self.cfg.rnn_hidden)
+
+    def _update(self) -> float:
+        c = self.cfg
+        m, t = self.obs.shape[:2]
+        idx = torch.randint(0, m, (min(c.rnn_batch_sequences, m),), generator=self.gen)
+        obs = self.obs[idx].transpose(0, 1)  # (T, B, D)
+        act = self.act[idx].transpose(0, 1)
+        prev = torch.cat([torch.zeros_like(act[:1]), act[:-1]], dim=0)
+        if c.prev_action_noise_mps > 0:
+            prev = prev + c.prev_action_noise_mps * torch.randn(prev.shape, generator=self.gen)
+        h = self.actor.initial_state(obs.shape[1])
+        total = 0.0
+        self.opt.zero_grad()
+        for s in range(0, t, c.tbptt_steps):
+            e = min(t, s + c.tbptt_steps)
+            means, beliefs = self.actor.unroll(obs[s:e], prev[s:e], h)
+            loss = (means - act[s:e]).pow(2).sum(-1).mean() * (e - s) / t
+            loss.backward()
+            total += float(loss.detach())
+            h = beliefs[-1].detach()
+        self.opt.step()
+        return total
