@@ -1,0 +1,142 @@
+"""Headless PNG plots (matplotlib Agg): one trial's flight, and metrics across many trials."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from fieldbci.mission.loader import Mission  # noqa: E402
+from fieldbci.scoring.trial import TrialSeries  # noqa: E402
+
+NS = 1_000_000_000
+
+
+def _shade_phases(ax: Any, series: TrialSeries, t0_ns: int) -> None:
+    mt = series.mission_times
+    for i, (a, b) in enumerate(mt.hovers):
+        end = b if b is not None else int(series.t_ns[-1])
+        ax.axvspan((a - t0_ns) / NS, (end - t0_ns) / NS, color="tab:orange", alpha=0.15, label="hover" if i == 0 else None)
+    for t, ph, _ in series.phases:
+        if ph in ("cruise_start", "cruise_end", "takeoff", "land"):
+            ax.axvline((t - t0_ns) / NS, color="grey", lw=0.8, ls="--")
+            ax.text((t - t0_ns) / NS, ax.get_ylim()[1], ph, rotation=90, va="top", fontsize=7, color="grey")
+
+
+def plot_trial(series: TrialSeries, mission: Mission, scores: dict[str, Any], out_dir: Path) -> list[Path]:
+    """trajectories_3d.png, position_error.png, separation.png, radio.png in `out_dir`."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths: list[Path] = []
+    t0 = int(series.t_ns[0]) if len(series.t_ns) else 0
+    t_s = (series.t_ns - t0) / NS
+    title = f"{scores['mission']} / {scores['policy_algo'] or '-'} / seed {scores['seed']}"
+
+    # 3D trajectories in ENU (z up) with the planned path and the slots every 10 s.
+    fig = plt.figure(figsize=(8, 7))
+    ax = fig.add_subplot(projection="3d")
+    s = np.linspace(0.0, mission.spiral.length_m, 400)
+    path = mission.spiral.position_ned(s)
+    ax.plot(path[:, 1], path[:, 0], -path[:, 2], color="grey", ls="--", lw=1, label="planned path")
+    for k in range(series.pos_ned_m.shape[1]):
+        p = series.pos_ned_m[:, k]
+        ax.plot(p[:, 1], p[:, 0], -p[:, 2], lw=1.5 if k == 0 else 0.8, label="master" if k == 0 else f"uav{k}")
+    if len(t_s):
+        every = max(1, int(np.searchsorted(t_s, 10.0)))
+        sl = series.slot_ned_m[::every].reshape(-1, 3)
+        ax.scatter(sl[:, 1], sl[:, 0], -sl[:, 2], s=6, color="tab:green", alpha=0.5, label="slots (every 10 s)")
+    ax.set_xlabel("east (m)")
+    ax.set_ylabel("north (m)")
+    ax.set_zlabel("up (m)")
+    ax.set_title(title)
+    ax.legend(fontsize=7, loc="upper left")
+    paths.append(out_dir / "trajectories_3d.png")
+    fig.savefig(paths[-1], dpi=110)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(10, 4))
+    for i in range(series.error_m.shape[1]):
+        ax.plot(t_s, series.error_m[:, i], lw=0.8, label=f"uav{i + 1} ({mission.swarm.slots[i]})")
+    ax.set_ylim(bottom=0)
+    _shade_phases(ax, series, t0)
+    ax.set_xlabel("sim time (s)")
+    ax.set_ylabel("distance to slot (m)")
+    ax.set_title(f"position error: {title}")
+    ax.legend(fontsize=7, ncol=3)
+    paths.append(out_dir / "position_error.png")
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(10, 4))
+    sep = series.separation.series_min_m
+    ax.plot(t_s, np.where(np.isfinite(sep), sep, np.nan), lw=0.8, label="min pairwise distance")
+    lim = mission.swarm.min_separation_m
+    ax.axhline(lim, color="red", lw=1, label=f"min separation {lim:g} m")
+    ax.set_ylim(bottom=0)
+    _shade_phases(ax, series, t0)
+    ax.set_xlabel("sim time (s)")
+    ax.set_ylabel("m")
+    ax.set_title(f"separation: {title}")
+    ax.legend(fontsize=7)
+    paths.append(out_dir / "separation.png")
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(10, 4))
+    if len(series.radio_t_ns):
+        rt = (series.radio_t_ns - t0) / NS
+        bins = np.arange(0.0, max(float(rt.max()), 1.0) + 1.0, 1.0)
+        for k in np.unique(series.radio_receiver):
+            m = series.radio_receiver == k
+            sent, _ = np.histogram(rt[m], bins)
+            ok, _ = np.histogram(rt[m & series.radio_delivered], bins)
+            ax.plot(bins[:-1], np.where(sent > 0, ok / np.maximum(sent, 1), np.nan), lw=0.8, label=f"to uav{k}")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("sim time (s)")
+    ax.set_ylabel("delivered fraction (1 s bins)")
+    ax.set_title(f"radio delivery: {title}")
+    ax.legend(fontsize=7, ncol=3)
+    paths.append(out_dir / "radio.png")
+    fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return paths
+
+
+PAPER_METRICS: tuple[tuple[str, str], ...] = (
+    ("normalized_reward", "normalized reward"),
+    ("mean_position_error_cruise_m", "relative position error (m)"),
+    ("completion_time_s", "completion time (s)"),
+    ("energy_j.total", "energy, comp. + comm. (J)"),
+)
+
+
+def plot_comparison(agg: dict[str, Any], out_dir: Path) -> Path:
+    """Paper-style bars (Figs. 3-6): each metric by algorithm, grouped by swarm size, 95% CI."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    groups = agg["groups"]
+    algos = sorted({g["policy_algo"] for g in groups})
+    sizes = sorted({g["n_followers"] for g in groups})
+    fig, axes = plt.subplots(1, len(PAPER_METRICS), figsize=(4.2 * len(PAPER_METRICS), 4))
+    width = 0.8 / max(len(algos), 1)
+    for ax, (key, label) in zip(axes, PAPER_METRICS, strict=True):
+        for a, algo in enumerate(algos):
+            means, errs = [], []
+            for n in sizes:
+                g = next((g for g in groups if g["policy_algo"] == algo and g["n_followers"] == n), None)
+                m = g["metrics"].get(key) if g else None
+                means.append(np.nan if not m or m["mean"] is None else m["mean"])
+                errs.append(0.0 if not m or m["ci95"] is None else m["ci95"])
+            x = np.arange(len(sizes)) + (a - (len(algos) - 1) / 2) * width
+            ax.bar(x, means, width, yerr=errs, capsize=3, label=algo or "-")
+        ax.set_xticks(np.arange(len(sizes)), [f"{n} followers" for n in sizes])
+        ax.set_title(label, fontsize=10)
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"{agg['n_runs']} runs, mean with 95% CI")
+    path = out_dir / "metrics_by_algorithm.png"
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path

@@ -1,0 +1,261 @@
+"""Score one flight log from the log alone (the mission comes from its metadata)."""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fieldbci.mission.slots import slot_positions_ned
+from fieldbci.scoring import metrics as mt
+from fieldbci.telemetry.reader import FlightLogData, FlightLogError, read_log
+
+log = logging.getLogger(__name__)
+NS = mt.NS
+
+
+@dataclass
+class TrialSeries:
+    """Time series behind the scores, for plots: truth aligned on the master's ticks."""
+
+    t_ns: NDArray[np.int64]  # (T,)
+    pos_ned_m: NDArray[np.float64]  # (T, V, 3), NaN where a vehicle has no sample
+    slot_ned_m: NDArray[np.float64]  # (T, N, 3) theoretical slots
+    error_m: NDArray[np.float64]  # (T, N)
+    separation: mt.Separation
+    phases: list[tuple[int, str, int | None]]
+    mission_times: mt.MissionTimes
+    radio_t_ns: NDArray[np.int64]
+    radio_delivered: NDArray[np.bool_]
+    radio_receiver: NDArray[np.int64]
+
+
+def _r(x: float | None, nd: int = 6) -> float | None:
+    if x is None or not np.isfinite(x):
+        return None
+    return round(float(x), nd)
+
+
+def _truth(data: FlightLogData) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Truth of every vehicle on the master's ticks: t (T,), pos (T,V,3), yaw of master (T,), airborne (T,V)."""
+    n_v = data.n_vehicles
+    master = data.vehicle(0, "truth")
+    order = np.argsort(master.t_ns, kind="stable")
+    t = master.t_ns[order]
+    pos = np.full((len(t), n_v, 3), np.nan)
+    airborne = np.zeros((len(t), n_v), dtype=bool)
+    yaw = master.vectors("rpy_rad")[order, 2] if len(t) else np.zeros(0)
+    for k in range(n_v):
+        tr = data.vehicle(k, "truth")
+        o = np.argsort(tr.t_ns, kind="stable")
+        idx, ok = mt.match_times(t, tr.t_ns[o])
+        if not ok.any():
+            continue
+        p = tr.vectors("pos_ned_m")[o]
+        ground = tr.column("on_ground", dtype=bool)[o]
+        pos[ok, k] = p[idx[ok]]
+        airborne[ok, k] = ~ground[idx[ok]]
+    return t, pos, yaw, airborne
+
+
+def _check_vehicles(data: FlightLogData) -> None:
+    missing = [k for k in range(data.n_vehicles) if len(data.vehicle(k, "truth")) == 0]
+    if missing and len(missing) == data.n_vehicles:
+        raise FlightLogError(f"{data.path}: no ground truth (/uav*/truth) in the log: nothing to score")
+    if missing:
+        names = ", ".join(f"uav{k}" for k in missing)
+        raise FlightLogError(
+            f"{data.path}: vehicle(s) {names} missing: the mission flies {data.n_vehicles} vehicles "
+            f"but the log has no /uav{{k}}/truth for {names}"
+        )
+
+
+def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[str, Any], TrialSeries | None]:
+    """Scores of a read log as a JSON-ready dict (and the series behind them)."""
+    mission = data.mission
+    if mission is None:
+        raise FlightLogError(f"{data.path}: no mission in the log's metadata")
+    _check_vehicles(data)
+    n_v, n_f = mission.n_vehicles, mission.n_followers
+    warnings: list[str] = []
+    if data.truncated:
+        warnings.append(f"log truncated ({data.truncation_reason}): scored up to the last complete chunk")
+
+    # --- mission phases and windows --------------------------------------------------------
+    mtopic = data.topic("/mission")
+    phases = [str(x) for x in mtopic.column("phase")] if len(mtopic) else []
+    hidx = [m.get("hover_index") for m in mtopic.messages] if len(mtopic) else []
+    times = mt.mission_times(mtopic.t_ns, phases, hidx, len(mission.path.hover_points))
+    t, pos, yaw, airborne = _truth(data)
+    t_last = int(t[-1]) if len(t) else 0
+    if times.cruise_start_ns is None:
+        warnings.append("no cruise_start on /mission: mission-window metrics are null")
+    if times.end_ns is None:
+        warnings.append("the log ends before the mission did: completion_time_s is null")
+    w0 = times.cruise_start_ns
+    w1 = times.end_ns if times.end_ns is not None else t_last
+    window = [(w0, w1)] if w0 is not None else []
+    hover_holes = [(a, b if b is not None else w1) for a, b in times.hovers]
+    cruise_end = times.cruise_end_ns if times.cruise_end_ns is not None else w1
+    cruise_legs = mt.subtract_intervals((w0, cruise_end), hover_holes) if w0 is not None else []
+
+    # --- relative position error -----------------------------------------------------------
+    offsets = mission.slot_offsets_frd_m()
+    slots = slot_positions_ned(pos[:, 0], yaw, offsets) if len(t) else np.zeros((0, n_f, 3))
+    err = np.linalg.norm(pos[:, 1:] - slots, axis=-1)  # (T, N), NaN where missing
+    in_win = mt.in_intervals(t, window)
+    in_cru = mt.in_intervals(t, cruise_legs)
+
+    def mean_err(mask: NDArray[np.bool_], col: int | None = None) -> float | None:
+        e = err[mask] if col is None else err[mask, col]
+        e = e[np.isfinite(e)]
+        return float(e.mean()) if e.size else None
+
+    # --- normalized reward on setpoints ----------------------------------------------------
+    def commands(k: int) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+        sp = data.vehicle(k, "setpoint")
+        # A setpoint without a velocity (position mode) holds position: zero velocity command.
+        return sp.t_ns, sp.vectors("vel_ned_mps", fill=0.0) if len(sp) else np.zeros((0, 3))
+
+    mt_ns, mv = commands(0)
+    reward: float | None = None
+    reward_per: list[float | None] = [None] * n_f
+    if w0 is not None:
+        reward, reward_per = mt.normalized_reward(
+            mt_ns, mv, [commands(k) for k in range(1, n_v)],
+            tolerance_mps=mission.scoring.action_tolerance_mps,
+            delay_s=mission.scoring.action_delay_s, t0_ns=w0, t1_ns=w1,
+        )
+    if w0 is not None and len(mt_ns) == 0:
+        warnings.append("no master setpoints: normalized_reward is null")
+
+    # --- energy ------------------------------------------------------------------------------
+    cpu_hz = mission.cpu_hz()
+    xi = mission.compute.xi
+    e_comp = [mt.computation_energy_j(data.vehicle(k, "policy").column("compute_cycles", dtype=np.float64), float(cpu_hz[k]), xi)
+              if len(data.vehicle(k, "policy")) else 0.0 for k in range(n_v)]
+    radio = data.topic("/radio")
+    if len(radio):
+        sender = radio.column("sender", dtype=np.int64)
+        receiver = radio.column("receiver", dtype=np.int64)
+        delivered = radio.column("delivered", dtype=bool)
+        sinr_db = np.array([np.nan if v is None else v for v in radio.column("sinr_db")], dtype=np.float64)
+        bits = radio.column("bits", dtype=np.float64)
+        delay = np.array([np.nan if v is None else v for v in radio.column("delay_s")], dtype=np.float64)
+        e_tx = mt.communication_energy_j(sinr_db, delivered, bits, mission.radio)
+        logged = radio.column("energy_j", dtype=np.float64)
+        if not np.allclose(e_tx, logged, rtol=1e-6, atol=1e-15):
+            warnings.append("communication energy recomputed from SINR (eqs. 6-9) differs from the logged energy_j")
+    else:
+        sender = receiver = np.zeros(0, dtype=np.int64)
+        delivered = np.zeros(0, dtype=bool)
+        delay = e_tx = np.zeros(0)
+    e_comm = [float(e_tx[sender == k].sum()) for k in range(n_v)]
+    e_prop = []
+    for k in range(n_v):
+        tr = data.vehicle(k, "truth")
+        o = np.argsort(tr.t_ns, kind="stable")
+        e_prop.append(mt.propulsion_energy_j(tr.t_ns[o], tr.column("propulsion_power_w", dtype=np.float64)[o]))
+
+    # --- separation and link -----------------------------------------------------------------
+    sep = mt.separation(t, pos, airborne, mission.swarm.min_separation_m)
+
+    def link(mask: NDArray[np.bool_]) -> dict[str, Any]:
+        n = int(mask.sum())
+        dl = delay[mask & delivered]
+        return {
+            "transmissions": n,
+            "delivered": int((mask & delivered).sum()),
+            "delivery_ratio": _r(float((mask & delivered).sum()) / n) if n else None,
+            "delay_s": _r(float(dl.mean()), 9) if dl.size else None,
+            "delay_p95_s": _r(float(np.percentile(dl, 95)), 9) if dl.size else None,
+            "delay_max_s": _r(float(dl.max()), 9) if dl.size else None,
+        }
+
+    all_link = link(np.ones(len(delivered), dtype=bool))
+
+    # --- assemble ----------------------------------------------------------------------------
+    info = data.info
+    per_vehicle = []
+    for k in range(n_v):
+        row: dict[str, Any] = {
+            "vehicle": k,
+            "role": "master" if k == 0 else "follower",
+            "slot": None if k == 0 else mission.swarm.slots[k - 1],
+            "cpu_hz": float(cpu_hz[k]),
+            "energy_j": {
+                "computation": _r(e_comp[k], 12),
+                "communication": _r(e_comm[k], 12),
+                "propulsion": _r(e_prop[k], 3),
+                "total": _r(e_comp[k] + e_comm[k], 12),
+            },
+            "min_separation_m": _r(sep.per_vehicle_min_m[k]),
+            "samples": len(data.vehicle(k, "truth")),
+        }
+        if k > 0:
+            row["normalized_reward"] = _r(reward_per[k - 1])
+            row["mean_position_error_m"] = _r(mean_err(in_win, k - 1))
+            row["mean_position_error_cruise_m"] = _r(mean_err(in_cru, k - 1))
+            row["max_position_error_m"] = _r(float(np.nanmax(err[in_win, k - 1]))) if in_win.any() else None
+            row["link"] = link(receiver == k)
+        per_vehicle.append(row)
+
+    ec, em, ep = sum(e_comp), sum(e_comm), sum(e_prop)
+    scores: dict[str, Any] = {
+        "log": str(data.path),
+        "mission": mission.name,
+        "mission_sha256": info.get("mission_sha256", mission.sha256),
+        "policy_algo": info.get("policy_algo", ""),
+        "policy_sha256": info.get("policy_sha256", ""),
+        "source": info.get("source", ""),
+        "seed": int(info["seed"]) if info.get("seed", "").lstrip("-").isdigit() else None,
+        "n_followers": n_f,
+        "truncated": data.truncated,
+        "completed": times.end_ns is not None,
+        "duration_s": _r((t_last - int(t[0])) / NS if len(t) else 0.0, 3),
+        "normalized_reward": _r(reward),
+        "mean_position_error_m": _r(mean_err(in_win)),
+        "mean_position_error_cruise_m": _r(mean_err(in_cru)),
+        "completion_time_s": _r(times.completion_time_s, 3),
+        "energy_j": {
+            "computation": _r(ec, 12),
+            "communication": _r(em, 12),
+            "propulsion": _r(ep, 3),
+            "total": _r(ec + em, 12),
+        },
+        "energy_per_vehicle_j": _r((ec + em) / n_v, 12),
+        "min_separation_m": _r(sep.min_m),
+        "min_separation_pair": list(sep.min_pair) if sep.min_pair else None,
+        "min_separation_t_s": _r(sep.min_t_ns / NS, 3) if sep.min_t_ns is not None else None,
+        "separation_violations": sep.violations,
+        "separation_violation_s": _r(sep.violation_s, 3),
+        "link_delivery_ratio": all_link["delivery_ratio"],
+        "link_delay_s": all_link["delay_s"],
+        "link": all_link,
+        "phases_s": {
+            "cruise_start": _r(w0 / NS, 3) if w0 is not None else None,
+            "cruise_end": _r(times.cruise_end_ns / NS, 3) if times.cruise_end_ns is not None else None,
+            "end": _r(times.end_ns / NS, 3) if times.end_ns is not None else None,
+            "hovers": [[_r(a / NS, 3), _r(b / NS, 3) if b is not None else None] for a, b in times.hovers],
+        },
+        "per_vehicle": per_vehicle,
+        "warnings": warnings,
+    }
+    series = None
+    if with_series:
+        series = TrialSeries(
+            t_ns=t, pos_ned_m=pos, slot_ned_m=slots, error_m=err, separation=sep,
+            phases=list(zip((int(x) for x in mtopic.t_ns), phases, hidx, strict=True)),
+            mission_times=times, radio_t_ns=radio.t_ns, radio_delivered=delivered, radio_receiver=receiver,
+        )
+    return scores, series
+
+
+def score_log(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Scores of one flight log (JSON-ready dict; keys as in `fieldbci score --json`)."""
+    scores, _ = score_data(read_log(path))
+    return scores
