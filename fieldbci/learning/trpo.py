@@ -370,5 +370,5 @@ def fit_value(
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
-            last = float(loss)
+            last = float(loss.detach())
     return last
