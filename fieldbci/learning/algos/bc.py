@@ -23,6 +23,7 @@ from fieldbci.learning.algos import Callback, register_trainer
 from fieldbci.learning.demos import Demos
 from fieldbci.learning.env import FormationEnv
 from fieldbci.learning.nets import BeliefActor, MlpActor
+from fieldbci.learning.policy import evaluate_actor
 
 log = logging.getLogger(__name__)
 
@@ -65,40 +66,6 @@ def make_config(overrides: dict[str, Any], cls: type[Any] = BCConfig) -> Any:
     if "hidden" in vals:
         vals["hidden"] = tuple(int(h) for h in vals["hidden"])
     return cls(**vals)
-
-
-def evaluate_actor(
-    actor: Any, env: FormationEnv, n_steps: int, *, deterministic: bool = True,
-    rng: torch.Generator | None = None,
-) -> dict[str, float]:
-    """Reset `env` and fly `actor` for `n_steps`; mean imitation hit and slot error.
-
-    Recurrent actors get `env.last_action` as their previous action and a fresh belief
-    wherever an episode restarts.
-    """
-    e, n = env.n_envs, env.n_followers
-    obs = env.reset()
-    hits, errs = 0.0, 0.0
-    recurrent = bool(getattr(actor, "recurrent", False))
-    h = actor.initial_state(e * n) if recurrent else None
-    with torch.inference_mode():
-        for _ in range(n_steps):
-            o = torch.from_numpy(obs).reshape(e * n, -1)
-            if recurrent:
-                prev = torch.from_numpy(env.last_action).reshape(e * n, 3)
-                mean, h = actor.step(o, prev, h)
-            else:
-                mean = actor(o)
-            if not deterministic:
-                mean = mean + torch.exp(actor.log_std) * torch.randn(mean.shape, generator=rng)
-            r = env.step(mean.reshape(e, n, 3).numpy())
-            hits += float(r.imitation_hit.mean())
-            errs += float(r.slot_error_m.mean())
-            if h is not None and r.done.any():
-                keep = torch.from_numpy(np.repeat(~r.done, n)).float()[:, None]
-                h = h * keep
-            obs = r.obs
-    return {"normalized_reward": hits / n_steps, "slot_error_m": errs / n_steps}
 
 
 class _BCBase:

@@ -1,0 +1,69 @@
+"""`fieldbci train MISSION --algo ALGO --out CKPT`: train a follower policy in the formation env."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from typing import Any
+
+from fieldbci.errors import FieldbciError
+from fieldbci.learning.demos import Demos
+from fieldbci.learning.env import EnvConfig
+from fieldbci.learning.train import ProgressBar, TrainOptions, train_and_save
+from fieldbci.mission import load_mission
+
+ALGOS = ("bci", "magail", "ilpo", "bc", "bc_rnn")
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("train", help="train a follower policy (bci, magail, ilpo, bc, bc_rnn)")
+    p.add_argument("mission", metavar="MISSION", help="mission YAML file")
+    p.add_argument("--algo", required=True, choices=ALGOS)
+    p.add_argument("--steps", type=int, default=200_000, help="environment steps budget (default 200000)")
+    p.add_argument("--seed", type=int, default=0)
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--demos", metavar="PATH", help="demonstrations .npz (from `fieldbci demos`)")
+    src.add_argument("--demo-episodes", type=int, default=50, help="record this many expert episodes (default 50)")
+    p.add_argument("--envs", type=int, default=EnvConfig.n_envs, help="parallel training environments")
+    p.add_argument("--horizon", type=int, default=EnvConfig.horizon_steps, help="control steps per episode")
+    p.add_argument("--extra-loss", type=float, default=0.0, help="extra broadcast loss probability")
+    p.add_argument("--config", metavar="JSON", default="{}", help='algorithm overrides, e.g. \'{"lr": 3e-4}\'')
+    p.add_argument("--eval-every", type=int, default=5, help="evaluate every N iterations (0: only at the end)")
+    p.add_argument("--threads", type=int, default=1, help="torch threads")
+    p.add_argument("--out", required=True, metavar="CKPT", help="checkpoint path to write")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    mission = load_mission(args.mission)
+    try:
+        algo_config = json.loads(args.config)
+    except ValueError as exc:
+        raise FieldbciError(f"--config is not JSON: {exc}") from None
+    if not isinstance(algo_config, dict):
+        raise FieldbciError("--config must be a JSON object")
+    for name, val in (("--envs", args.envs), ("--horizon", args.horizon), ("--demo-episodes", args.demo_episodes)):
+        if val < 1:
+            raise FieldbciError(f"{name} must be >= 1, got {val}")
+    if not 0.0 <= args.extra_loss <= 1.0:
+        raise FieldbciError(f"--extra-loss must be in [0, 1], got {args.extra_loss}")
+    demos = Demos.load(args.demos, mission=mission) if args.demos else None
+    opts = TrainOptions(
+        algo=args.algo, total_env_steps=args.steps, seed=args.seed,
+        env=EnvConfig(n_envs=args.envs, horizon_steps=args.horizon, extra_loss_prob=args.extra_loss),
+        demo_episodes=args.demo_episodes, algo_config=algo_config, eval_every_iters=args.eval_every,
+        threads=args.threads,
+    )
+    bar = ProgressBar(args.steps)
+    command = "fieldbci " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    res = train_and_save(mission, opts, args.out, demos=demos, progress=bar, command=command)
+    bar.close()
+    fin = res.header["figures"]["final_eval"]
+    print(
+        f"{args.out}: {args.algo} on {mission.name}, {int(res.history[-1]['env_steps']) if res.history else 0} env steps"
+        f" in {res.wall_s:.1f} s; eval normalized reward {fin['normalized_reward']:.3f},"
+        f" slot error {fin['slot_error_m']:.2f} m"
+    )
+    return 0
