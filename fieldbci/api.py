@@ -1,0 +1,58 @@
+"""The async Python API of fieldbci: what `fieldbci fly` is a thin layer on.
+
+    import asyncio
+    from fieldbci.api import Trial, load_mission, load_policy, score
+
+    async def main() -> None:
+        mission = load_mission("missions/tiny.yaml")
+        policy = load_policy("expert")   # or a checkpoint such as missions/policies/bci_spiral5.pt
+        async with Trial(mission, policy=policy, speed=5.0, log_path="flightlogs/tiny.mcap") as trial:
+            result = await trial.run()
+        print(score(result.log_path))
+
+    asyncio.run(main())
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+from fieldbci.controllers.fleet import ControllerTimeouts
+from fieldbci.controllers.policies import ExpertPolicy, FollowerPolicy
+from fieldbci.errors import FieldbciError
+from fieldbci.mission.loader import Mission
+from fieldbci.mission.loader import load_mission as _load_mission
+from fieldbci.trial.result import TrialProgress, TrialResult
+from fieldbci.trial.trial import Trial, resolve_policy
+
+
+def load_mission(path: str | os.PathLike[str]) -> Mission:
+    """Load and validate a mission YAML (FieldbciError naming every bad field)."""
+    return _load_mission(path)
+
+
+def load_policy(path: str | os.PathLike[str]) -> FollowerPolicy | ExpertPolicy:
+    """A follower policy: "expert", "expert-telemetry", or a checkpoint path from `fieldbci train`."""
+    return resolve_policy(path)
+
+
+def score(log_path: str | os.PathLike[str] | None) -> dict[str, Any]:
+    """Score one MCAP flight log (the metrics of `fieldbci score --json`)."""
+    if log_path is None:
+        raise FieldbciError("score: this trial was flown without a log (give Trial(..., log_path=...))")
+    from fieldbci.scoring import score_log
+
+    return dict(score_log(log_path))
+
+
+__all__ = [
+    "ControllerTimeouts",
+    "Mission",
+    "Trial",
+    "TrialProgress",
+    "TrialResult",
+    "load_mission",
+    "load_policy",
+    "score",
+]

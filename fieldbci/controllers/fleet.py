@@ -1,0 +1,196 @@
+"""What the ground station knows and shares between the vehicles' controllers.
+
+All controllers run in one event loop (one ground station). They share: each vehicle's
+telemetry (through its `VehicleLink`), which vehicles have failed, the master's latest
+command, the stage barriers of takeoff and assembly, and the trial's log. Nothing here is
+ground truth: the master judges the formation from the followers' telemetry, as a GCS would.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fieldbci.controllers.clock import SimClock
+from fieldbci.controllers.vehicle import VehicleLink
+from fieldbci.core.records import MasterBroadcast
+from fieldbci.mission.loader import Mission
+
+log = logging.getLogger(__name__)
+
+
+class TrialLog(Protocol):
+    """The part of `fieldbci.telemetry.FlightLog` the controllers write."""
+
+    def telemetry(self, t_ns: int, k: int, fields: dict[str, Any]) -> None: ...
+    def setpoint(self, t_ns: int, k: int, vel_ned_mps: Any, yaw_rad: float | None = None,
+                 pos_ned_m: Any = None, mode: str = "velocity") -> None: ...
+    def policy(self, t_ns: int, k: int, action_ned_mps: Any, *, obs_age_s: float,
+               belief_norm: float, compute_cycles: float) -> None: ...
+    def mission(self, t_ns: int, phase: str, *, hover_index: int | None = None, detail: str = "") -> None: ...
+    def event(self, t_ns: int, k: int | None, kind: str, message: str, severity: str = "info") -> None: ...
+
+
+class NullLog:
+    """A TrialLog that keeps nothing (trials flown without a log file)."""
+
+    def telemetry(self, t_ns: int, k: int, fields: dict[str, Any]) -> None:
+        pass
+
+    def setpoint(self, t_ns: int, k: int, vel_ned_mps: Any, yaw_rad: float | None = None,
+                 pos_ned_m: Any = None, mode: str = "velocity") -> None:
+        pass
+
+    def policy(self, t_ns: int, k: int, action_ned_mps: Any, *, obs_age_s: float,
+               belief_norm: float, compute_cycles: float) -> None:
+        pass
+
+    def mission(self, t_ns: int, phase: str, *, hover_index: int | None = None, detail: str = "") -> None:
+        pass
+
+    def event(self, t_ns: int, k: int | None, kind: str, message: str, severity: str = "info") -> None:
+        pass
+
+
+class RadioChannel(Protocol):
+    """The master-to-follower radio of the world (lives in the trial, not in the controllers)."""
+
+    def broadcast(self, t_ns: int, message: MasterBroadcast) -> None: ...
+    def newest(self, follower_index: int, t_ns: int) -> MasterBroadcast | None: ...
+
+
+class TruthSource(Protocol):
+    """The world's ground truth; only the privileged expert may read it."""
+
+    def true_positions_ned_m(self) -> NDArray[np.float64] | None: ...
+    def true_yaw_rad(self, k: int) -> float: ...
+
+
+@dataclass
+class MasterCommand:
+    """The master's newest commanded action, for the privileged expert and the progress line."""
+
+    t_ns: int = 0
+    vel_cmd_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_cmd_rad: float = 0.0
+    yaw_rate_cmd_radps: float = 0.0
+    phase: int = 0  # fieldbci.mission.guidance.Phase
+    hover_index: int = 0
+    cruising: bool = False
+
+
+@dataclass(frozen=True)
+class Failure:
+    k: int
+    t_ns: int
+    kind: str  # "vehicle_lost", "failsafe", "policy_failed", "command_failed"
+    message: str
+
+
+@dataclass(frozen=True)
+class ControllerTimeouts:
+    """Bounds (wall seconds unless named sim) on every wait of a controller."""
+
+    connect_s: float = 10.0
+    health_s: float = 15.0
+    command_s: float = 5.0
+    takeoff_sim_s: float = 40.0
+    stage_sim_s: float = 60.0  # transit or vertical move into the slot
+    assemble_sim_s: float = 60.0  # master: the formation settles at the start point
+    land_sim_s: float = 90.0
+    link_loss_s: float = 2.0  # no position telemetry for this long (wall) = vehicle lost
+
+
+class Fleet:
+    """Shared ground-station state for one trial."""
+
+    def __init__(self, mission: Mission, links: Sequence[VehicleLink], clock: SimClock,
+                 flight_log: TrialLog, radio: RadioChannel,
+                 timeouts: ControllerTimeouts | None = None, truth: TruthSource | None = None) -> None:
+        self.mission = mission
+        self.links = list(links)
+        self.clock = clock
+        self.log = flight_log
+        self.radio = radio
+        self.timeouts = timeouts or ControllerTimeouts()
+        self.truth = truth
+        self.offsets_frd_m = mission.slot_offsets_frd_m()
+        self.failures: dict[int, Failure] = {}
+        self.master_cmd = MasterCommand()
+        self.cruise_started = asyncio.Event()
+        self.cruise_done = asyncio.Event()
+        self._stage_done: dict[str, set[int]] = {}
+        self._stage_changed = asyncio.Event()
+        self.progress: dict[str, Any] = {"stage": "preflight"}
+
+    @property
+    def n_vehicles(self) -> int:
+        return len(self.links)
+
+    def now_ns(self) -> int:
+        return self.clock.now_ns()
+
+    def alive(self, k: int) -> bool:
+        return k not in self.failures
+
+    def live_followers(self) -> list[int]:
+        return [k for k in range(1, self.n_vehicles) if self.alive(k)]
+
+    def fail(self, k: int, kind: str, message: str) -> None:
+        """Record that vehicle k is out of the formation; the others go on."""
+        if k in self.failures:
+            return
+        t = self.now_ns()
+        self.failures[k] = Failure(k, t, kind, message)
+        self.log.event(t, k, kind, message, severity="error")
+        log.warning("vehicle %d out of the trial: %s: %s", k, kind, message)
+        self._stage_changed.set()
+
+    async def stage(self, name: str, k: int, timeout_s: float) -> bool:
+        """Barrier: vehicle k reached stage `name`; wait until every live vehicle has.
+
+        Returns False if the wait ran out (`timeout_s` wall), True otherwise. A vehicle that
+        fails while others wait is dropped from the barrier, so it can never block them.
+        """
+        self._stage_done.setdefault(name, set()).add(k)
+        self._stage_changed.set()
+        try:
+            async with asyncio.timeout(timeout_s):
+                while not self._stage_complete(name):
+                    self._stage_changed.clear()
+                    await self._stage_changed.wait()
+        except TimeoutError:
+            missing = [j for j in range(self.n_vehicles)
+                       if self.alive(j) and j not in self._stage_done.get(name, set())]
+            if k == 0:
+                self.log.event(self.now_ns(), None, "stage_timeout",
+                               f"stage {name}: vehicles {missing} not there after {timeout_s:g} s",
+                               severity="warning")
+            return False
+        return True
+
+    def _stage_complete(self, name: str) -> bool:
+        done = self._stage_done.get(name, set())
+        return all(j in done for j in range(self.n_vehicles) if self.alive(j))
+
+    def follower_slot_errors_m(self) -> tuple[list[int], NDArray[np.float64]]:
+        """Live followers with telemetry and their distance to their slot, from telemetry only."""
+        master = self.links[0].tel
+        if master.pos_ned_m is None:
+            return [], np.zeros(0)
+        ks = [k for k in self.live_followers() if self.links[k].tel.pos_ned_m is not None]
+        if not ks:
+            return [], np.zeros(0)
+        c, s = math.cos(master.yaw_rad), math.sin(master.yaw_rad)
+        mp = np.array(master.pos_ned_m)
+        off = self.offsets_frd_m[[k - 1 for k in ks]]
+        slots = mp + np.stack([c * off[:, 0] - s * off[:, 1], s * off[:, 0] + c * off[:, 1], off[:, 2]], -1)
+        pos = np.array([self.links[k].tel.pos_ned_m for k in ks])
+        return ks, np.linalg.norm(pos - slots, axis=1)

@@ -1,0 +1,137 @@
+"""Stages every vehicle flies the same way: preflight, arm, takeoff, layered assembly, land.
+
+Each function is one PX4-style step through MAVSDK, bounded by a timeout, logging what it
+did on /events and /uav{k}/setpoint. Sim-time limits are turned into wall-clock bounds with
+the clock's speed factor (plus a margin: MAVSDK and the network run on the wall clock).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+
+from fieldbci.controllers.assembly import AssemblyPlan
+from fieldbci.controllers.clock import Ticker
+from fieldbci.controllers.fleet import Fleet
+from fieldbci.controllers.vehicle import LANDED_ON_GROUND, MODE_OFFBOARD, VehicleLink
+from fieldbci.core.rates import CONTROL_DT_NS
+
+log = logging.getLogger(__name__)
+
+ARRIVE_TOL_M = 0.6  # a position stage is reached when telemetry is this close (GPS noise ~0.3 m)
+WALL_MARGIN_S = 5.0
+
+
+class VehicleFailure(Exception):
+    """The vehicle left the trial: `kind` is the /events kind (vehicle_lost, failsafe, ...)."""
+
+    def __init__(self, kind: str, message: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+        self.message = message
+
+
+def wall_bound_s(fleet: Fleet, sim_s: float) -> float:
+    """Wall-clock bound for something that takes at most `sim_s` of sim time."""
+    return sim_s / max(fleet.clock.speed, 1e-3) + WALL_MARGIN_S
+
+
+def check_link(fleet: Fleet, link: VehicleLink, *, offboard: bool) -> None:
+    """Raise VehicleFailure if the vehicle went silent, or left offboard on its own."""
+    tel = link.tel
+    if tel.age_s() > fleet.timeouts.link_loss_s or not tel.connected:
+        raise VehicleFailure(
+            "vehicle_lost", f"no telemetry for {tel.age_s():.1f} s (wall), connected={tel.connected}"
+        )
+    if offboard and tel.flight_mode != MODE_OFFBOARD:
+        raise VehicleFailure("failsafe", f"vehicle left offboard: flight mode {tel.flight_mode}")
+
+
+async def preflight_and_takeoff(fleet: Fleet, link: VehicleLink, plan: AssemblyPlan) -> None:
+    """Wait for health, arm, take off to the vehicle's layer; returns once there (or raises)."""
+    k, to = link.k, fleet.timeouts
+    assert link.action is not None
+    await link.wait_for(lambda t: t.health_all_ok and t.pos_ned_m is not None, to.health_s,
+                        "health ok (gyro, accel, mag, position, home)")
+    alt_m = plan.takeoff_alt_m(k)
+    await link.call("set takeoff altitude", link.action.set_takeoff_altitude(alt_m), to.command_s)
+    await link.call("arm", link.action.arm(), to.command_s)
+    fleet.log.event(fleet.now_ns(), k, "arm", "armed")
+    await link.call("takeoff", link.action.takeoff(), to.command_s)
+    if k == 0:
+        fleet.log.mission(fleet.now_ns(), "takeoff")
+        fleet.progress["stage"] = "takeoff"
+    fleet.log.event(fleet.now_ns(), k, "takeoff", f"takeoff to {alt_m:.1f} m")
+    target_down = float(plan.layer_down_m[k])
+    await link.wait_for(
+        lambda t: t.pos_ned_m is not None and abs(t.pos_ned_m[2] - target_down) < ARRIVE_TOL_M,
+        wall_bound_s(fleet, to.takeoff_sim_s), f"takeoff to {alt_m:.1f} m",
+    )
+
+
+async def start_offboard(fleet: Fleet, link: VehicleLink, pos_ned_m: tuple[float, float, float],
+                         yaw_rad: float) -> None:
+    """PX4 rule: a setpoint first, then OFFBOARD; returns when the heartbeat shows it."""
+    assert link.offboard is not None
+    await link.call("offboard setpoint", link.set_position_ned(pos_ned_m, yaw_rad), fleet.timeouts.command_s)
+    await link.call("offboard start", link.offboard.start(), fleet.timeouts.command_s)
+    await link.wait_for(lambda t: t.flight_mode == MODE_OFFBOARD, fleet.timeouts.command_s, "OFFBOARD mode")
+    fleet.log.event(fleet.now_ns(), link.k, "mode", "offboard")
+
+
+async def fly_to(fleet: Fleet, link: VehicleLink, pos_ned_m: tuple[float, float, float],
+                 yaw_rad: float, timeout_sim_s: float) -> bool:
+    """Offboard position setpoint each control step until within ARRIVE_TOL_M; False on timeout."""
+    ticker = Ticker(fleet.clock, CONTROL_DT_NS)
+    deadline_ns = fleet.now_ns() + int(timeout_sim_s * 1e9)
+    async with asyncio.timeout(wall_bound_s(fleet, timeout_sim_s)):
+        while True:
+            t = await ticker.tick()
+            check_link(fleet, link, offboard=True)
+            await link.set_position_ned(pos_ned_m, yaw_rad)
+            fleet.log.setpoint(t, link.k, (0.0, 0.0, 0.0), yaw_rad=yaw_rad, pos_ned_m=pos_ned_m, mode="position")
+            fleet.log.telemetry(t, link.k, link.tel.as_fields())
+            p = link.tel.pos_ned_m
+            if p is not None and math.dist(p, pos_ned_m) < ARRIVE_TOL_M:
+                return True
+            if t >= deadline_ns:
+                return False
+
+
+async def assemble(fleet: Fleet, link: VehicleLink, plan: AssemblyPlan) -> None:
+    """Takeoff, then the layered assembly with a barrier between stages (see assembly.py)."""
+    k, to = link.k, fleet.timeouts
+    await preflight_and_takeoff(fleet, link, plan)
+    await fleet.stage("airborne", k, wall_bound_s(fleet, to.takeoff_sim_s))
+    yaw0 = plan.yaw0_rad
+    await start_offboard(fleet, link, plan.transit_ned_m(k), yaw0)
+    if k == 0:
+        fleet.log.mission(fleet.now_ns(), "assemble", detail="layered transit to the formation slots")
+        fleet.progress["stage"] = "assemble"
+    if not await fly_to(fleet, link, plan.transit_ned_m(k), yaw0, to.stage_sim_s):
+        fleet.log.event(fleet.now_ns(), k, "warning", "transit layer not reached in time", "warning")
+    await fleet.stage("transit", k, wall_bound_s(fleet, to.stage_sim_s))
+    if not await fly_to(fleet, link, plan.slot(k), yaw0, to.stage_sim_s):
+        fleet.log.event(fleet.now_ns(), k, "warning", "slot not reached in time", "warning")
+    await fleet.stage("slot", k, wall_bound_s(fleet, to.stage_sim_s))
+
+
+async def land(fleet: Fleet, link: VehicleLink) -> bool:
+    """Land and wait until on the ground (PX4 disarms by itself); True when landed."""
+    assert link.action is not None
+    k, to = link.k, fleet.timeouts
+    if not link.tel.armed and not link.tel.in_air:
+        return True
+    await link.call("land", link.action.land(), to.command_s)
+    fleet.log.event(fleet.now_ns(), k, "land", "landing")
+    try:
+        await link.wait_for(
+            lambda t: (not t.in_air) and (t.landed_state in (LANDED_ON_GROUND, 0)),
+            wall_bound_s(fleet, to.land_sim_s), "landed",
+        )
+    except TimeoutError as exc:
+        fleet.log.event(fleet.now_ns(), k, "warning", str(exc), "warning")
+        return False
+    fleet.log.event(fleet.now_ns(), k, "landed", "on the ground")
+    return True

@@ -1,0 +1,136 @@
+"""A follower's mission controller: assemble, then fly its policy at CONTROL_HZ offboard.
+
+Each control step it builds a `FollowerView` from its own MAVSDK telemetry (position and
+velocity with the vehicle's GPS noise) and the newest broadcast the radio delivered, never
+from ground truth, steps its policy and sends an offboard velocity setpoint. If the policy
+fails, or the vehicle goes silent or fails safe, the controller raises `VehicleFailure`;
+the trial records it and the others fly on.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+import time
+
+import numpy as np
+
+from fieldbci.controllers.assembly import AssemblyPlan
+from fieldbci.controllers.clock import Ticker
+from fieldbci.controllers.fleet import Fleet
+from fieldbci.controllers.flight import VehicleFailure, assemble, check_link, wall_bound_s
+from fieldbci.controllers.policies import ExpertPolicy, FollowerPolicy, expert_velocity
+from fieldbci.controllers.vehicle import VehicleLink
+from fieldbci.core.rates import CONTROL_DT_NS
+from fieldbci.core.records import FollowerView
+from fieldbci.radio.compute import compute_cycles
+
+log = logging.getLogger(__name__)
+
+MAX_ACTION_MPS = 15.0
+
+
+class FollowerController:
+    """Flies vehicle k = follower_index + 1 with `policy` (a per-follower copy, or the expert)."""
+
+    def __init__(self, fleet: Fleet, plan: AssemblyPlan, k: int, policy: FollowerPolicy | ExpertPolicy) -> None:
+        if not 1 <= k < fleet.n_vehicles:
+            raise ValueError(f"follower vehicle index {k} out of range")
+        self.fleet = fleet
+        self.plan = plan
+        self.k = k
+        self.link: VehicleLink = fleet.links[k]
+        self.policy = policy
+        self.offset_frd_m = fleet.offsets_frd_m[k - 1]
+        self.prev_action: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.latency_s: list[float] = []
+        self.cycles = float(compute_cycles(fleet.mission.compute.sample_bits,
+                                           fleet.mission.compute.workload_cycles_per_bit))
+
+    async def run(self) -> None:
+        fleet = self.fleet
+        await assemble(fleet, self.link, self.plan)
+        await self._hold_slot_until_cruise()
+        await self._fly_policy()
+
+    async def _hold_slot_until_cruise(self) -> None:
+        fleet, link = self.fleet, self.link
+        slot = self.plan.slot(self.k)
+        ticker = Ticker(fleet.clock, CONTROL_DT_NS)
+        async with asyncio.timeout(wall_bound_s(fleet, fleet.timeouts.assemble_sim_s + 10.0)):
+            while not fleet.cruise_started.is_set():
+                t = await ticker.tick()
+                check_link(fleet, link, offboard=True)
+                await link.set_position_ned(slot, self.plan.yaw0_rad)
+                fleet.log.setpoint(t, self.k, (0.0, 0.0, 0.0), yaw_rad=self.plan.yaw0_rad, pos_ned_m=slot,
+                                   mode="position")
+                fleet.log.telemetry(t, self.k, link.tel.as_fields())
+
+    def _view(self, t_ns: int) -> FollowerView:
+        tel = self.link.tel
+        assert tel.pos_ned_m is not None
+        b = self.fleet.radio.newest(self.k - 1, t_ns)
+        age = math.inf if b is None else (t_ns - b.t_sent_ns) / 1e9
+        return FollowerView(
+            t_ns=t_ns,
+            follower_index=self.k - 1,
+            pos_ned_m=tel.pos_ned_m,
+            vel_ned_mps=tel.vel_ned_mps,
+            yaw_rad=tel.yaw_rad,
+            slot_offset_frd_m=(float(self.offset_frd_m[0]), float(self.offset_frd_m[1]), float(self.offset_frd_m[2])),
+            last_broadcast=b,
+            broadcast_age_s=age,
+            prev_action_ned_mps=self.prev_action,
+        )
+
+    def _act(self, view: FollowerView) -> tuple[np.ndarray, float, float]:
+        """(action (3,), yaw setpoint, belief norm) from the policy."""
+        if isinstance(self.policy, ExpertPolicy):
+            return self._act_expert(self.policy, view)
+        t0 = time.perf_counter()
+        try:
+            out = np.asarray(self.policy.act([view]), dtype=np.float64)
+        except Exception as exc:  # any policy bug takes this follower out, not the trial
+            raise VehicleFailure("policy_failed", f"policy raised {type(exc).__name__}: {exc}") from exc
+        self.latency_s.append(time.perf_counter() - t0)
+        if out.shape != (1, 3) or not np.all(np.isfinite(out)):
+            raise VehicleFailure("policy_failed", f"policy returned {out.shape} / non-finite action")
+        yaw = view.last_broadcast.yaw_rad if view.last_broadcast is not None else view.yaw_rad
+        belief = float(getattr(self.policy, "last_belief_norm", 0.0) or 0.0)
+        return out[0], yaw, belief
+
+    def _act_expert(self, expert: ExpertPolicy, view: FollowerView) -> tuple[np.ndarray, float, float]:
+        fleet = self.fleet
+        cmd = fleet.master_cmd
+        truth = fleet.truth
+        if expert.source == "truth" and truth is not None and (pos := truth.true_positions_ned_m()) is not None:
+            m_pos = (float(pos[0, 0]), float(pos[0, 1]), float(pos[0, 2]))
+            own = (float(pos[self.k, 0]), float(pos[self.k, 1]), float(pos[self.k, 2]))
+            m_yaw = truth.true_yaw_rad(0)
+        else:
+            m = fleet.links[0].tel
+            if m.pos_ned_m is None:
+                return np.zeros(3), view.yaw_rad, 0.0
+            m_pos, own, m_yaw = m.pos_ned_m, view.pos_ned_m, m.yaw_rad
+        v = expert_velocity(m_pos, m_yaw, cmd.yaw_rate_cmd_radps, cmd.vel_cmd_ned_mps, own, self.offset_frd_m)
+        return v, m_yaw, 0.0
+
+    async def _fly_policy(self) -> None:
+        fleet, link = self.fleet, self.link
+        ticker = Ticker(fleet.clock, CONTROL_DT_NS)
+        while not fleet.cruise_done.is_set():
+            t = await ticker.tick()
+            check_link(fleet, link, offboard=True)
+            view = self._view(t)
+            action, yaw, belief = self._act(view)
+            speed = float(np.linalg.norm(action))
+            if speed > MAX_ACTION_MPS:
+                action = action * (MAX_ACTION_MPS / speed)
+            vel = (float(action[0]), float(action[1]), float(action[2]))
+            await link.call("velocity setpoint", link.set_velocity_ned(vel, yaw), fleet.timeouts.command_s)
+            self.prev_action = vel
+            age = view.broadcast_age_s if math.isfinite(view.broadcast_age_s) else -1.0
+            fleet.log.setpoint(t, self.k, vel, yaw_rad=yaw, mode="velocity")
+            fleet.log.policy(t, self.k, vel, obs_age_s=age, belief_norm=belief, compute_cycles=self.cycles)
+            fleet.log.telemetry(t, self.k, link.tel.as_fields())

@@ -1,0 +1,166 @@
+"""The master's mission controller: assemble, fly the spiral offboard, hover, broadcast.
+
+After the layered assembly (flight.assemble) it holds the spiral's start point until the
+formation has settled, then flies `MasterGuidance` at CONTROL_HZ of sim time with offboard
+velocity setpoints. It judges "settled" from the followers' telemetry only, smoothed over
+SETTLE_SMOOTH_S (a GCS filters the GPS noise of two vehicles before trusting a distance).
+A second task broadcasts the master's state and commanded action on the radio at
+`radio.broadcast_hz`.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+
+import numpy as np
+
+from fieldbci.controllers.assembly import AssemblyPlan
+from fieldbci.controllers.clock import Ticker
+from fieldbci.controllers.fleet import Fleet
+from fieldbci.controllers.flight import assemble, check_link, wall_bound_s
+from fieldbci.controllers.vehicle import VehicleLink
+from fieldbci.core.frames import wrap_pi
+from fieldbci.core.rates import CONTROL_DT_NS
+from fieldbci.core.records import MasterBroadcast
+from fieldbci.mission.guidance import MasterGuidance, Phase
+from fieldbci.radio.compute import compute_cycles
+
+log = logging.getLogger(__name__)
+
+SETTLE_SMOOTH_S = 0.5
+
+
+class SettleMonitor:
+    """Exponentially smoothed slot error of each live follower, from telemetry."""
+
+    def __init__(self, fleet: Fleet) -> None:
+        self.fleet = fleet
+        self.tol_m = fleet.mission.path.settle_tolerance_m
+        self.ema_m: dict[int, float] = {}
+
+    def update(self, dt_s: float) -> bool:
+        ks, err = self.fleet.follower_slot_errors_m()
+        a = min(1.0, dt_s / SETTLE_SMOOTH_S)
+        for k, e in zip(ks, err, strict=True):
+            prev = self.ema_m.get(k, float(e))
+            self.ema_m[k] = prev + a * (float(e) - prev)
+        live = self.fleet.live_followers()
+        # A follower without telemetry is not settled; a failed one no longer counts.
+        return all(k in self.ema_m and self.ema_m[k] <= self.tol_m for k in live if k in ks) and set(live) <= set(ks)
+
+
+class MasterController:
+    """Flies vehicle 0. `run()` returns when the spiral is done (landing is the trial's)."""
+
+    def __init__(self, fleet: Fleet, plan: AssemblyPlan) -> None:
+        self.fleet = fleet
+        self.link: VehicleLink = fleet.links[0]
+        self.plan = plan
+        self.settle = SettleMonitor(fleet)
+        self.cycles = float(compute_cycles(fleet.mission.compute.sample_bits,
+                                           fleet.mission.compute.workload_cycles_per_bit))
+
+    async def run(self) -> None:
+        fleet = self.fleet
+        await assemble(fleet, self.link, self.plan)
+        async with asyncio.TaskGroup() as tg:
+            broadcaster = tg.create_task(self._broadcast_loop())
+            await self._hold_until_settled()
+            await self._cruise()
+            broadcaster.cancel()
+
+    async def _hold_until_settled(self) -> None:
+        fleet, link = self.fleet, self.link
+        start = self.plan.slot(0)
+        ticker = Ticker(fleet.clock, CONTROL_DT_NS)
+        timeout_s = fleet.timeouts.assemble_sim_s
+        t_end = fleet.now_ns() + int(timeout_s * 1e9)
+        async with asyncio.timeout(wall_bound_s(fleet, timeout_s)):
+            while True:
+                t = await ticker.tick()
+                check_link(fleet, link, offboard=True)
+                await link.set_position_ned(start, self.plan.yaw0_rad)
+                fleet.log.setpoint(t, 0, (0.0, 0.0, 0.0), yaw_rad=self.plan.yaw0_rad, pos_ned_m=start,
+                                   mode="position")
+                fleet.log.telemetry(t, 0, link.tel.as_fields())
+                if self.settle.update(CONTROL_DT_NS / 1e9):
+                    return
+                if t >= t_end:
+                    fleet.log.event(t, None, "warning", f"formation not settled at the start after {timeout_s:g} s",
+                                    "warning")
+                    return
+
+    async def _cruise(self) -> None:
+        fleet, link = self.fleet, self.link
+        guidance = MasterGuidance(fleet.mission, 1)
+        n_hover = len(fleet.mission.path.hover_points)
+        ticker = Ticker(fleet.clock, CONTROL_DT_NS)
+        dt_s = CONTROL_DT_NS / 1e9
+        t0 = fleet.now_ns()
+        fleet.log.mission(t0, "cruise_start")
+        fleet.master_cmd.cruising = True
+        fleet.cruise_started.set()
+        prev_yaw: float | None = None
+        hover_settled_logged = False
+        # Guidance needs at most: the path at cruise speed, every hover with its settle
+        # timeout, and slack for the speed ramps.
+        path = fleet.mission.path
+        budget_s = (fleet.mission.spiral.length_m / path.cruise_speed_mps * 2.0 + 30.0
+                    + sum(h.hover_s + path.settle_timeout_s for h in path.hover_points))
+        async with asyncio.timeout(wall_bound_s(fleet, budget_s)):
+            while True:
+                t = await ticker.tick()
+                check_link(fleet, link, offboard=True)
+                pos = link.tel.pos_ned_m
+                assert pos is not None
+                settled = self.settle.update(dt_s)
+                out = guidance.step(t / 1e9, dt_s, np.array([pos]), np.array([settled]))
+                vel = tuple(float(v) for v in out.vel_cmd_ned_mps[0])
+                yaw = float(out.yaw_cmd_rad[0])
+                yaw_rate = 0.0 if prev_yaw is None else float(wrap_pi(yaw - prev_yaw)) / dt_s
+                prev_yaw = yaw
+                cmd = fleet.master_cmd
+                cmd.t_ns, cmd.vel_cmd_ned_mps, cmd.yaw_cmd_rad = t, vel, yaw  # type: ignore[assignment]
+                cmd.yaw_rate_cmd_radps, cmd.phase, cmd.hover_index = yaw_rate, int(out.phase[0]), int(out.hover_index[0])
+                await link.set_velocity_ned(vel, yaw)  # type: ignore[arg-type]
+                fleet.log.setpoint(t, 0, vel, yaw_rad=yaw, mode="velocity")
+                fleet.log.policy(t, 0, vel, obs_age_s=0.0, belief_norm=0.0, compute_cycles=self.cycles)
+                fleet.log.telemetry(t, 0, link.tel.as_fields())
+                hi = int(out.hover_index[0])
+                if out.hover_started[0]:
+                    hover_settled_logged = False
+                    fleet.log.mission(t, "hover_start", hover_index=hi)
+                if out.phase[0] == Phase.HOVER and settled and not hover_settled_logged:
+                    hover_settled_logged = True
+                    fleet.log.mission(t, "hover_settled", hover_index=hi)
+                if out.hover_ended[0]:
+                    fleet.log.mission(t, "hover_end", hover_index=hi - 1)
+                fleet.progress.update(stage="cruise", phase=Phase(int(out.phase[0])).name.lower(),
+                                      hover_index=hi, n_hover=n_hover)
+                if out.finished[0]:
+                    break
+        fleet.log.mission(fleet.now_ns(), "cruise_end")
+        fleet.master_cmd.cruising = False
+        fleet.cruise_done.set()
+
+    async def _broadcast_loop(self) -> None:
+        """Put the master's state and command on the radio at broadcast_hz (sim time)."""
+        fleet, tel = self.fleet, self.link.tel
+        period_ns = int(round(1e9 / fleet.mission.radio.broadcast_hz))
+        ticker = Ticker(fleet.clock, period_ns)
+        while True:
+            t = await ticker.tick()
+            if tel.pos_ned_m is None:
+                continue
+            cmd = fleet.master_cmd
+            msg = MasterBroadcast(
+                t_sent_ns=t,
+                pos_ned_m=tel.pos_ned_m,
+                vel_ned_mps=tel.vel_ned_mps,
+                yaw_rad=tel.yaw_rad if not math.isnan(tel.yaw_rad) else 0.0,
+                vel_cmd_ned_mps=cmd.vel_cmd_ned_mps,
+                phase=cmd.phase,
+            )
+            fleet.radio.broadcast(t, msg)

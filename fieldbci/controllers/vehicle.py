@@ -1,0 +1,201 @@
+"""One vehicle as a ground station sees it: a MAVSDK connection, its plugins, its telemetry.
+
+`VehicleLink` owns one `mavsdk.asyncio.Mavsdk` instance with one `udpin://` connection
+(one instance per vehicle: discovery, heartbeats and offboard streams stay independent, and
+a vehicle that stops answering takes nothing else down). Telemetry arrives as MAVSDK async
+generators; `run_streams()` keeps the newest value of each in a `TelemetrySnapshot`, which
+the controllers read at their control rate (what a GCS would show).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from collections.abc import AsyncIterator, Awaitable, Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, System
+from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityNedYaw
+from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+from fieldbci.controllers.clock import wall_s
+
+log = logging.getLogger(__name__)
+
+# PX4 flight modes as MAVSDK numbers them (mavsdk.plugins.telemetry.FlightMode).
+MODE_HOLD = 3
+MODE_RTL = 5
+MODE_LAND = 6
+MODE_OFFBOARD = 7
+LANDED_ON_GROUND = 1
+
+
+@dataclass
+class TelemetrySnapshot:
+    """Newest telemetry of one vehicle, NED about home (m, m/s, rad); `*_wall_s` are monotonic."""
+
+    pos_ned_m: tuple[float, float, float] | None = None
+    vel_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_rad: float = 0.0
+    attitude_t_us: int = 0  # vehicle's time_boot of the last ATTITUDE (sim time in the shim)
+    armed: bool = False
+    flight_mode: int = 0
+    in_air: bool = False
+    landed_state: int = 0
+    health_all_ok: bool = False
+    connected: bool = False
+    position_wall_s: float = -math.inf
+    n_position: int = 0
+    mode_changes: list[tuple[float, int]] = field(default_factory=list)
+
+    def age_s(self) -> float:
+        """Wall seconds since the last position update (inf before the first)."""
+        return wall_s() - self.position_wall_s
+
+    def as_fields(self) -> dict[str, Any]:
+        """The snapshot as a flat dict for the /uav{k}/telemetry topic."""
+        pos = self.pos_ned_m or (math.nan, math.nan, math.nan)
+        return {
+            "pos_ned_m": list(pos),
+            "vel_ned_mps": list(self.vel_ned_mps),
+            "yaw_rad": self.yaw_rad,
+            "armed": self.armed,
+            "flight_mode": self.flight_mode,
+            "in_air": self.in_air,
+            "landed_state": self.landed_state,
+            "health_all_ok": self.health_all_ok,
+            "connected": self.connected,
+        }
+
+
+class VehicleLink:
+    """MAVSDK link to vehicle `k` at `url` (e.g. ``udpin://127.0.0.1:14540``)."""
+
+    def __init__(self, k: int, url: str) -> None:
+        self.k = k
+        self.url = url
+        self.tel = TelemetrySnapshot()
+        self._mavsdk: Mavsdk | None = None
+        self.system: System | None = None
+        self.action: ActionAsync | None = None
+        self.offboard: OffboardAsync | None = None
+        self.telemetry: TelemetryAsync | None = None
+        self._mode_listeners: list[Callable[[int, int], None]] = []
+        self._updated = asyncio.Event()  # set on every telemetry update, for wait_for
+
+    async def connect(self, timeout_s: float) -> None:
+        """Open the connection and wait for the vehicle's autopilot heartbeat."""
+        cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
+        self._mavsdk = Mavsdk(cfg)
+        await self._mavsdk.add_any_connection(self.url)
+        system = await self._mavsdk.first_autopilot(timeout_s=timeout_s)
+        if system is None:
+            raise TimeoutError(f"vehicle {self.k}: no autopilot heartbeat on {self.url} within {timeout_s:g} s")
+        self.system = system
+        self.action = ActionAsync(system)
+        self.offboard = OffboardAsync(system)
+        self.telemetry = TelemetryAsync(system)
+        self.tel.connected = True
+
+    def on_mode_change(self, callback: Callable[[int, int], None]) -> None:
+        """`callback(k, flight_mode)` on every flight-mode change the telemetry reports."""
+        self._mode_listeners.append(callback)
+
+    async def run_streams(self) -> None:
+        """Follow every telemetry stream until cancelled (run it in the trial's TaskGroup)."""
+        tel = self.telemetry
+        assert tel is not None and self.system is not None, "connect() first"
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(self._follow(tel.subscribe_position_velocity_ned(), self._on_pv))
+            tg.create_task(self._follow(tel.subscribe_attitude_euler(), self._on_att))
+            tg.create_task(self._follow(tel.subscribe_flight_mode(), self._on_mode))
+            tg.create_task(self._follow(tel.subscribe_armed(), self._on_armed))
+            tg.create_task(self._follow(tel.subscribe_in_air(), self._on_in_air))
+            tg.create_task(self._follow(tel.subscribe_landed_state(), self._on_landed))
+            tg.create_task(self._follow(tel.subscribe_health_all_ok(), self._on_health))
+            tg.create_task(self._follow(self.system.is_connected_state(), self._on_connected))
+
+    async def _follow(self, gen: AsyncIterator[Any], handler: Callable[[Any], None]) -> None:
+        try:
+            async for item in gen:
+                handler(item)
+                self._updated.set()
+        finally:
+            # Closing the generator unsubscribes the MAVSDK callback before destroy().
+            aclose = getattr(gen, "aclose", None)
+            if aclose is not None:
+                await aclose()
+
+    def _on_pv(self, pv: Any) -> None:
+        p, v = pv.position, pv.velocity
+        self.tel.pos_ned_m = (float(p.north_m), float(p.east_m), float(p.down_m))
+        self.tel.vel_ned_mps = (float(v.north_m_s), float(v.east_m_s), float(v.down_m_s))
+        self.tel.position_wall_s = wall_s()
+        self.tel.n_position += 1
+
+    def _on_att(self, e: Any) -> None:
+        self.tel.yaw_rad = math.radians(float(e.yaw_deg))
+        self.tel.attitude_t_us = int(e.timestamp_us)
+
+    def _on_mode(self, mode: Any) -> None:
+        m = int(mode)
+        if m != self.tel.flight_mode:
+            self.tel.flight_mode = m
+            self.tel.mode_changes.append((wall_s(), m))
+            for cb in self._mode_listeners:
+                cb(self.k, m)
+
+    def _on_armed(self, armed: Any) -> None:
+        self.tel.armed = bool(armed)
+
+    def _on_in_air(self, in_air: Any) -> None:
+        self.tel.in_air = bool(in_air)
+
+    def _on_landed(self, state: Any) -> None:
+        self.tel.landed_state = int(state)
+
+    def _on_health(self, ok: Any) -> None:
+        self.tel.health_all_ok = bool(ok)
+
+    def _on_connected(self, connected: Any) -> None:
+        self.tel.connected = bool(connected)
+
+    # Commands: thin wrappers so controllers speak SI units and radians.
+
+    async def set_velocity_ned(self, vel_ned_mps: tuple[float, float, float], yaw_rad: float) -> None:
+        assert self.offboard is not None
+        n, e, d = vel_ned_mps
+        await self.offboard.set_velocity_ned(VelocityNedYaw(n, e, d, math.degrees(yaw_rad)))
+
+    async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
+        assert self.offboard is not None
+        n, e, d = pos_ned_m
+        await self.offboard.set_position_ned(PositionNedYaw(n, e, d, math.degrees(yaw_rad)))
+
+    async def wait_for(self, predicate: Callable[[TelemetrySnapshot], bool], timeout_s: float,
+                       what: str) -> None:
+        """Wait on the telemetry until `predicate` holds; TimeoutError naming `what` if not."""
+        try:
+            async with asyncio.timeout(timeout_s):
+                while not predicate(self.tel):
+                    self._updated.clear()
+                    await self._updated.wait()
+        except TimeoutError:
+            raise TimeoutError(f"vehicle {self.k}: {what} not within {timeout_s:g} s") from None
+
+    async def call(self, what: str, coro: Awaitable[Any], timeout_s: float) -> Any:
+        """Await one MAVSDK request, bounded; errors name the vehicle and the request."""
+        try:
+            async with asyncio.timeout(timeout_s):
+                return await coro
+        except TimeoutError:
+            raise TimeoutError(f"vehicle {self.k}: {what} not answered within {timeout_s:g} s") from None
+
+    def close(self) -> None:
+        """Destroy the MAVSDK instance (cancel `run_streams` first)."""
+        if self._mavsdk is not None:
+            self._mavsdk.destroy()
+            self._mavsdk = None

@@ -1,0 +1,318 @@
+"""`Trial`: one field trial of a mission through the full SITL stack, as an async context.
+
+    async with Trial(mission, policy="expert", speed=5.0, log_path="flightlogs/t.mcap") as trial:
+        result = await trial.run()
+
+Entering starts the shim vehicles (in-process, on their own thread, with the trial's truth
+recorder as their per-step hook), opens the MCAP log and connects one MAVSDK link per
+vehicle. `run()` flies every controller in one `asyncio.TaskGroup`, lands whoever is still
+flying (also after `abort()`, e.g. on Ctrl-C), closes the log and scores it. Leaving stops
+the links and the vehicles whatever happened.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from fieldbci.controllers.assembly import assembly_plan
+from fieldbci.controllers.clock import wall_s
+from fieldbci.controllers.fleet import ControllerTimeouts, Fleet, NullLog, TrialLog
+from fieldbci.controllers.flight import VehicleFailure, land
+from fieldbci.controllers.follower import FollowerController
+from fieldbci.controllers.master import MasterController
+from fieldbci.controllers.policies import (
+    EXPERT,
+    EXPERT_TELEMETRY,
+    ExpertPolicy,
+    FollowerPolicy,
+    copy_for_follower,
+    policy_algo,
+    policy_sha256,
+)
+from fieldbci.controllers.vehicle import VehicleLink
+from fieldbci.errors import FieldbciError
+from fieldbci.mission.loader import Mission, load_mission
+from fieldbci.trial.result import TrialProgress, TrialResult
+from fieldbci.trial.vehicles import SitlVehicles
+from fieldbci.trial.world import RadioWorld, TruthRecorder
+
+log = logging.getLogger(__name__)
+
+PolicyLike = str | os.PathLike[str] | FollowerPolicy | ExpertPolicy
+
+
+def resolve_policy(policy: PolicyLike) -> FollowerPolicy | ExpertPolicy:
+    """"expert", "expert-telemetry", a checkpoint path, or a policy object."""
+    if isinstance(policy, ExpertPolicy):
+        return policy
+    if isinstance(policy, str | os.PathLike):
+        name = os.fspath(policy)
+        if name == "expert":
+            return EXPERT
+        if name == "expert-telemetry":
+            return EXPERT_TELEMETRY
+        from fieldbci.learning.policy import load_policy  # learning is heavy (torch): load on demand
+
+        return load_policy(name)
+    if isinstance(policy, FollowerPolicy):
+        return policy
+    raise FieldbciError(f"policy: expected 'expert', a checkpoint path or a policy object, got {type(policy).__name__}")
+
+
+def default_log_path(mission: Mission, directory: str | os.PathLike[str] = "flightlogs") -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    return Path(directory) / f"fly-{mission.name}-{stamp}.mcap"
+
+
+class Trial:
+    """A field trial of `mission` flown by `policy` followers at `speed` x real time."""
+
+    def __init__(
+        self,
+        mission: Mission | str | os.PathLike[str],
+        *,
+        policy: PolicyLike = "expert",
+        speed: float = 5.0,
+        seed: int = 0,
+        log_path: str | os.PathLike[str] | None = None,
+        base_port: int = 14540,
+        bind: str = "127.0.0.1",
+        timeouts: ControllerTimeouts | None = None,
+        progress: Callable[[TrialProgress], None] | None = None,
+        progress_period_s: float = 0.5,
+        score: bool = True,
+    ) -> None:
+        self.mission = mission if isinstance(mission, Mission) else load_mission(mission)
+        if not 0.1 <= speed <= 50.0:
+            raise FieldbciError(f"speed: must be within 0.1..50 x real time, got {speed:g}")
+        if not 1024 <= base_port <= 65535 - self.mission.n_vehicles:
+            raise FieldbciError(f"base port: {base_port} leaves no room for {self.mission.n_vehicles} UDP ports")
+        self.policy = resolve_policy(policy)
+        self.speed = float(speed)
+        self.seed = int(seed)
+        self.log_path = None if log_path is None else Path(log_path)
+        self.base_port = base_port
+        self.bind = bind
+        self.timeouts = timeouts or ControllerTimeouts()
+        self._progress_cb = progress
+        self._progress_period_s = progress_period_s
+        self._score = score
+        self._flight_log: Any | None = None
+        self._vehicles: SitlVehicles | None = None
+        self._links: list[VehicleLink] = []
+        self.truth = TruthRecorder(self.mission.n_vehicles, None, self.speed)
+        self.fleet: Fleet | None = None
+        self._abort_reason = ""
+        self._abort: asyncio.Event | None = None
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._followers: list[FollowerController] = []
+        self._t_wall0 = 0.0
+        self._cpu0 = 0.0
+        self._closed = False
+
+    # ---- lifecycle ---------------------------------------------------------------------
+    async def __aenter__(self) -> Trial:
+        self._loop = asyncio.get_running_loop()
+        self._abort = asyncio.Event()
+        try:
+            await self._open()
+        except BaseException:
+            await self._close()
+            raise
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self._close()
+
+    async def _open(self) -> None:
+        m = self.mission
+        if self.log_path is not None:
+            from fieldbci.telemetry import FlightLog
+
+            self._flight_log = FlightLog.create(
+                self.log_path, mission=m, seed=self.seed, speed=self.speed, source="fly",
+                policy_algo=policy_algo(self.policy), policy_sha256=policy_sha256(self.policy),
+                metadata={"base_port": str(self.base_port)},
+            )
+        self.truth.log = self._flight_log
+        self._vehicles = SitlVehicles(m, speed=self.speed, base_port=self.base_port, bind=self.bind,
+                                      seed=self.seed, on_step=self.truth.on_step, on_event=self._on_shim_event)
+        self._vehicles.start()
+        self._links = [VehicleLink(k, f"udpin://127.0.0.1:{self.base_port + k}") for k in range(m.n_vehicles)]
+        async with asyncio.TaskGroup() as tg:
+            for link in self._links:
+                tg.create_task(link.connect(self.timeouts.connect_s))
+        radio = RadioWorld(m, self.truth, self._flight_log, self.seed)
+        flight_log: TrialLog = self._flight_log if self._flight_log is not None else NullLog()
+        self.fleet = Fleet(m, self._links, self.truth, flight_log, radio, self.timeouts, truth=self.truth)
+        for link in self._links:
+            link.on_mode_change(self._on_mode_change)
+
+    async def _close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for link in self._links:
+            with contextlib.suppress(Exception):
+                link.close()
+        if self._vehicles is not None:
+            await asyncio.to_thread(self._vehicles.stop)
+        if self._flight_log is not None:
+            self._flight_log.close()
+
+    # ---- hooks -------------------------------------------------------------------------
+    def _on_shim_event(self, k: int | None, kind: str, message: str) -> None:
+        if self._flight_log is not None:
+            self._flight_log.event(self.truth.now_ns(), k, f"vehicle:{kind}", message,
+                                   "warning" if "failsafe" in kind else "info")
+
+    def _on_mode_change(self, k: int, mode: int) -> None:
+        if self.fleet is not None:
+            self.fleet.log.event(self.fleet.now_ns(), k, "mode_change", f"flight mode {mode}")
+
+    def abort(self, reason: str = "aborted by the operator") -> None:
+        """Land everyone and end the trial (safe to call from a signal handler or another thread)."""
+        if self._loop is None or self._abort is None:
+            return
+        self._abort_reason = self._abort_reason or reason
+        self._loop.call_soon_threadsafe(self._abort.set)
+
+    def silence(self, k: int) -> None:
+        """Make vehicle k stop answering MAVLink (fault injection for tests)."""
+        assert self._vehicles is not None
+        self._vehicles.silence(k)
+
+    # ---- the flight --------------------------------------------------------------------
+    async def run(self) -> TrialResult:
+        fleet = self.fleet
+        assert fleet is not None and self._abort is not None, "use `async with Trial(...) as trial`"
+        self._t_wall0, self._cpu0 = wall_s(), time.process_time()
+        t_sim0 = self.truth.now_ns()
+        aborted = False
+        async with asyncio.TaskGroup() as tg:
+            streams = [tg.create_task(link.run_streams()) for link in self._links]
+            progress = tg.create_task(self._progress_loop())
+            flight = tg.create_task(self._fly(fleet))
+            abort_wait = tg.create_task(self._abort.wait())
+            await asyncio.wait({flight, abort_wait}, return_when=asyncio.FIRST_COMPLETED)
+            if not flight.done():
+                aborted = True
+                fleet.log.event(fleet.now_ns(), None, "abort", self._abort_reason or "aborted", "warning")
+                flight.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await flight
+            abort_wait.cancel()
+            fleet.progress["stage"] = "land"
+            landed = await self._land_all(fleet)
+            fleet.progress["stage"] = "done"
+            progress.cancel()
+            for s in streams:
+                s.cancel()
+        sim_s = (self.truth.now_ns() - t_sim0) / 1e9
+        wall = wall_s() - self._t_wall0
+        cpu = time.process_time() - self._cpu0
+        if self._vehicles is not None:
+            await asyncio.to_thread(self._vehicles.stop)
+        score = None
+        if self._flight_log is not None:
+            self._flight_log.close()
+            if self._score:
+                from fieldbci.scoring import score_log
+
+                score = await asyncio.to_thread(score_log, self.log_path)
+        latency = [x for f in self._followers for x in f.latency_s]
+        return TrialResult(
+            completed=fleet.cruise_done.is_set(), aborted=aborted or bool(self._abort_reason),
+            abort_reason=self._abort_reason, failures=sorted(fleet.failures.values(), key=lambda f: f.k),
+            landed=landed, sim_s=sim_s, wall_s=wall, cpu_s=cpu, log_path=self.log_path, score=score,
+            policy_latency_s=latency, radio_delivery_ratio=getattr(fleet.radio, "delivery_ratio", float("nan")),
+        )
+
+    async def _fly(self, fleet: Fleet) -> None:
+        plan = assembly_plan(self.mission)
+        master = MasterController(fleet, plan)
+        self._followers = []
+        for k in range(1, self.mission.n_vehicles):
+            pol = self.policy if isinstance(self.policy, ExpertPolicy) else copy_for_follower(self.policy)
+            self._followers.append(FollowerController(fleet, plan, k, pol))
+        async with asyncio.TaskGroup() as tg:
+            tg.create_task(self._guard(fleet, 0, master.run()))
+            for f in self._followers:
+                tg.create_task(self._guard(fleet, f.k, f.run()))
+
+    async def _guard(self, fleet: Fleet, k: int, flight: Any) -> None:
+        """Run one vehicle's controller; a failure takes that vehicle out, never the trial
+        (except the master's: without it there is no mission, so everyone lands)."""
+        try:
+            await flight
+            return
+        except VehicleFailure as exc:
+            fleet.fail(k, exc.kind, exc.message)
+        except Exception as exc:  # MAVSDK errors, timeouts, bugs: report, keep the others flying
+            fleet.fail(k, "controller_failed", _describe(exc))
+        if k == 0:
+            self.abort(f"master failed: {fleet.failures[0].message}")
+            return
+        link = self._links[k]
+        if link.tel.connected and link.tel.age_s() < self.timeouts.link_loss_s and link.action is not None:
+            # Hold where it is (PX4 HOLD) until the trial lands everyone.
+            with contextlib.suppress(Exception):
+                await link.call("hold", link.action.hold(), self.timeouts.command_s)
+                fleet.log.event(fleet.now_ns(), k, "hold", "holding position after failure", "warning")
+
+    async def _land_all(self, fleet: Fleet) -> dict[int, bool]:
+        fleet.log.mission(fleet.now_ns(), "land")
+        results: dict[int, bool] = {}
+
+        async def one(link: VehicleLink) -> None:
+            lost = link.tel.age_s() > self.timeouts.link_loss_s or not link.tel.connected
+            if lost:
+                results[link.k] = False
+                return
+            try:
+                results[link.k] = await land(fleet, link)
+            except Exception as exc:
+                fleet.log.event(fleet.now_ns(), link.k, "land_failed", _describe(exc), "error")
+                results[link.k] = False
+
+        async with asyncio.TaskGroup() as tg:
+            for link in self._links:
+                tg.create_task(one(link))
+        fleet.log.mission(fleet.now_ns(), "landed", detail=f"landed: {sorted(k for k, v in results.items() if v)}")
+        return dict(sorted(results.items()))
+
+    async def _progress_loop(self) -> None:
+        if self._progress_cb is None:
+            return
+        fleet = self.fleet
+        assert fleet is not None
+        t0 = self.truth.now_ns()
+        while True:
+            await asyncio.sleep(self._progress_period_s)
+            self._progress_cb(self.progress_sample(t0))
+
+    def progress_sample(self, t0_ns: int = 0) -> TrialProgress:
+        fleet = self.fleet
+        assert fleet is not None
+        p = fleet.progress
+        sim_s = (self.truth.now_ns() - t0_ns) / 1e9
+        wall = wall_s() - self._t_wall0
+        return TrialProgress(
+            stage=str(p.get("stage", "preflight")), phase=str(p.get("phase", "-")),
+            hover_index=int(p.get("hover_index", 0)),
+            n_hover=len(self.mission.path.hover_points), sim_s=sim_s, wall_s=wall, speed_asked=self.speed,
+            speed_actual=sim_s / wall if wall > 0 else 0.0, failed=tuple(sorted(fleet.failures)),
+        )
+
+
+def _describe(exc: BaseException) -> str:
+    if isinstance(exc, BaseExceptionGroup):
+        return "; ".join(_describe(e) for e in exc.exceptions)
+    return f"{type(exc).__name__}: {exc}"
