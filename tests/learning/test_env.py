@@ -1,0 +1,124 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fieldbci.learning.env import EnvConfig, FormationEnv
+from fieldbci.learning.obs import OBS_DIM, OBS_LAYOUT
+from fieldbci.mission import Mission
+
+AGE = OBS_LAYOUT.index("age_s")
+HAS = OBS_LAYOUT.index("has_broadcast")
+
+
+def test_shapes_dtypes_and_fixed_horizon(tiny: Mission) -> None:
+    env = FormationEnv(tiny, EnvConfig(n_envs=3, horizon_steps=7, seed=1))
+    assert (env.obs_dim, env.act_dim, env.n_envs, env.n_followers, env.dt_s) == (OBS_DIM, 3, 3, 3, 0.05)
+    obs = env.reset()
+    assert obs.shape == (3, 3, OBS_DIM) and obs.dtype == np.float32
+    dones = []
+    for _ in range(14):
+        r = env.step(np.zeros((3, 3, 3), np.float32))
+        assert r.obs.shape == (3, 3, OBS_DIM) and r.expert_action.shape == (3, 3, 3)
+        assert r.master_cmd.shape == (3, 3) and r.slot_error_m.shape == (3, 3)
+        assert r.imitation_hit.shape == (3, 3) and r.imitation_hit.dtype == bool
+        dones.append(bool(r.done.all()) if r.done.any() else False)
+        assert r.done.all() or not r.done.any()
+        if r.done.any():
+            # Auto-reset: the new first observation has no broadcast yet, the final one had.
+            assert np.all(r.obs[..., HAS] == 0.0) and np.any(r.final_obs[..., HAS] == 1.0)
+            assert np.all(env.last_action == 0.0)
+    assert [i for i, d in enumerate(dones) if d] == [6, 13]
+    with pytest.raises(ValueError, match="action shape"):
+        env.step(np.zeros((3, 2, 3)))
+
+
+def _trajectory(mission: Mission, seed: int, steps: int = 60) -> np.ndarray:
+    env = FormationEnv(mission, EnvConfig(n_envs=4, horizon_steps=40, seed=seed))
+    out = [env.reset()]
+    for _ in range(steps):
+        out.append(env.step(env.expert_action + 0.3).obs)
+    return np.stack(out)
+
+
+def test_deterministic_under_seed(tiny: Mission) -> None:
+    a, b, c = _trajectory(tiny, 5), _trajectory(tiny, 5), _trajectory(tiny, 6)
+    np.testing.assert_array_equal(a, b)
+    assert np.abs(a - c).max() > 0.1
+
+
+def test_expert_flies_formation_and_idle_drifts(spiral5: Mission) -> None:
+    cfg = EnvConfig(n_envs=16, horizon_steps=300, seed=2)
+    env = FormationEnv(spiral5, cfg)
+    env.reset()
+    err, hit = [], []
+    for _ in range(300):
+        r = env.step(env.expert_action)
+        err.append(r.slot_error_m.mean())
+        hit.append(r.imitation_hit.mean())
+    assert np.mean(err[100:]) < 0.4  # settled from the 1 m start jitter
+    assert np.mean(hit) > 0.85
+    env = FormationEnv(spiral5, cfg)
+    env.reset()
+    for _ in range(299):
+        r = env.step(np.zeros((16, 5, 3), np.float32))
+    assert r.slot_error_m.mean() > 20.0  # hovering followers are left behind
+
+
+def test_imitation_hit_rule(tiny: Mission) -> None:
+    env = FormationEnv(tiny, EnvConfig(n_envs=8, horizon_steps=100, seed=3))
+    env.reset()
+    for _ in range(60):
+        cmd = env.master_cmd
+        copy = np.repeat(cmd[:, None, :], 3, axis=1)
+        r = env.step(copy)
+        assert r.imitation_hit.all()  # the master's own command always scores
+    for _ in range(30):
+        off = np.repeat(env.master_cmd[:, None, :], 3, axis=1) + np.array([0.0, 0.0, 5.0], np.float32)
+        assert not env.step(off).imitation_hit.any()  # 5 m/s of sink is never within 1 m/s
+
+
+@pytest.mark.parametrize("extra", [0.0, 0.5])
+def test_radio_loss_matches_outage_probability(spiral5: Mission, extra: float) -> None:
+    env = FormationEnv(spiral5, EnvConfig(n_envs=64, horizon_steps=200, seed=4, extra_loss_prob=extra))
+    env.reset()
+    for _ in range(200):
+        env.step(env.expert_action)
+    sent = int(env.n_sent.sum())
+    # 10 Hz at t = 0, 0.1, ..., 10.0 (101), plus the first of the auto-reset episode.
+    assert sent == 64 * 5 * 102
+    p_out = env.expected_loss_fraction()
+    assert 0.2 < p_out < 0.4  # ~3 m links: about a quarter lost (DESIGN.md)
+    expected = 1.0 - (1.0 - p_out) * (1.0 - extra)
+    # Binomial std over ~32k draws is ~0.003; 0.015 is 5 sigma.
+    assert abs(env.radio_loss_fraction() - expected) < 0.015
+
+
+def test_age_grows_while_packets_are_lost(spiral5: Mission) -> None:
+    env = FormationEnv(spiral5, EnvConfig(n_envs=32, horizon_steps=300, seed=5, extra_loss_prob=0.3))
+    o = env.reset()
+    ages, has = [o[..., AGE]], [o[..., HAS]]
+    for _ in range(200):
+        o = env.step(env.expert_action).obs
+        ages.append(o[..., AGE])
+        has.append(o[..., HAS])
+    a, h = np.stack(ages), np.stack(has) == 1.0
+    both = h[1:] & h[:-1]  # a message was visible before and after the step
+    d = np.diff(a, axis=0)
+    grew = np.isclose(d, 0.05, atol=1e-4)
+    fresh = d < 0
+    assert np.all((grew | fresh)[both])  # one step older, unless a newer message arrived
+    assert np.all(a[1:][fresh & both] < 0.06)  # a new message is one step old when first seen
+    assert a[h].max() > 0.5  # several broadcasts in a row lost: the view went stale
+    assert 0.3 < float(np.mean(h[-1])) <= 1.0
+    # Broadcasts every other step, delivered with ~(1 - 0.27) x 0.7 = 0.51.
+    frac_fresh = 2.0 * float(fresh[both].mean())
+    assert 0.4 < frac_fresh < 0.62
+
+
+def test_total_loss_never_shows_the_master(tiny: Mission) -> None:
+    env = FormationEnv(tiny, EnvConfig(n_envs=4, horizon_steps=50, seed=6, extra_loss_prob=1.0))
+    o = env.reset()
+    for _ in range(40):
+        o = env.step(env.expert_action).obs
+        assert np.all(o[..., HAS] == 0.0) and np.all(o[..., AGE] == 5.0)
