@@ -1,0 +1,109 @@
+"""PX4's failsafes, each an event with its reason.
+
+- Offboard setpoint loss: in OFFBOARD, no valid setpoint for COM_OF_LOSS_T of wall time ->
+  COM_OBL_RC_ACT (hold by default).
+- Ground-station heartbeat loss: once a GCS was heard, none for COM_DL_LOSS_T wall seconds
+  while flying -> NAV_DLL_ACT (RTL by default).
+- Geofence: farther than GF_MAX_HOR_DIST from home or higher than GF_MAX_VER_DIST ->
+  GF_ACTION (the mission's `geofence.action`: hold or RTL).
+- Battery: at BAT_LOW_THR -> RTL, at BAT_CRIT_THR -> land (COM_LOW_BAT_ACT = 1).
+Landing: PX4 disarms COM_DISARM_LAND after touchdown, and COM_DISARM_PRFLT after arming if
+the vehicle never took off.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from fieldbci.shim import params as P
+from fieldbci.shim.modes import FlightMode
+
+if TYPE_CHECKING:
+    from fieldbci.shim.vehicle import Vehicle
+
+M = mavlink2
+
+
+def _act(v: Vehicle, action: FlightMode | None, kind: str, reason: str) -> None:
+    what = "warning only" if action is None else action.name
+    v.event("failsafe", f"{kind}: {reason} -> {what}")
+    v.statustext(M.MAV_SEVERITY_CRITICAL, f"Failsafe {kind}: {what}")
+    if action is not None and v.mode is not action:
+        v.set_mode(action, f"failsafe {kind}")
+
+
+def check_wall(v: Vehicle) -> None:
+    """Failsafes judged on wall time (what a GCS or offboard computer is measured by)."""
+    now = v.now_wall_s
+    if v.mode is FlightMode.OFFBOARD and not v.offboard_signal_ok():
+        age = now - v.setpoint_wall_s
+        act = {P.OBL_ACTION_RTL: FlightMode.AUTO_RTL, P.OBL_ACTION_LAND: FlightMode.AUTO_LAND}.get(
+            v.params.get_int("COM_OBL_RC_ACT"), FlightMode.AUTO_LOITER)
+        if not v.armed:
+            act = FlightMode.AUTO_LOITER
+        _act(v, act, "offboard loss", f"no setpoint for {age:.2f} s (COM_OF_LOSS_T "
+             f"{v.params['COM_OF_LOSS_T']:g} s)")
+    dll_action = v.params.get_int("NAV_DLL_ACT")
+    if (v.gcs_heartbeat_wall_s is not None and not v.failsafe["dll"] and v.armed and v.has_taken_off
+            and dll_action != 0 and now - v.gcs_heartbeat_wall_s > v.params["COM_DL_LOSS_T"]):
+        v.failsafe["dll"] = True
+        act = {P.DLL_ACTION_HOLD: FlightMode.AUTO_LOITER, P.DLL_ACTION_LAND: FlightMode.AUTO_LAND}.get(
+            dll_action, FlightMode.AUTO_RTL)
+        _act(v, act, "GCS link loss", f"no ground-station heartbeat for {now - v.gcs_heartbeat_wall_s:.1f} s")
+    prflt = v.params["COM_DISARM_PRFLT"]
+    if v.armed and not v.has_taken_off and v.on_ground and prflt >= 0 and now - v.armed_wall_s > prflt \
+            and v.mode not in (FlightMode.AUTO_TAKEOFF, FlightMode.OFFBOARD, FlightMode.AUTO_MISSION):
+        v.disarm(False, f"no takeoff within COM_DISARM_PRFLT {prflt:g} s")
+
+
+def check_sim(v: Vehicle) -> None:
+    """Failsafes judged on simulation time (the vehicle's own physics)."""
+    if not v.armed:
+        return
+    flying = v.has_taken_off and not v.on_ground
+    if flying:
+        _geofence(v)
+        _battery(v)
+    land_s = v.params["COM_DISARM_LAND"]
+    if v.has_taken_off and v.landed_since_ns is not None and land_s >= 0 \
+            and v.t_ns - v.landed_since_ns >= land_s * 1e9:
+        v.disarm(False, f"landed {land_s:g} s ago")
+
+
+def _geofence(v: Vehicle) -> None:
+    action = v.params.get_int("GF_ACTION")
+    inside = v.inside_geofence(v.pos_ned_m)
+    if v.failsafe["geofence"]:
+        if v.inside_geofence(v.pos_ned_m, margin_m=0.5):
+            v.failsafe["geofence"] = False
+        return
+    if inside or action == 0:
+        return
+    v.failsafe["geofence"] = True
+    act = {P.GF_ACTION_HOLD: FlightMode.AUTO_LOITER, P.GF_ACTION_RTL: FlightMode.AUTO_RTL,
+           P.GF_ACTION_LAND: FlightMode.AUTO_LAND}.get(action)
+    d = v.pos_ned_m - v.home_ned_m
+    _act(v, act, "geofence", f"breached at {float((d[0] ** 2 + d[1] ** 2) ** 0.5):.1f} m from home, "
+         f"{-float(d[2]):.1f} m up")
+    if act is FlightMode.AUTO_LOITER:
+        # Hold just inside the fence rather than where the breach left the vehicle.
+        from fieldbci.shim import navigator
+
+        navigator.goto_and_hold(v, v.clamp_to_geofence(v.pos_ned_m, margin_m=2.0), None)
+
+
+def _battery(v: Vehicle) -> None:
+    rem = v.battery.remaining
+    if v.params.get_int("COM_LOW_BAT_ACT") == 0:
+        act_low: FlightMode | None = None
+        act_crit: FlightMode | None = None
+    else:
+        act_low, act_crit = FlightMode.AUTO_RTL, FlightMode.AUTO_LAND
+    if not v.failsafe["bat_crit"] and rem <= v.params["BAT_CRIT_THR"]:
+        v.failsafe["bat_crit"] = v.failsafe["bat_low"] = True
+        _act(v, act_crit, "battery critical", f"{rem:.1%} left")
+    elif not v.failsafe["bat_low"] and rem <= v.params["BAT_LOW_THR"]:
+        v.failsafe["bat_low"] = True
+        _act(v, act_low, "battery low", f"{rem:.1%} left")

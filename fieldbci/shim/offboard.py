@@ -1,0 +1,115 @@
+"""Offboard setpoints: SET_POSITION_TARGET_LOCAL_NED and _GLOBAL_INT, checked before they fly.
+
+PX4's rule: OFFBOARD needs a live setpoint stream to be entered and leaves it (failsafe) when
+the stream stops for COM_OF_LOSS_T of wall time. A setpoint with a NaN or infinite field in
+a used part is ignored (it does not keep the stream alive); speeds are limited to the
+vehicle's envelope; positions are pulled inside the geofence and above the ground.
+Accelerations are not supported: a setpoint that only commands acceleration is ignored.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink2
+
+from fieldbci.shim.codec import MAVLinkMessage
+from fieldbci.shim.modes import FlightMode
+from fieldbci.shim.vehicle import POS_BITS, VEL_BITS, YAW_IGNORE, Setpoint
+
+if TYPE_CHECKING:
+    from fieldbci.shim.vehicle import Vehicle
+
+M = mavlink2
+LOCAL_FRAMES = frozenset({M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_NED, M.MAV_FRAME_LOCAL_OFFSET_NED,
+                          M.MAV_FRAME_BODY_OFFSET_NED})
+GLOBAL_FRAMES = frozenset({M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                           M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_RELATIVE_ALT})
+
+
+def handle_local(v: Vehicle, msg: MAVLinkMessage) -> None:
+    if not v.for_me(msg.target_system, msg.target_component):
+        return
+    frame = msg.coordinate_frame
+    if frame not in LOCAL_FRAMES:
+        v.event_limited("rejected", f"offboard setpoint in unsupported frame {frame}")
+        return
+    pos = np.array([msg.x, msg.y, msg.z], dtype=np.float64)
+    vel = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64)
+    yaw_now = float(v.rpy_rad[2])
+    if frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
+        c, s = math.cos(yaw_now), math.sin(yaw_now)
+        vel = np.array([c * vel[0] - s * vel[1], s * vel[0] + c * vel[1], vel[2]])
+    if frame in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_OFFSET_NED):
+        if frame == M.MAV_FRAME_BODY_OFFSET_NED:
+            c, s = math.cos(yaw_now), math.sin(yaw_now)
+            pos = np.array([c * pos[0] - s * pos[1], s * pos[0] + c * pos[1], pos[2]])
+        pos = pos + v.pos_ned_m
+    _accept(v, msg.type_mask, pos, vel, msg.yaw)
+
+
+def handle_global(v: Vehicle, msg: MAVLinkMessage) -> None:
+    if not v.for_me(msg.target_system, msg.target_component):
+        return
+    frame = msg.coordinate_frame
+    if frame not in GLOBAL_FRAMES:
+        v.event_limited("rejected", f"offboard setpoint in unsupported frame {frame}")
+        return
+    lat, lon = msg.lat_int / 1e7, msg.lon_int / 1e7
+    alt = float(msg.alt)
+    if frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT):
+        alt += float(v.home_geodetic[2])
+    pos = v.global_to_ned(lat, lon, alt) if math.isfinite(alt) else np.full(3, np.nan)
+    vel = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64)
+    _accept(v, msg.type_mask, pos, vel, msg.yaw)
+
+
+def _accept(v: Vehicle, mask: int, pos: np.ndarray, vel: np.ndarray, yaw: float) -> None:
+    use_pos = mask & POS_BITS == 0
+    use_vel = mask & VEL_BITS == 0
+    partial = (mask & POS_BITS not in (0, POS_BITS)) or (mask & VEL_BITS not in (0, VEL_BITS))
+    if partial or not (use_pos or use_vel):
+        v.event_limited("rejected", f"offboard type_mask {mask} not supported (position and/or velocity only)")
+        return
+    yaw_rad: float | None = None if mask & YAW_IGNORE else float(yaw)
+    used = ([*pos] if use_pos else []) + ([*vel] if use_vel else []) + ([yaw_rad] if yaw_rad is not None else [])
+    if not all(math.isfinite(x) for x in used):
+        v.event_limited("rejected", "offboard setpoint with a NaN or infinite value ignored")
+        return
+    sp_pos = None
+    sp_vel = None
+    if use_pos:
+        sp_pos = v.clamp_to_geofence(pos)
+        if float(np.max(np.abs(sp_pos - pos))) > 1e-6:
+            v.event_limited("clamped", "offboard position setpoint pulled inside the geofence / above ground")
+    if use_vel:
+        sp_vel = limit_velocity(v, vel)
+        if float(np.max(np.abs(sp_vel - vel))) > 1e-6:
+            v.event_limited("clamped", "offboard velocity setpoint limited to the envelope")
+    v.setpoint = Setpoint(sp_pos, sp_vel, None if yaw_rad is None else math.remainder(yaw_rad, 2 * math.pi))
+    v.setpoint_wall_s = v.now_wall_s
+    if v.mode is FlightMode.OFFBOARD and v.armed:
+        apply(v)
+
+
+def limit_velocity(v: Vehicle, vel: np.ndarray) -> np.ndarray:
+    out = np.array(vel, dtype=np.float64)
+    vmax = v.params["MPC_XY_VEL_MAX"]
+    h = math.hypot(float(out[0]), float(out[1]))
+    if h > vmax:
+        out[:2] *= vmax / h
+    out[2] = min(max(out[2], -v.params["MPC_Z_VEL_MAX_UP"]), v.params["MPC_Z_VEL_MAX_DN"])
+    return out
+
+
+def apply(v: Vehicle) -> None:
+    """Hand the current setpoint to the flight controller (vehicle armed, in OFFBOARD)."""
+    sp = v.setpoint
+    if sp is None:
+        return
+    if sp.pos_ned_m is not None:
+        v.ctrl.set_position(v.k, sp.pos_ned_m, sp.yaw_rad, sp.vel_ned_mps)
+    elif sp.vel_ned_mps is not None:
+        v.ctrl.set_velocity(v.k, sp.vel_ned_mps, sp.yaw_rad)

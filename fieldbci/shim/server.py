@@ -1,0 +1,297 @@
+"""`SitlServer`: every vehicle of a mission in one process, one loop, one clock.
+
+The loop, each tick: drain every vehicle's socket (bounded per socket, so no vehicle stalls
+the others), run the wall-time jobs (heartbeats at 1 Hz, offboard and GCS-loss failsafes,
+mission-transfer retries), then, if simulation time is behind `speed` x wall time, advance
+the physics by one chunk (CHUNK_STEPS frames at 400 Hz) and run the vehicles' navigation,
+sim-time failsafes and telemetry streams. Otherwise it sleeps in `select` until a datagram
+arrives or the next chunk is due. If the physics cannot keep up, the clock slips (counted in
+`stats.clock_slips`) rather than bursting to catch up.
+
+Hooks for a trial logger in the same process, called from the loop's thread:
+`on_step(state)` with the `SwarmState` after each chunk, `on_event(k, kind, message)`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import selectors
+import socket
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from fieldbci.errors import FieldbciError
+from fieldbci.mission import Mission
+from fieldbci.shim import failsafe, mission_transfer, navigator
+from fieldbci.shim.transport import LOCAL_PORT_OFFSET, UdpEndpoint
+from fieldbci.shim.vehicle import Vehicle
+
+log = logging.getLogger(__name__)
+
+CHUNK_STEPS = 10  # 25 ms of sim time per navigation/telemetry tick (streams up to 40 Hz)
+HEARTBEAT_WALL_S = 1.0
+WALL_JOBS_EVERY_S = 0.02
+MAX_LAG_WALL_S = 0.5  # further behind than this, the clock slips instead of catching up
+MIN_SPEED, MAX_SPEED = 0.1, 20.0
+
+
+@dataclass(frozen=True)
+class ShimEvent:
+    t_ns: int  # sim time
+    wall_s: float  # time.monotonic()
+    k: int
+    kind: str
+    message: str
+
+
+@dataclass
+class ServerStats:
+    sim_s: float = 0.0
+    wall_s: float = 0.0
+    cpu_s: float = 0.0  # CPU time of the loop's thread
+    chunks: int = 0
+    clock_slips: int = 0
+    datagrams_in: int = 0
+    datagrams_out: int = 0
+    bad_frames: int = 0
+
+    @property
+    def sim_wall_ratio(self) -> float:
+        return self.sim_s / self.wall_s if self.wall_s > 0 else 0.0
+
+
+@dataclass
+class _Hooks:
+    on_step: Callable[[Any], None] | None = None
+    on_event: Callable[[int, str, str], None] | None = None
+    events: list[ShimEvent] = field(default_factory=list)
+
+
+class SitlServer:
+    """Serve all vehicles of `mission` over MAVLink/UDP (see the module docstring).
+
+    `swarm_factory(mission, seed)` builds the world; by default the JSBSim swarm.
+    """
+
+    def __init__(self, mission: Mission, *, speed: float = 1.0, base_port: int = 14540,
+                 bind: str = "127.0.0.1", seed: int = 0, gcs_host: str = "127.0.0.1",
+                 on_step: Callable[[Any], None] | None = None,
+                 on_event: Callable[[int, str, str], None] | None = None,
+                 swarm_factory: Callable[[Mission, int], Any] | None = None,
+                 chunk_steps: int = CHUNK_STEPS) -> None:
+        if not MIN_SPEED <= speed <= MAX_SPEED:
+            raise FieldbciError(f"speed must be within [{MIN_SPEED:g}, {MAX_SPEED:g}], got {speed:g}")
+        if not 1024 <= base_port <= 65535 - LOCAL_PORT_OFFSET - mission.n_vehicles:
+            raise FieldbciError(f"base port {base_port} out of range [1024, {65535 - LOCAL_PORT_OFFSET - mission.n_vehicles}]")
+        self.mission = mission
+        self.speed = float(speed)
+        self.base_port = base_port
+        self.bind = bind
+        self.seed = seed
+        self.gcs_host = gcs_host
+        self.chunk_steps = chunk_steps
+        self._hooks = _Hooks(on_step, on_event)
+        self._swarm_factory = swarm_factory
+        self._stop = threading.Event()
+        self._started = False
+        self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()
+        self.swarm: Any = None
+        self.vehicles: list[Vehicle] = []
+        self.endpoints: list[UdpEndpoint] = []
+        self.stats = ServerStats()
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+
+    # --- addresses ------------------------------------------------------------------------
+    def gcs_port(self, k: int) -> int:
+        return self.base_port + k
+
+    def vehicle_port(self, k: int) -> int:
+        return self.base_port + LOCAL_PORT_OFFSET + k
+
+    def urls(self) -> list[str]:
+        """The MAVSDK connection URL of each vehicle (0 = master)."""
+        return [f"udpin://{self.gcs_host}:{self.gcs_port(k)}" for k in range(self.mission.n_vehicles)]
+
+    @property
+    def events(self) -> list[ShimEvent]:
+        with self._lock:
+            return list(self._hooks.events)
+
+    # --- lifecycle ------------------------------------------------------------------------
+    def start(self) -> None:
+        """Build the world and bind every vehicle's socket (raises FieldbciError if a port is taken)."""
+        if self._started:
+            return
+        if self._swarm_factory is not None:
+            self.swarm = self._swarm_factory(self.mission, self.seed)
+        else:
+            from fieldbci.dynamics.swarm import JSBSimSwarm
+
+            self.swarm = JSBSimSwarm(self.mission, seed=self.seed)
+        st = self.swarm.state()
+        try:
+            for k in range(self.mission.n_vehicles):
+                self.endpoints.append(UdpEndpoint(self.bind, self.vehicle_port(k), (self.gcs_host, self.gcs_port(k))))
+        except OSError as exc:
+            for ep in self.endpoints:
+                ep.close()
+            self.endpoints = []
+            raise FieldbciError(f"cannot bind {self.bind}:{self.vehicle_port(len(self.endpoints))}: {exc}") from exc
+        for k in range(self.mission.n_vehicles):
+            ep = self.endpoints[k]
+            v = Vehicle(self.mission, k, self.swarm.controller, st.pos_ned_m[k].copy(),
+                        send=ep.send, emit=self._emitter(k), rng=np.random.default_rng([self.seed, k]))
+            self.vehicles.append(v)
+            self._refresh(v, st, k, 0.0)
+        self._started = True
+
+    def _emitter(self, k: int) -> Callable[[str, str], None]:
+        def emit(kind: str, message: str) -> None:
+            ev = ShimEvent(int(self.swarm.t_ns), time.monotonic(), k, kind, message)
+            with self._lock:
+                self._hooks.events.append(ev)
+            log.info("uav%d %s: %s", k, kind, message)
+            if self._hooks.on_event is not None:
+                self._hooks.on_event(k, kind, message)
+
+        return emit
+
+    def stop(self) -> None:
+        """Ask the loop to end (safe from any thread or a signal handler)."""
+        self._stop.set()
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"x")
+
+    def start_in_thread(self) -> threading.Thread:
+        """`start()`, then `serve_forever()` in a daemon thread; `stop()` + `join()` to end."""
+        self.start()
+        self._thread = threading.Thread(target=self.serve_forever, name="fieldbci-sitl", daemon=True)
+        self._thread.start()
+        return self._thread
+
+    def join(self, timeout_s: float | None = None) -> None:
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+
+    def __enter__(self) -> SitlServer:
+        self.start_in_thread()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+        self.join(10.0)
+
+    def silence(self, k: int, silent: bool = True) -> None:
+        """Make vehicle k stop answering (its radio died); physics and autopilot go on."""
+        self.vehicles[k].silenced = silent
+        self.vehicles[k].event("radio", "vehicle silenced" if silent else "vehicle answering again")
+
+    # --- the loop -------------------------------------------------------------------------
+    def serve_forever(self) -> None:
+        self.start()
+        sel = selectors.DefaultSelector()
+        for ep in self.endpoints:
+            sel.register(ep.sock, selectors.EVENT_READ)
+        sel.register(self._wake_r, selectors.EVENT_READ)
+        dt_ns = int(self.swarm.dt_ns)
+        chunk_ns = dt_ns * self.chunk_steps
+        wall0 = time.monotonic()
+        cpu0 = time.thread_time()
+        sim0 = int(self.swarm.t_ns)
+        wall_start, sim_start = wall0, sim0
+        next_wall_jobs = 0.0
+        next_hb = [wall0 + i * HEARTBEAT_WALL_S / max(len(self.vehicles), 1) for i in range(len(self.vehicles))]
+        try:
+            while not self._stop.is_set():
+                now = time.monotonic()
+                self._drain(now)
+                if now >= next_wall_jobs:
+                    next_wall_jobs = now + WALL_JOBS_EVERY_S
+                    self._wall_jobs(now, next_hb)
+                target_ns = sim0 + int((now - wall0) * self.speed * 1e9)
+                behind_ns = target_ns - int(self.swarm.t_ns)
+                if behind_ns >= chunk_ns:
+                    if behind_ns > MAX_LAG_WALL_S * self.speed * 1e9:
+                        # Re-anchor: the world runs slower than asked for a moment.
+                        self.stats.clock_slips += 1
+                        sim0 = int(self.swarm.t_ns)
+                        wall0 = now
+                    self._step_chunk(now)
+                    continue
+                timeout = (chunk_ns - behind_ns) / (self.speed * 1e9)
+                for key, _ in sel.select(max(timeout, 0.0)):
+                    if key.fileobj is self._wake_r:
+                        with contextlib.suppress(OSError):
+                            self._wake_r.recv(64)
+                self.stats.wall_s = time.monotonic() - wall_start
+        finally:
+            self.stats.wall_s = time.monotonic() - wall_start
+            self.stats.sim_s = (int(self.swarm.t_ns) - sim_start) * 1e-9
+            self.stats.cpu_s = time.thread_time() - cpu0
+            sel.close()
+            self._close()
+
+    def _close(self) -> None:
+        for ep in self.endpoints:
+            ep.close()
+        for s in (self._wake_r, self._wake_w):
+            s.close()
+
+    def _drain(self, now: float) -> None:
+        for v, ep in zip(self.vehicles, self.endpoints, strict=True):
+            for data in ep.receive(now):
+                if v.silenced:
+                    continue
+                for msg in v.codec.decode(data):
+                    v.handle(msg, now)
+
+    def _wall_jobs(self, now: float, next_hb: list[float]) -> None:
+        for i, v in enumerate(self.vehicles):
+            v.now_wall_s = now
+            if now >= next_hb[i]:
+                next_hb[i] = max(next_hb[i] + HEARTBEAT_WALL_S, now - HEARTBEAT_WALL_S / 2)
+                v.heartbeat()
+                self.endpoints[i].forget_stale(now)
+            failsafe.check_wall(v)
+            mission_transfer.retry(v)
+
+    def _refresh(self, v: Vehicle, st: Any, k: int, dt_s: float) -> None:
+        v.update_state(int(st.t_ns), st.pos_ned_m[k], st.vel_ned_mps[k], st.rpy_rad[k], st.rates_frd_radps[k],
+                       st.accel_frd_mps2[k], bool(st.on_ground[k]), float(st.propulsion_power_w[k]), dt_s)
+
+    def _step_chunk(self, now: float) -> None:
+        self.swarm.step(self.chunk_steps)
+        st = self.swarm.state()
+        dt_s = self.chunk_steps * self.swarm.dt_ns * 1e-9
+        for k, v in enumerate(self.vehicles):
+            v.now_wall_s = now
+            self._refresh(v, st, k, dt_s)
+            try:
+                failsafe.check_sim(v)
+                navigator.tick(v)
+            except Exception:  # keep the other vehicles flying whatever happens to one
+                log.exception("vehicle %d: navigation error", k)
+                v.event_limited("error", "navigation error")
+            for msg_id in v.streams.due(v.t_ns):
+                v.send_stream(msg_id)
+        self.stats.chunks += 1
+        self.stats.sim_s += dt_s
+        if self._hooks.on_step is not None:
+            self._hooks.on_step(st)
+
+    def summary(self) -> dict[str, float]:
+        s = self.stats
+        s.datagrams_in = sum(ep.datagrams_in for ep in self.endpoints)
+        s.datagrams_out = sum(ep.datagrams_out for ep in self.endpoints)
+        s.bad_frames = sum(v.codec.bad_frames for v in self.vehicles)
+        return {"sim_s": s.sim_s, "wall_s": s.wall_s, "sim_wall_ratio": s.sim_wall_ratio, "cpu_s": s.cpu_s,
+                "clock_slips": s.clock_slips, "datagrams_in": s.datagrams_in, "datagrams_out": s.datagrams_out,
+                "bad_frames": s.bad_frames}

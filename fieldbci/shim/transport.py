@@ -1,0 +1,74 @@
+"""UDP endpoints of the vehicles, PX4 SITL's way.
+
+Vehicle k binds `bind:(base_port + LOCAL_PORT_OFFSET + k)` (14580 + k by default, as PX4's
+offboard link does) and sends to `127.0.0.1:(base_port + k)`, where a ground station listens
+with `udpin://127.0.0.1:14540+k`. It also answers every address that sends it a datagram, so
+a client may instead send first (`udpout://127.0.0.1:14580+k`, pymavlink `udpout:`).
+"""
+
+from __future__ import annotations
+
+import errno
+import logging
+import socket
+
+log = logging.getLogger(__name__)
+
+LOCAL_PORT_OFFSET = 40
+PEER_TIMEOUT_WALL_S = 30.0  # forget an address that sent nothing for this long
+MAX_DATAGRAMS_PER_DRAIN = 256  # per socket per tick: one flooding client cannot starve the rest
+MAX_DATAGRAM_BYTES = 65535
+
+
+class UdpEndpoint:
+    def __init__(self, bind_addr: str, local_port: int, remote: tuple[str, int]) -> None:
+        self.remote = remote
+        self.local_port = local_port
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            self.sock.bind((bind_addr, local_port))
+        except OSError:
+            self.sock.close()
+            raise
+        self.sock.setblocking(False)
+        self.peers: dict[tuple[str, int], float] = {}
+        self.datagrams_in = 0
+        self.datagrams_out = 0
+        self.send_errors = 0
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def receive(self, now_wall_s: float) -> list[bytes]:
+        out: list[bytes] = []
+        for _ in range(MAX_DATAGRAMS_PER_DRAIN):
+            try:
+                data, addr = self.sock.recvfrom(MAX_DATAGRAM_BYTES)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:  # ICMP port unreachable and the like: not fatal on UDP
+                if exc.errno not in (errno.ECONNREFUSED, errno.ECONNRESET):
+                    log.debug("recv error on port %d: %s", self.local_port, exc)
+                continue
+            self.datagrams_in += 1
+            if addr != self.remote:
+                self.peers[addr] = now_wall_s
+            out.append(data)
+        return out
+
+    def forget_stale(self, now_wall_s: float) -> None:
+        stale = [a for a, t in self.peers.items() if now_wall_s - t > PEER_TIMEOUT_WALL_S]
+        for a in stale:
+            del self.peers[a]
+
+    def send(self, data: bytes) -> None:
+        for addr in (self.remote, *self.peers):
+            try:
+                self.sock.sendto(data, addr)
+                self.datagrams_out += 1
+            except OSError:  # nobody listening, or a full buffer: UDP drops, so do we
+                self.send_errors += 1
+
+    def close(self) -> None:
+        self.sock.close()
