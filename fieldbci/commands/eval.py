@@ -1,0 +1,86 @@
+"""`fieldbci eval MISSION --policy CKPT`: fly headless episodes on JSBSim, log to MCAP, score them."""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from fieldbci.errors import FieldbciError
+from fieldbci.learning.policy import load_policy
+from fieldbci.mission import load_mission
+
+
+def register(subparsers: Any) -> None:
+    p = subparsers.add_parser("eval", help="evaluate a policy checkpoint on JSBSim (headless), logged and scored")
+    p.add_argument("mission", metavar="MISSION", help="mission YAML file")
+    p.add_argument("--policy", required=True, metavar="CKPT", help="checkpoint from `fieldbci train`")
+    p.add_argument("--runs", type=int, default=5, help="independent runs (default 5)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first run; run k uses seed + k")
+    p.add_argument("--log-dir", metavar="DIR", default=None, help="where the MCAP logs go (default flightlogs/eval-<time>)")
+    p.add_argument("--max-sim-s", type=float, default=None, help="stop a run after this much sim time")
+    p.add_argument("--json", metavar="PATH", default=None, help="also write the scores as JSON")
+    p.add_argument("--allow-other-mission", action="store_true",
+                   help="fly a checkpoint trained on another mission (same swarm size)")
+    p.set_defaults(func=run)
+
+
+def evaluate_checkpoint(
+    mission_path: str, policy_path: str, *, runs: int, seed: int, log_dir: Path,
+    max_sim_s: float | None = None, allow_other_mission: bool = False,
+) -> dict[str, Any]:
+    """Fly `runs` headless trials with the checkpoint's policy; returns `score_logs` output
+    plus the log paths (`"logs"`) and wall times (`"wall_s"`)."""
+    mission = load_mission(mission_path)
+    if runs < 1:
+        raise FieldbciError(f"--runs must be >= 1, got {runs}")
+    policy = load_policy(policy_path, mission_sha256=None if allow_other_mission else mission.sha256)
+    n_trained = policy.header.get("n_followers")
+    if n_trained is not None and int(n_trained) != mission.n_followers and not allow_other_mission:
+        raise FieldbciError(f"checkpoint {policy_path}: trained for {n_trained} followers, mission has {mission.n_followers}")
+    # Imported here: the JSBSim stack is heavy and not needed to reject a bad checkpoint.
+    from fieldbci.headless.runner import run_headless
+    from fieldbci.scoring import score_logs
+    from fieldbci.telemetry import FlightLog
+
+    log_dir.mkdir(parents=True, exist_ok=True)
+    paths: list[Path] = []
+    walls: list[float] = []
+    for k in range(runs):
+        s = seed + k
+        path = log_dir / f"{mission.name}-{policy.algo}-seed{s}.mcap"
+        log = FlightLog.create(
+            path, mission=mission, seed=s, speed=0.0, source="eval", policy_algo=policy.algo,
+            policy_sha256=policy.sha256,
+        )
+        t0 = time.perf_counter()
+        try:
+            run_headless(mission, follower_policy=policy, seed=s, log=log, max_sim_s=max_sim_s)
+        finally:
+            log.close()
+        walls.append(time.perf_counter() - t0)
+        paths.append(path)
+    scores = score_logs(paths)
+    scores["logs"] = [str(p) for p in paths]
+    scores["wall_s"] = walls
+    return scores
+
+
+def run(args: argparse.Namespace) -> int:
+    from fieldbci.scoring.aggregate import comparison_table
+
+    log_dir = Path(args.log_dir) if args.log_dir else Path("flightlogs") / (
+        "eval-" + _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+    )
+    scores = evaluate_checkpoint(
+        args.mission, args.policy, runs=args.runs, seed=args.seed, log_dir=log_dir,
+        max_sim_s=args.max_sim_s, allow_other_mission=args.allow_other_mission,
+    )
+    print(comparison_table(scores))
+    print(f"{len(scores['logs'])} logs in {log_dir}, {sum(scores['wall_s']):.1f} s wall")
+    if args.json:
+        Path(args.json).write_text(json.dumps(scores, indent=2, default=str))
+    return 0

@@ -1,0 +1,61 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from fieldbci.learning.nets import ACTOR_KINDS, BeliefActor, MlpActor, ObsNormalizer, build_actor, register_actor
+
+D = 25
+
+
+def test_mlp_shapes_and_spec_round_trip() -> None:
+    a = MlpActor(D, hidden=(32, 16))
+    x = torch.randn(4, 5, D)
+    assert a(x).shape == (4, 5, 3) and a.log_std.shape == (3,) and not a.recurrent
+    b = build_actor(a.spec())
+    b.load_state_dict(a.state_dict())
+    torch.testing.assert_close(a(x), b(x))
+    assert "obs_norm.mean" in a.state_dict()  # the normaliser travels with the weights
+
+
+def test_belief_step_equals_unroll() -> None:
+    torch.manual_seed(0)
+    a = BeliefActor(D, belief_dim=16, hidden=8)
+    a.obs_norm.update(torch.randn(100, D) * 3 + 1)
+    t, b = 6, 4
+    obs, prev = torch.randn(t, b, D), torch.randn(t, b, 3)
+    h0 = a.initial_state(b)
+    assert h0.shape == (b, 16) and a.recurrent
+    means, beliefs = a.unroll(obs, prev, h0)
+    assert means.shape == (t, b, 3) and beliefs.shape == (t, b, 16)
+    h = h0
+    for k in range(t):
+        m, h = a.step(obs[k], prev[k], h)
+        torch.testing.assert_close(m, means[k])
+        torch.testing.assert_close(h, beliefs[k])
+    c = build_actor(a.spec())
+    c.load_state_dict(a.state_dict())
+    torch.testing.assert_close(c.unroll(obs, prev, h0)[0], means)
+
+
+def test_normalizer_matches_numpy_and_clips() -> None:
+    rng = np.random.default_rng(0)
+    xs = [rng.normal(3.0, 2.0, size=(n, 4)) for n in (10, 50, 7)]
+    norm = ObsNormalizer(4)
+    for x in xs:
+        norm.update(torch.tensor(x, dtype=torch.float32))
+    allx = np.concatenate(xs)
+    np.testing.assert_allclose(norm.mean.numpy(), allx.mean(0), atol=1e-4)
+    np.testing.assert_allclose(norm.var.numpy(), allx.var(0), rtol=1e-3)
+    z = norm(torch.full((1, 4), 1e6))
+    assert torch.all(z == 10.0)
+
+
+def test_registry() -> None:
+    assert ACTOR_KINDS["mlp"] is MlpActor and ACTOR_KINDS["belief"] is BeliefActor
+    with pytest.raises(ValueError, match="registered twice"):
+        register_actor("mlp")(type("Other", (nn.Module,), {}))
+    with pytest.raises(KeyError, match="unknown actor kind"):
+        build_actor({"kind": "nope"})
