@@ -48,3 +48,20 @@ def throttle_for_thrust(thrust_n: np.ndarray) -> np.ndarray:
 
 def thrust_for_throttle(throttle: np.ndarray) -> np.ndarray:
     return np.interp(throttle, THROTTLE_TABLE, STATIC_THRUST_N)
+
+# Rotor speed dynamics of JSBSim's brushless motor + propeller, identified on the held-down
+# vehicle from 150 random throttle steps (least squares; residual 5e-11 rev/s^2, i.e. exact):
+#   dn/dt = A u - B n - C - D (C_P(J) / C_P(0)) (rho / rho0) n^2      (n in rev/s)
+# where u is the throttle commanded one frame earlier (JSBSim's actuators lag one frame).
+ROTOR_A_RPS2 = 3272.41378
+ROTOR_B_PER_S = 13.9798948
+ROTOR_C_RPS2 = 11.7766634
+ROTOR_D_PER_REV = 0.0252860785
+RHO0_KGM3 = 1.168626  # density where it was identified (ISA at 488 m)
+PROP_DIAMETER_M = 9.4 * 0.0254
+G_LOCAL_MPS2 = 9.80674  # JSBSim's gravity at the default home (the IMU's reading at rest)
+
+
+def isa_density_kgm3(alt_msl_m: np.ndarray | float) -> np.ndarray:
+    """ISA troposphere density (kg/m^3) at an altitude above mean sea level."""
+    return np.asarray(1.225 * (1.0 - 2.25577e-5 * np.asarray(alt_msl_m)) ** 4.2559)

@@ -174,6 +174,39 @@ class FlightController:
         self.modes[k] = Mode.LAND
         self.pos_sp[k, :2] = np.nan  # captured at the next compute (needs the position)
 
+    def command_velocities(self, vel_ned_mps: ArrayLike, yaw_rad: ArrayLike | None = None,
+                           mask: NDArray[np.bool_] | None = None) -> None:
+        """Vectorised `set_velocity` for many vehicles at once (the learning environments
+        command thousands per step): vel (n, 3), yaw (n,) or None (keep each yaw setpoint),
+        applied where `mask` (n,) is True; disarmed vehicles are left alone."""
+        sel = self.modes != Mode.DISARMED
+        if mask is not None:
+            sel &= mask
+        v = np.broadcast_to(np.asarray(vel_ned_mps, dtype=np.float64), (self.n, 3))
+        self.vel_sp[sel] = v[sel]
+        if yaw_rad is not None:
+            y = np.broadcast_to(np.asarray(yaw_rad, dtype=np.float64), (self.n,))
+            self.yaw_sp[sel] = y[sel]
+            self.yaw_hold[sel] = False
+        self.modes[sel] = Mode.VELOCITY
+        self._dirty = True
+
+    def command_positions(self, pos_ned_m: ArrayLike, yaw_rad: ArrayLike | None = None,
+                          mask: NDArray[np.bool_] | None = None) -> None:
+        """Vectorised `set_position` (no velocity feed-forward): pos (n, 3), yaw (n,) or None."""
+        sel = self.modes != Mode.DISARMED
+        if mask is not None:
+            sel &= mask
+        p = np.broadcast_to(np.asarray(pos_ned_m, dtype=np.float64), (self.n, 3))
+        self.pos_sp[sel] = p[sel]
+        self.vel_ff[sel] = 0.0
+        if yaw_rad is not None:
+            y = np.broadcast_to(np.asarray(yaw_rad, dtype=np.float64), (self.n,))
+            self.yaw_sp[sel] = y[sel]
+            self.yaw_hold[sel] = False
+        self.modes[sel] = Mode.POSITION
+        self._dirty = True
+
     def _pos_to_vel(self, err_ned_m: NDArray[np.float64]) -> NDArray[np.float64]:
         """Position error -> velocity: linear near the setpoint, square root far from it, so
         the vehicle can brake within `brake_accel` (a linear law would ask for more
@@ -280,7 +313,7 @@ class FlightController:
         # body rates: p = phi' - psi' s th, q = th' c ph + psi' s ph c th, r = -th' s ph + psi' c ph c th.
         e = self.att_sp - rpy_rad
         e[:, 2] = (e[:, 2] + np.pi) % (2.0 * np.pi) - np.pi
-        d = np.clip(e * self._k_att, -self._rate_lim, self._rate_lim)
+        d = np.minimum(np.maximum(e * self._k_att, -self._rate_lim), self._rate_lim)
         s = np.sin(rpy_rad[:, :2])
         c = np.cos(rpy_rad[:, :2])
         sr, sp, cr, cp = s[:, 0], s[:, 1], c[:, 0], c[:, 1]
@@ -292,8 +325,8 @@ class FlightController:
         # Rates -> torques (P with the inertia folded into the gain).
         tau = (rates_sp - rates_frd_radps) * self._k_rate
         # Collective: the vertical specific force, tilt-compensated (capped at 60 degrees).
-        collective = np.clip(af.MASS_KG * self.up_accel / np.maximum(cr * cp, 0.5),
-                             4.0 * lim.min_thrust_n, 4.0 * lim.max_thrust_n)
+        collective = np.minimum(np.maximum(af.MASS_KG * self.up_accel / np.maximum(cr * cp, 0.5),
+                                           4.0 * lim.min_thrust_n), 4.0 * lim.max_thrust_n)
         # Yaw has the least priority: cap it to half of what the collective leaves.
         t_avg = 0.25 * collective
         headroom = np.maximum(np.minimum(t_avg - lim.min_thrust_n, lim.max_thrust_n - t_avg), 0.0)
@@ -301,9 +334,10 @@ class FlightController:
         wrench = np.empty((self.n, 4))
         wrench[:, 0] = collective
         wrench[:, 1:3] = tau[:, :2]
-        wrench[:, 3] = np.clip(tau[:, 2], -yaw_cap, yaw_cap)
+        wrench[:, 3] = np.minimum(np.maximum(tau[:, 2], -yaw_cap), yaw_cap)
         thrust = wrench @ UNMIX.T
-        np.clip(thrust, lim.min_thrust_n, lim.max_thrust_n, out=thrust)
+        np.maximum(thrust, lim.min_thrust_n, out=thrust)
+        np.minimum(thrust, lim.max_thrust_n, out=thrust)
         cmd = np.interp(thrust, af.STATIC_THRUST_N, af.THROTTLE_TABLE)
         if self._any_ground_mode:
             cmd[self._idle] = lim.idle_throttle
