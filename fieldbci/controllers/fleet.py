@@ -153,6 +153,11 @@ class Fleet:
         log.warning("vehicle %d out of the trial: %s: %s", k, kind, message)
         self._stage_changed.set()
 
+    def pass_stage(self, name: str, k: int) -> None:
+        """Mark vehicle k as through stage `name` without waiting for the others."""
+        self._stage_done.setdefault(name, set()).add(k)
+        self._stage_changed.set()
+
     async def stage(self, name: str, k: int, timeout_s: float) -> bool:
         """Barrier: vehicle k reached stage `name`; wait until every live vehicle has.
 

@@ -14,7 +14,7 @@ import math
 from fieldbci.controllers.assembly import AssemblyPlan
 from fieldbci.controllers.clock import Ticker
 from fieldbci.controllers.fleet import Fleet
-from fieldbci.controllers.vehicle import LANDED_ON_GROUND, MODE_OFFBOARD, VehicleLink
+from fieldbci.controllers.vehicle import MODE_OFFBOARD, VehicleLink
 from fieldbci.core.rates import CONTROL_DT_NS
 
 log = logging.getLogger(__name__)
@@ -118,20 +118,50 @@ async def assemble(fleet: Fleet, link: VehicleLink, plan: AssemblyPlan) -> None:
 
 
 async def land(fleet: Fleet, link: VehicleLink) -> bool:
-    """Land and wait until on the ground (PX4 disarms by itself); True when landed."""
+    """Land where it is and wait until on the ground (PX4 disarms by itself); True when landed."""
     assert link.action is not None
     k, to = link.k, fleet.timeouts
-    if not link.tel.armed and not link.tel.in_air:
+    if link.tel.on_ground():
         return True
     await link.call("land", link.action.land(), to.command_s)
     fleet.log.event(fleet.now_ns(), k, "land", "landing")
     try:
-        await link.wait_for(
-            lambda t: (not t.in_air) and (t.landed_state in (LANDED_ON_GROUND, 0)),
-            wall_bound_s(fleet, to.land_sim_s), "landed",
-        )
+        await link.wait_for(lambda t: t.on_ground(), wall_bound_s(fleet, to.land_sim_s), "landed")
     except TimeoutError as exc:
         fleet.log.event(fleet.now_ns(), k, "warning", str(exc), "warning")
         return False
     fleet.log.event(fleet.now_ns(), k, "landed", "on the ground")
     return True
+
+
+async def return_and_land(fleet: Fleet, link: VehicleLink, plan: AssemblyPlan) -> bool:
+    """The assembly in reverse: up or down to the vehicle's layer where it is, level flight
+    in the layer to above its launch spot, then land there (the launch row is known clear).
+
+    Vehicles already on the ground pass the barriers at once. If offboard cannot be
+    (re)started, the vehicle lands where it is.
+    """
+    k, to = link.k, fleet.timeouts
+    if link.tel.on_ground():
+        fleet.pass_stage("rtl_layer", k)
+        fleet.pass_stage("rtl_transit", k)
+        return True
+    layer = float(plan.layer_down_m[k])
+    ground = plan.ground_ned_m[k]
+    yaw = link.tel.yaw_rad
+    try:
+        p = link.tel.pos_ned_m
+        assert p is not None
+        above_here = (p[0], p[1], layer)
+        if link.tel.flight_mode != MODE_OFFBOARD:
+            await start_offboard(fleet, link, above_here, yaw)
+        await fly_to(fleet, link, above_here, yaw, to.stage_sim_s)
+        await fleet.stage("rtl_layer", k, wall_bound_s(fleet, to.stage_sim_s))
+        await fly_to(fleet, link, (float(ground[0]), float(ground[1]), layer), yaw, to.stage_sim_s)
+        await fleet.stage("rtl_transit", k, wall_bound_s(fleet, to.stage_sim_s))
+    except Exception as exc:  # offboard refused or lost: landing in place is still safe
+        fleet.pass_stage("rtl_layer", k)
+        fleet.pass_stage("rtl_transit", k)
+        fleet.log.event(fleet.now_ns(), k, "warning", f"return to the launch row failed ({exc}); landing here",
+                        "warning")
+    return await land(fleet, link)

@@ -16,6 +16,7 @@ from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from mavsdk import logging as mavsdk_logging
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, System
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityNedYaw
@@ -33,6 +34,29 @@ MODE_OFFBOARD = 7
 LANDED_ON_GROUND = 1
 
 
+_mavsdk_log = logging.getLogger("mavsdk")
+_LEVELS = {0: logging.DEBUG, 1: logging.DEBUG, 2: logging.WARNING, 3: logging.ERROR}
+_logs_routed = False
+
+
+def route_mavsdk_logs() -> None:
+    """Send MAVSDK's C++ log lines to Python logging (logger "mavsdk") instead of stdout.
+
+    Its "info" lines (one per discovered system and component) go to debug: a trial of nine
+    vehicles would otherwise open with forty lines of noise.
+    """
+    global _logs_routed
+    if _logs_routed:
+        return
+
+    def handler(level: Any, message: str, file: str | None, line: int) -> bool:
+        _mavsdk_log.log(_LEVELS.get(int(level), logging.INFO), "%s", message)
+        return True  # suppress MAVSDK's own printing
+
+    mavsdk_logging.log_subscribe(handler)
+    _logs_routed = True
+
+
 @dataclass
 class TelemetrySnapshot:
     """Newest telemetry of one vehicle, NED about home (m, m/s, rad); `*_wall_s` are monotonic."""
@@ -44,12 +68,18 @@ class TelemetrySnapshot:
     armed: bool = False
     flight_mode: int = 0
     in_air: bool = False
+    saw_in_air: bool = False  # in_air was reported True at least once
     landed_state: int = 0
     health_all_ok: bool = False
     connected: bool = False
     position_wall_s: float = -math.inf
     n_position: int = 0
     mode_changes: list[tuple[float, int]] = field(default_factory=list)
+
+    def on_ground(self) -> bool:
+        """Landed, as a GCS can tell: disarmed (PX4 disarms a couple of seconds after
+        touchdown), or the autopilot's in_air went from True to False."""
+        return not self.armed or (self.saw_in_air and not self.in_air)
 
     def age_s(self) -> float:
         """Wall seconds since the last position update (inf before the first)."""
@@ -88,6 +118,7 @@ class VehicleLink:
 
     async def connect(self, timeout_s: float) -> None:
         """Open the connection and wait for the vehicle's autopilot heartbeat."""
+        route_mavsdk_logs()
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         self._mavsdk = Mavsdk(cfg)
         await self._mavsdk.add_any_connection(self.url)
@@ -153,6 +184,7 @@ class VehicleLink:
 
     def _on_in_air(self, in_air: Any) -> None:
         self.tel.in_air = bool(in_air)
+        self.tel.saw_in_air |= self.tel.in_air
 
     def _on_landed(self, state: Any) -> None:
         self.tel.landed_state = int(state)

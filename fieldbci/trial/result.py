@@ -48,7 +48,8 @@ class TrialResult:
     score: dict[str, Any] | None
     policy_latency_s: list[float] = field(default_factory=list)
     radio_delivery_ratio: float = float("nan")
-    missed_control_steps: int = 0
+    vehicles_cpu_s: float = 0.0  # the shim's thread alone (physics and MAVLink)
+    clock_slips: int = 0  # times the vehicles' physics fell behind speed x wall
 
     @property
     def realtime_factor(self) -> float:
@@ -80,5 +81,6 @@ class TrialResult:
             "log_path": None if self.log_path is None else str(self.log_path),
             "radio_delivery_ratio": self.radio_delivery_ratio,
             "policy_latency_ms": self.latency_summary_ms(),
-            "missed_control_steps": self.missed_control_steps,
+            "vehicles_cpu_s": self.vehicles_cpu_s,
+            "clock_slips": self.clock_slips,
         }

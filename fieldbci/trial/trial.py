@@ -24,7 +24,7 @@ from typing import Any
 from fieldbci.controllers.assembly import assembly_plan
 from fieldbci.controllers.clock import wall_s
 from fieldbci.controllers.fleet import ControllerTimeouts, Fleet, NullLog, TrialLog
-from fieldbci.controllers.flight import VehicleFailure, land
+from fieldbci.controllers.flight import VehicleFailure, return_and_land
 from fieldbci.controllers.follower import FollowerController
 from fieldbci.controllers.master import MasterController
 from fieldbci.controllers.policies import (
@@ -58,7 +58,9 @@ def resolve_policy(policy: PolicyLike) -> FollowerPolicy | ExpertPolicy:
             return EXPERT
         if name == "expert-telemetry":
             return EXPERT_TELEMETRY
-        from fieldbci.learning.policy import load_policy  # learning is heavy (torch): load on demand
+        from fieldbci.learning.policy import (
+            load_policy,  # learning is heavy (torch): load on demand
+        )
 
         return load_policy(name)
     if isinstance(policy, FollowerPolicy):
@@ -145,7 +147,7 @@ class Trial:
         self._vehicles = SitlVehicles(m, speed=self.speed, base_port=self.base_port, bind=self.bind,
                                       seed=self.seed, on_step=self.truth.on_step, on_event=self._on_shim_event)
         self._vehicles.start()
-        self._links = [VehicleLink(k, f"udpin://127.0.0.1:{self.base_port + k}") for k in range(m.n_vehicles)]
+        self._links = [VehicleLink(k, url) for k, url in enumerate(self._vehicles.urls())]
         async with asyncio.TaskGroup() as tg:
             for link in self._links:
                 tg.create_task(link.connect(self.timeouts.connect_s))
@@ -168,7 +170,7 @@ class Trial:
             self._flight_log.close()
 
     # ---- hooks -------------------------------------------------------------------------
-    def _on_shim_event(self, k: int | None, kind: str, message: str) -> None:
+    def _on_shim_event(self, k: int, kind: str, message: str) -> None:
         if self._flight_log is not None:
             self._flight_log.event(self.truth.now_ns(), k, f"vehicle:{kind}", message,
                                    "warning" if "failsafe" in kind else "info")
@@ -233,6 +235,8 @@ class Trial:
             abort_reason=self._abort_reason, failures=sorted(fleet.failures.values(), key=lambda f: f.k),
             landed=landed, sim_s=sim_s, wall_s=wall, cpu_s=cpu, log_path=self.log_path, score=score,
             policy_latency_s=latency, radio_delivery_ratio=getattr(fleet.radio, "delivery_ratio", float("nan")),
+            vehicles_cpu_s=self._vehicles.cpu_s if self._vehicles is not None else 0.0,
+            clock_slips=self._vehicles.clock_slips if self._vehicles is not None else 0,
         )
 
     async def _fly(self, fleet: Fleet) -> None:
@@ -270,14 +274,16 @@ class Trial:
     async def _land_all(self, fleet: Fleet) -> dict[int, bool]:
         fleet.log.mission(fleet.now_ns(), "land")
         results: dict[int, bool] = {}
+        plan = assembly_plan(self.mission)
 
         async def one(link: VehicleLink) -> None:
             lost = link.tel.age_s() > self.timeouts.link_loss_s or not link.tel.connected
             if lost:
+                fleet.fail(link.k, "vehicle_lost", "no telemetry at landing time")
                 results[link.k] = False
                 return
             try:
-                results[link.k] = await land(fleet, link)
+                results[link.k] = await return_and_land(fleet, link, plan)
             except Exception as exc:
                 fleet.log.event(fleet.now_ns(), link.k, "land_failed", _describe(exc), "error")
                 results[link.k] = False

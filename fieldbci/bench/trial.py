@@ -1,0 +1,157 @@
+"""Full SITL trial: wall time at the fastest speed that keeps the clock, CPU share, policy latency.
+
+For each asked speed a whole mission is flown through the real stack (shim vehicles, MAVSDK
+over UDP, controllers, radio, MCAP log). The clock is kept when the sim/wall ratio over the
+trial is within `--tolerance` of the asked speed. CPU: the vehicles' physics thread (timed
+from its own per-step hook with `time.thread_time`) versus everything else in the process
+(controllers, MAVSDK's threads, the log writer). Policy latency: each follower's `act()` call.
+Figures taken while other jobs share the machine are noisy: say so when reporting them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mission", default="missions/spiral_8.yaml")
+    p.add_argument("--speeds", default="2,5,10", help="comma-separated speeds to try, ascending (default 2,5,10)")
+    p.add_argument("--policy", default="expert", help="expert or a checkpoint")
+    p.add_argument("--tolerance", type=float, default=0.05, help="clock kept within this fraction (default 0.05)")
+    p.add_argument("--base-port", type=int, default=16000)
+    p.add_argument("--stop-on-miss", action="store_true", help="stop at the first speed that misses the clock")
+    p.add_argument("--latency-steps", type=int, default=2000, help="act() calls for the latency probe")
+    p.add_argument("--json", action="store_true")
+
+
+class _ThreadCpu:
+    """Wraps a per-step hook to sample its thread's CPU time every `every` calls."""
+
+    def __init__(self, hook: Any, every: int = 200) -> None:
+        self.hook = hook
+        self.every = every
+        self.n = 0
+        self.t0: float | None = None
+        self.t_last = 0.0
+
+    def __call__(self, state: Any) -> None:
+        self.hook(state)
+        self.n += 1
+        if self.t0 is None:
+            self.t0 = time.thread_time()
+        if self.n % self.every == 0:
+            self.t_last = time.thread_time()
+
+    @property
+    def cpu_s(self) -> float:
+        return 0.0 if self.t0 is None else self.t_last - self.t0
+
+
+async def _fly_once(mission: Any, policy: str, speed: float, base_port: int, log_dir: Path) -> dict[str, Any]:
+    from fieldbci.trial.trial import Trial
+
+    trial = Trial(mission, policy=policy, speed=speed, base_port=base_port,
+                  log_path=log_dir / f"bench-{speed:g}.mcap", score=True)
+    probe: _ThreadCpu | None = None
+    async with trial:
+        vehicles = trial._vehicles  # the bench may look inside: it measures the vehicles' thread
+        assert vehicles is not None
+        probe = _ThreadCpu(vehicles.server.on_step)
+        vehicles.server.on_step = probe
+        result = await trial.run()
+    shim_cpu = probe.cpu_s if probe else 0.0
+    rest_cpu = max(result.cpu_s - shim_cpu, 0.0)
+    score = result.score or {}
+    return {
+        "speed_asked": speed,
+        "speed_actual": result.realtime_factor,
+        "sim_s": result.sim_s,
+        "wall_s": result.wall_s,
+        "completed": result.completed,
+        "failures": [f.k for f in result.failures],
+        "cpu_process_s": result.cpu_s,
+        "cpu_vehicles_thread_s": shim_cpu,
+        "cpu_controllers_and_rest_s": rest_cpu,
+        "controllers_cpu_share_of_one_core": rest_cpu / result.wall_s if result.wall_s > 0 else None,
+        "vehicles_cpu_share_of_one_core": shim_cpu / result.wall_s if result.wall_s > 0 else None,
+        "policy_latency_ms": result.latency_summary_ms(),
+        "normalized_reward": score.get("normalized_reward"),
+        "mean_position_error_cruise_m": score.get("mean_position_error_cruise_m"),
+        "separation_violations": score.get("separation_violations"),
+    }
+
+
+def _latency_probe(mission: Any, policy: str, n_steps: int) -> dict[str, float]:
+    """act() latency of one follower's copy (reset(1), one view per call), 1 torch thread."""
+    import math
+
+    import torch
+
+    from fieldbci.core.records import FollowerView, MasterBroadcast
+    from fieldbci.trial.trial import resolve_policy
+
+    pol = resolve_policy(policy)
+    if not hasattr(pol, "act"):
+        return {}
+    torch.set_num_threads(1)
+    pol.reset(1)
+    off = mission.slot_offsets_frd_m()[0]
+    b = MasterBroadcast(0, (0.0, 0.0, -20.0), (5.0, 0.0, 0.0), 0.0, (5.0, 0.0, 0.0), 0)
+    lat = []
+    for i in range(n_steps):
+        v = FollowerView(i * 50_000_000, 0, (0.1, 3.0, -20.0), (5.0, 0.0, 0.0), 0.0,
+                         (float(off[0]), float(off[1]), float(off[2])), b, 0.05 * (i % 5), (5.0, 0.0, 0.0))
+        t0 = time.perf_counter()
+        pol.act([v])
+        lat.append(time.perf_counter() - t0)
+    a = np.asarray(lat[min(100, n_steps // 10):]) * 1e3
+    return {"mean_ms": float(a.mean()), "p50_ms": float(np.percentile(a, 50)),
+            "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max()), "n": math.floor(a.size)}
+
+
+def run(args: argparse.Namespace) -> int:
+    from fieldbci.mission import load_mission
+
+    mission = load_mission(args.mission)
+    speeds = [float(s) for s in args.speeds.split(",") if s.strip()]
+    runs: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="fieldbci-bench-trial-") as tmp:
+        for i, speed in enumerate(speeds):
+            r = asyncio.run(_fly_once(mission, args.policy, speed, args.base_port + 100 * i, Path(tmp)))
+            r["keeps_clock"] = abs(r["speed_actual"] / speed - 1.0) <= args.tolerance
+            runs.append(r)
+            if not args.json:
+                print(f"speed {speed:5.1f}x: actual {r['speed_actual']:5.2f}x  sim {r['sim_s']:6.1f} s  "
+                      f"wall {r['wall_s']:6.1f} s  keeps clock {r['keeps_clock']}  "
+                      f"CPU vehicles {r['vehicles_cpu_share_of_one_core']:.0%} / controllers+rest "
+                      f"{r['controllers_cpu_share_of_one_core']:.0%} of a core  "
+                      f"reward {r['normalized_reward']}  completed {r['completed']}", flush=True)
+            if args.stop_on_miss and not r["keeps_clock"]:
+                break
+    kept = [r for r in runs if r["keeps_clock"] and r["completed"]]
+    best = max(kept, key=lambda r: r["speed_asked"]) if kept else None
+    latency = _latency_probe(mission, args.policy, args.latency_steps)
+    out = {"mission": mission.name, "policy": args.policy, "runs": runs,
+           "fastest_speed_keeping_clock": None if best is None else best["speed_asked"],
+           "wall_s_at_fastest": None if best is None else best["wall_s"],
+           "policy_act_latency_probe": latency}
+    if args.json:
+        print(json.dumps(out, indent=1))
+    else:
+        if best is None:
+            print("no speed kept the clock")
+        else:
+            print(f"fastest speed keeping the clock: {best['speed_asked']:g}x: full {mission.name} trial in "
+                  f"{best['wall_s']:.1f} s wall ({best['sim_s']:.1f} s sim)")
+        if latency:
+            print(f"policy act() latency (1 follower, 1 thread): mean {latency['mean_ms']:.3f} ms, "
+                  f"p99 {latency['p99_ms']:.3f} ms")
+    return 0
