@@ -22,7 +22,7 @@ MAX_RETRIES = 5
 
 NAV_COMMANDS = frozenset({
     M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME, M.MAV_CMD_NAV_RETURN_TO_LAUNCH,
-    M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_TAKEOFF,
+    M.MAV_CMD_NAV_LAND, M.MAV_CMD_NAV_TAKEOFF, M.MAV_CMD_NAV_DELAY,
 })
 DO_COMMANDS = frozenset({M.MAV_CMD_DO_CHANGE_SPEED})
 POSITION_COMMANDS = frozenset({
@@ -93,7 +93,7 @@ def check_item(item: MissionItem) -> tuple[int, str] | None:
     ):
         return M.MAV_MISSION_INVALID_PARAM2, f"item {item.seq}: speed {item.param2} m/s"
     hold = item.param1
-    if item.command in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME) and math.isfinite(hold) and not (
+    if item.command in (M.MAV_CMD_NAV_WAYPOINT, M.MAV_CMD_NAV_LOITER_TIME, M.MAV_CMD_NAV_DELAY) and math.isfinite(hold) and not (
         0.0 <= hold <= 3600.0
     ):
         return M.MAV_MISSION_INVALID_PARAM1, f"item {item.seq}: hold time {hold} s"

@@ -236,6 +236,15 @@ def _tick_mission(v: Vehicle) -> None:
             v.nav["speed_mps"] = v.params["MPC_XY_CRUISE"]
         _advance(v, None)
         return
+    if cmd == M.MAV_CMD_NAV_DELAY:
+        # MAVSDK's loiter time: wait param1 seconds where the vehicle is.
+        if phase is None:
+            v.nav["item_phase"] = "delay"
+            v.nav["hold_until_ns"] = v.t_ns + int(max(item.param1 if math.isfinite(item.param1) else 0.0, 0.0) * 1e9)
+            _hold_here(v)
+        elif v.t_ns >= v.nav["hold_until_ns"]:
+            _advance(v, item.seq)
+        return
     if cmd == M.MAV_CMD_NAV_RETURN_TO_LAUNCH:
         _advance(v, item.seq)
         v.set_mode(FlightMode.AUTO_RTL, "mission RTL item")
