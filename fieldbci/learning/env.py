@@ -202,6 +202,7 @@ class FormationEnv:
         self.n_delivered = np.zeros((e, n), dtype=np.int64)
         self.expected_loss_sum = np.zeros((e, n))
         self.obs_age_s = np.full((e, n), np.inf)
+        self._err_cache: F64 | None = None
 
     # ------------------------------------------------------------------ reset
     def reset(self) -> F32:
@@ -234,6 +235,7 @@ class FormationEnv:
         slots = slot_positions_ned(pos0, yaw0, self.offsets_frd_m)  # (k, N, 3)
         self.f_pos[mask] = slots + rng.normal(0.0, c.start_offslot_std_m, size=(k, n, 3))
         self.f_vel[mask] = rng.normal(0.0, c.start_vel_std_mps, size=(k, n, 3))
+        self._err_cache = None
         self.gust_std[mask] = self.gust_std_base + rng.uniform(0.0, c.gust_std_max_mps, size=k)
         self.gust[mask] = rng.normal(size=(k, n + 1, 3)) * self.gust_std[mask][:, None, None]
         self.links.clear(mask)
@@ -251,7 +253,7 @@ class FormationEnv:
         if a.shape != (e, n, 3):
             raise ValueError(f"action shape {a.shape}, expected {(e, n, 3)}")
         a = np.nan_to_num(a)
-        speed = np.linalg.norm(a, axis=-1, keepdims=True)
+        speed = _norm(a)[..., None]
         a = a * np.minimum(1.0, self.config.max_speed_mps / np.maximum(speed, 1e-9))
 
         hit = self._imitation_hit(a)
@@ -265,7 +267,7 @@ class FormationEnv:
         self._broadcast(every)
         self.last_action = a.astype(np.float32)
         self._observe(every)
-        err = slot_errors_m(self.m_pos, self.m_yaw, self.f_pos, self.offsets_frd_m).astype(np.float32)
+        err = self._slot_errors().astype(np.float32)
         done = self.step_count >= self.config.horizon_steps
         final_obs = self._obs.copy()
         expert = self._expert.copy()
@@ -293,8 +295,11 @@ class FormationEnv:
     def _imitation_hit(self, a: F64) -> NDArray[np.bool_]:
         """+1 where the action is within tolerance of the master's command at some instant of
         the last `action_delay_s` (the scorer's normalized-reward rule)."""
-        d = np.linalg.norm(a[:, :, None, :] - self.cmd_hist[:, None, :, :], axis=-1)  # (E, N, H)
-        return d.min(axis=-1) <= self.tol_mps
+        # |a - c|^2 = |a|^2 + |c|^2 - 2 a.c over the window, as one batched matmul (E, N, H).
+        h = self.cmd_hist
+        d2 = (np.einsum("enk,enk->en", a, a)[:, :, None] + np.einsum("ehk,ehk->eh", h, h)[:, None, :]
+              - 2.0 * np.matmul(a, h.transpose(0, 2, 1)))
+        return d2.min(axis=-1) <= self.tol_mps**2
 
     def _physics(self, a: F64) -> None:
         c, dt = self.config, self.dt_s
@@ -310,7 +315,7 @@ class FormationEnv:
         dv = alpha * (cmd - vel)
         dv_xy = dv[..., :2]
         lim_xy = c.max_accel_xy_mps2 * dt
-        nxy = np.linalg.norm(dv_xy, axis=-1, keepdims=True)
+        nxy = _norm(dv_xy)[..., None]
         dv[..., :2] = dv_xy * np.minimum(1.0, lim_xy / np.maximum(nxy, 1e-9))
         lim_z = c.max_accel_z_mps2 * dt
         dv[..., 2] = np.clip(dv[..., 2], -lim_z, lim_z)
@@ -323,6 +328,7 @@ class FormationEnv:
         rate = np.clip(err * (1.0 - np.exp(-dt / c.yaw_tau_s)) / dt, -c.max_yaw_rate_radps, c.max_yaw_rate_radps)
         self.m_yaw = wrap_pi(self.m_yaw + rate * dt)
         self.m_yaw_rate = rate
+        self._err_cache = None
 
     def _guide(self, mask: NDArray[np.bool_], dt_s: float) -> None:
         """Advance the master's guidance by `dt_s` where `mask` and read its command.
@@ -332,8 +338,7 @@ class FormationEnv:
         of the other trials is restored afterwards, so they do not move twice.
         """
         g = self.guidance
-        errs = slot_errors_m(self.m_pos, self.m_yaw, self.f_pos, self.offsets_frd_m)
-        settled = formation_settled(errs, self.mission.path.settle_tolerance_m)
+        settled = formation_settled(self._slot_errors(), self.mission.path.settle_tolerance_m)
         partial = not bool(mask.all())
         snap = {k: np.copy(getattr(g, k)) for k in _GUIDANCE_STATE} if partial else {}
         out = g.step(self.t_s, dt_s, self.m_pos, settled)
@@ -345,6 +350,12 @@ class FormationEnv:
         self.m_yaw_cmd[mask] = out.yaw_cmd_rad[mask]
         self.m_phase[mask] = out.phase[mask]
 
+    def _slot_errors(self) -> F64:
+        """(E, N) true slot errors now; cached until the vehicles move."""
+        if self._err_cache is None:
+            self._err_cache = slot_errors_m(self.m_pos, self.m_yaw, self.f_pos, self.offsets_frd_m)
+        return self._err_cache
+
     def _broadcast(self, mask: NDArray[np.bool_]) -> None:
         """Where a broadcast is due, send the master's state to every follower through the radio."""
         links = self.links
@@ -353,7 +364,7 @@ class FormationEnv:
         if not due.any():
             return
         n = self.n_followers
-        dist = np.linalg.norm(self.f_pos[due] - self.m_pos[due][:, None, :], axis=-1)  # (k, N)
+        dist = _norm(self.f_pos[due] - self.m_pos[due][:, None, :])  # (k, N)
         tx = transmit(dist.ravel(), self.mission.radio, self.rng)
         ok = tx.delivered.reshape(-1, n)
         if self.config.extra_loss_prob > 0.0:
@@ -407,6 +418,11 @@ class FormationEnv:
         """Mean outage probability of the links at the instants broadcasts were sent."""
         sent = int(self.n_sent.sum())
         return float(self.expected_loss_sum.sum()) / sent if sent else float("nan")
+
+
+def _norm(x: F64) -> F64:
+    """Euclidean norm over the last axis (faster than np.linalg.norm for size-3 vectors)."""
+    return np.sqrt(np.einsum("...k,...k->...", x, x))
 
 
 _GUIDANCE_STATE = ("s_m", "speed_mps", "phase", "hover_index", "hover_t0_s")
