@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 from typing import Any
 
 from fieldbci.controllers.fleet import ControllerTimeouts
@@ -29,7 +30,7 @@ from fieldbci.trial.trial import Trial, resolve_policy
 
 def load_mission(path: str | os.PathLike[str]) -> Mission:
     """Load and validate a mission YAML (FieldbciError naming every bad field)."""
-    return _load_mission(path)
+    return _load_mission(Path(path))
 
 
 def load_policy(path: str | os.PathLike[str]) -> FollowerPolicy | ExpertPolicy:

@@ -2,8 +2,8 @@
 
 For each asked speed a whole mission is flown through the real stack (shim vehicles, MAVSDK
 over UDP, controllers, radio, MCAP log). The clock is kept when the sim/wall ratio over the
-trial is within `--tolerance` of the asked speed. CPU: the vehicles' physics thread (timed
-from its own per-step hook with `time.thread_time`) versus everything else in the process
+trial is within `--tolerance` of the asked speed. CPU: the vehicles' physics thread (the
+shim's own `time.thread_time` account) versus everything else in the process
 (controllers, MAVSDK's threads, the log writer). Policy latency: each follower's `act()` call.
 Figures taken while other jobs share the machine are noisy: say so when reporting them.
 """
@@ -32,42 +32,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true")
 
 
-class _ThreadCpu:
-    """Wraps a per-step hook to sample its thread's CPU time every `every` calls."""
-
-    def __init__(self, hook: Any, every: int = 200) -> None:
-        self.hook = hook
-        self.every = every
-        self.n = 0
-        self.t0: float | None = None
-        self.t_last = 0.0
-
-    def __call__(self, state: Any) -> None:
-        self.hook(state)
-        self.n += 1
-        if self.t0 is None:
-            self.t0 = time.thread_time()
-        if self.n % self.every == 0:
-            self.t_last = time.thread_time()
-
-    @property
-    def cpu_s(self) -> float:
-        return 0.0 if self.t0 is None else self.t_last - self.t0
-
-
 async def _fly_once(mission: Any, policy: str, speed: float, base_port: int, log_dir: Path) -> dict[str, Any]:
     from fieldbci.trial.trial import Trial
 
     trial = Trial(mission, policy=policy, speed=speed, base_port=base_port,
                   log_path=log_dir / f"bench-{speed:g}.mcap", score=True)
-    probe: _ThreadCpu | None = None
     async with trial:
-        vehicles = trial._vehicles  # the bench may look inside: it measures the vehicles' thread
-        assert vehicles is not None
-        probe = _ThreadCpu(vehicles.server.on_step)
-        vehicles.server.on_step = probe
         result = await trial.run()
-    shim_cpu = probe.cpu_s if probe else 0.0
+    shim_cpu = result.vehicles_cpu_s
     rest_cpu = max(result.cpu_s - shim_cpu, 0.0)
     score = result.score or {}
     return {
@@ -95,11 +67,12 @@ def _latency_probe(mission: Any, policy: str, n_steps: int) -> dict[str, float]:
 
     import torch
 
+    from fieldbci.controllers.policies import ExpertPolicy
     from fieldbci.core.records import FollowerView, MasterBroadcast
     from fieldbci.trial.trial import resolve_policy
 
     pol = resolve_policy(policy)
-    if not hasattr(pol, "act"):
+    if isinstance(pol, ExpertPolicy):
         return {}
     torch.set_num_threads(1)
     pol.reset(1)

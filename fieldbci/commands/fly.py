@@ -27,7 +27,7 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", default="expert",
                    help="follower policy: a checkpoint (.pt) from `fieldbci train`, 'expert' (privileged, "
                         "ground truth) or 'expert-telemetry' (default: expert)")
-    p.add_argument("--speed", type=float, default=5.0, help="sim time per wall time, 0.1..50 (default 5)")
+    p.add_argument("--speed", type=float, default=5.0, help="sim time per wall time, 0.1..20 (default 5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the vehicles' sensors and the radio (default 0)")
     p.add_argument("--log", metavar="PATH", help="MCAP log path (default: flightlogs/fly-<mission>-<time>.mcap)")
     p.add_argument("--base-port", type=int, default=14540, help="UDP port of vehicle 0; vehicle k on +k (default 14540)")
@@ -53,7 +53,7 @@ async def fly(args: argparse.Namespace) -> int:
             print(p.line(), file=sys.stderr, flush=True)
 
     trial = Trial(mission, policy=args.policy, speed=args.speed, seed=args.seed, log_path=log_path,
-                  base_port=args.base_port, progress=progress, progress_period_s=0.5 if tty else 2.0)
+                  base_port=args.base_port, progress=progress, progress_period_s=0.5 if tty else 1.0)
     loop = asyncio.get_running_loop()
     main_task = asyncio.current_task()
     interrupts = 0

@@ -32,7 +32,7 @@ class TrialLog(Protocol):
     def telemetry(self, t_ns: int, k: int, fields: dict[str, Any]) -> None: ...
     def setpoint(self, t_ns: int, k: int, vel_ned_mps: Any, yaw_rad: float | None = None,
                  pos_ned_m: Any = None, mode: str = "velocity") -> None: ...
-    def policy(self, t_ns: int, k: int, action_ned_mps: Any, *, obs_age_s: float,
+    def policy(self, t_ns: int, k: int, action_ned_mps: Any, *, obs_age_s: float | None,
                belief_norm: float, compute_cycles: float) -> None: ...
     def mission(self, t_ns: int, phase: str, *, hover_index: int | None = None, detail: str = "") -> None: ...
     def event(self, t_ns: int, k: int | None, kind: str, message: str, severity: str = "info") -> None: ...
@@ -48,7 +48,7 @@ class NullLog:
                  pos_ned_m: Any = None, mode: str = "velocity") -> None:
         pass
 
-    def policy(self, t_ns: int, k: int, action_ned_mps: Any, *, obs_age_s: float,
+    def policy(self, t_ns: int, k: int, action_ned_mps: Any, *, obs_age_s: float | None,
                belief_norm: float, compute_cycles: float) -> None:
         pass
 

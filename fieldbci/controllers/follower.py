@@ -130,7 +130,7 @@ class FollowerController:
             vel = (float(action[0]), float(action[1]), float(action[2]))
             await link.call("velocity setpoint", link.set_velocity_ned(vel, yaw), fleet.timeouts.command_s)
             self.prev_action = vel
-            age = view.broadcast_age_s if math.isfinite(view.broadcast_age_s) else -1.0
+            age = view.broadcast_age_s if math.isfinite(view.broadcast_age_s) else None  # none yet
             fleet.log.setpoint(t, self.k, vel, yaw_rad=yaw, mode="velocity")
             fleet.log.policy(t, self.k, vel, obs_age_s=age, belief_norm=belief, compute_cycles=self.cycles)
             fleet.log.telemetry(t, self.k, link.tel.as_fields())

@@ -39,6 +39,7 @@ from fieldbci.controllers.policies import (
 from fieldbci.controllers.vehicle import VehicleLink
 from fieldbci.errors import FieldbciError
 from fieldbci.mission.loader import Mission, load_mission
+from fieldbci.shim.server import MAX_SPEED, MIN_SPEED
 from fieldbci.trial.result import TrialProgress, TrialResult
 from fieldbci.trial.vehicles import SitlVehicles
 from fieldbci.trial.world import RadioWorld, TruthRecorder
@@ -91,9 +92,9 @@ class Trial:
         progress_period_s: float = 0.5,
         score: bool = True,
     ) -> None:
-        self.mission = mission if isinstance(mission, Mission) else load_mission(mission)
-        if not 0.1 <= speed <= 50.0:
-            raise FieldbciError(f"speed: must be within 0.1..50 x real time, got {speed:g}")
+        self.mission = mission if isinstance(mission, Mission) else load_mission(Path(mission))
+        if not MIN_SPEED <= speed <= MAX_SPEED:
+            raise FieldbciError(f"speed: must be within {MIN_SPEED:g}..{MAX_SPEED:g} x real time, got {speed:g}")
         if not 1024 <= base_port <= 65535 - self.mission.n_vehicles:
             raise FieldbciError(f"base port: {base_port} leaves no room for {self.mission.n_vehicles} UDP ports")
         self.policy = resolve_policy(policy)
@@ -223,7 +224,7 @@ class Trial:
         if self._vehicles is not None:
             await asyncio.to_thread(self._vehicles.stop)
         score = None
-        if self._flight_log is not None:
+        if self._flight_log is not None and self.log_path is not None:
             self._flight_log.close()
             if self._score:
                 from fieldbci.scoring import score_log

@@ -1,0 +1,97 @@
+"""`fieldbci fly` as a real subprocess: SIGINT mid-cruise lands the swarm, closes the log
+complete and exits 130, leaving no process and no bound port behind. Bad input: exit 2."""
+
+from __future__ import annotations
+
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from fieldbci.telemetry import read_log
+
+ROOT = Path(__file__).resolve().parents[2]
+FIELDBCI = [sys.executable, "-m", "fieldbci"]
+BASE_PORT = 17200
+
+
+def _processes_mentioning(text: str) -> list[int]:
+    pids = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in cmd:
+            pids.append(int(d.name))
+    return pids
+
+
+def test_sigint_mid_trial_lands_and_closes_the_log(tmp_path: Path) -> None:
+    log_path = tmp_path / "interrupted.mcap"
+    proc = subprocess.Popen(
+        [*FIELDBCI, "fly", "missions/tiny.yaml", "--speed", "5", "--log", str(log_path),
+         "--base-port", str(BASE_PORT)],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    lines: list[str] = []
+    cruising = threading.Event()
+
+    def read_stderr() -> None:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            lines.append(line)
+            if line.startswith("cruise"):
+                cruising.set()
+
+    reader = threading.Thread(target=read_stderr, daemon=True)
+    reader.start()
+    try:
+        assert cruising.wait(90.0), "no cruise progress line:\n" + "".join(lines)
+        time.sleep(1.0)  # well inside the spiral
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    reader.join(5.0)
+    assert proc.returncode == 130, (proc.returncode, out, "".join(lines))
+    assert "landing the swarm" in "".join(lines)
+
+    data = read_log(log_path)
+    assert not data.truncated
+    assert data.info.get("source") == "fly"
+    phases = [m["phase"] for m in data.topic("/mission").messages]
+    assert "cruise_start" in phases and "cruise_end" not in phases  # interrupted mid-mission
+    assert phases[-2:] == ["land", "landed"]
+    kinds = [m["kind"] for m in data.topic("/events").messages]
+    assert "abort" in kinds
+    for k in range(4):
+        assert data.vehicle(k, "truth").messages[-1]["on_ground"], f"uav{k} still flying"
+    assert "log:" in out
+
+    # Nothing left behind: no process of this trial, every vehicle port free again.
+    assert _processes_mentioning(str(log_path)) == []
+    for port in [BASE_PORT + 40 + k for k in range(4)] + [BASE_PORT + k for k in range(4)]:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            s.bind(("127.0.0.1", port))
+
+
+def test_fly_bad_input_is_a_clear_error(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: x\nswarm: {followers: 0}\n")
+    r = subprocess.run([*FIELDBCI, "fly", str(bad)], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert "swarm.followers" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run([*FIELDBCI, "fly", "missions/tiny.yaml", "--speed", "500"], cwd=ROOT,
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "speed" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run([*FIELDBCI, "fly", "missions/tiny.yaml", "--policy", str(tmp_path / "none.pt")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "none.pt" in r.stderr and "Traceback" not in r.stderr
