@@ -69,11 +69,15 @@ class EnvConfig:
     """How strongly a gust velocity accelerates a vehicle the controller flies (1/s)."""
     extra_loss_prob: float = 0.0
     """Extra probability that a broadcast the radio delivered is lost anyway (memory tests)."""
-    vel_tau_s: float = 0.45
-    """Time constant of the closed-loop velocity response (s)."""
-    max_accel_xy_mps2: float = 5.0
-    """Horizontal acceleration limit (m/s^2): g tan(tilt limit) less drag."""
-    max_accel_z_mps2: float = 3.0
+    vel_tau_s: float = 0.2
+    """Time constant of the closed-loop velocity response (s). The defaults of this and the
+    next three fields are fitted to JSBSim's F450 under `fieldbci.dynamics.FlightController`
+    (`fieldbci bench learning --gap`)."""
+    accel_tau_s: float = 0.1
+    """Lag of the achieved acceleration behind the desired one (attitude loop, s)."""
+    max_accel_xy_mps2: float = 7.0
+    """Horizontal acceleration limit (m/s^2): about g tan(35 deg), the controller's tilt limit."""
+    max_accel_z_mps2: float = 5.0
     """Vertical acceleration limit (m/s^2)."""
     yaw_tau_s: float = 0.3
     """Time constant of the master's heading response to the guidance yaw (s)."""
@@ -81,6 +85,10 @@ class EnvConfig:
     """Yaw rate limit (rad/s)."""
     max_speed_mps: float = 12.0
     """Actions are clipped to this speed (vector norm, m/s)."""
+    max_climb_mps: float = 3.0
+    """Climb speed limit of the flight controller (m/s)."""
+    max_descent_mps: float = 2.0
+    """Descent speed limit of the flight controller (m/s)."""
 
     def __post_init__(self) -> None:
         if self.n_envs < 1 or self.horizon_steps < 1:
@@ -190,6 +198,7 @@ class FormationEnv:
         self.f_pos = np.zeros((e, n, 3))
         self.f_vel = np.zeros((e, n, 3))
         self.gust = np.zeros((e, n + 1, 3))
+        self.acc = np.zeros((e, n + 1, 3))  # vehicles' accelerations, master first
         self.gust_std = np.zeros(e)
         self.cmd_hist = np.zeros((e, self.hist_len, 3))
         self.hist_pos = 0
@@ -235,6 +244,7 @@ class FormationEnv:
         slots = slot_positions_ned(pos0, yaw0, self.offsets_frd_m)  # (k, N, 3)
         self.f_pos[mask] = slots + rng.normal(0.0, c.start_offslot_std_m, size=(k, n, 3))
         self.f_vel[mask] = rng.normal(0.0, c.start_vel_std_mps, size=(k, n, 3))
+        self.acc[mask] = 0.0
         self._err_cache = None
         self.gust_std[mask] = self.gust_std_base + rng.uniform(0.0, c.gust_std_max_mps, size=k)
         self.gust[mask] = rng.normal(size=(k, n + 1, 3)) * self.gust_std[mask][:, None, None]
@@ -310,17 +320,9 @@ class FormationEnv:
         cmd = np.concatenate([self.m_cmd[:, None, :], a], axis=1)  # (E, N+1, 3), master first
         pos = np.concatenate([self.m_pos[:, None, :], self.f_pos], axis=1)
         vel = np.concatenate([self.m_vel[:, None, :], self.f_vel], axis=1)
-        # First-order lag, exact over dt, then the acceleration (tilt) limit on the change.
-        alpha = 1.0 - np.exp(-dt / c.vel_tau_s)
-        dv = alpha * (cmd - vel)
-        dv_xy = dv[..., :2]
-        lim_xy = c.max_accel_xy_mps2 * dt
-        nxy = _norm(dv_xy)[..., None]
-        dv[..., :2] = dv_xy * np.minimum(1.0, lim_xy / np.maximum(nxy, 1e-9))
-        lim_z = c.max_accel_z_mps2 * dt
-        dv[..., 2] = np.clip(dv[..., 2], -lim_z, lim_z)
-        new_vel = vel + dv + c.gust_coupling_per_s * self.gust * dt
-        pos = pos + 0.5 * (vel + new_vel) * dt
+        pos, new_vel, self.acc = point_mass_step(
+            pos, vel, self.acc, cmd, dt, c, accel_dist_mps2=c.gust_coupling_per_s * self.gust
+        )
         self.m_pos, self.f_pos = pos[:, 0], pos[:, 1:]
         self.m_vel, self.f_vel = new_vel[:, 0], new_vel[:, 1:]
         # Master heading: first-order toward the guidance yaw, rate limited.
@@ -418,6 +420,38 @@ class FormationEnv:
         """Mean outage probability of the links at the instants broadcasts were sent."""
         sent = int(self.n_sent.sum())
         return float(self.expected_loss_sum.sum()) / sent if sent else float("nan")
+
+
+def point_mass_step(
+    pos_ned_m: F64, vel_ned_mps: F64, acc_ned_mps2: F64, cmd_ned_mps: F64, dt_s: float, cfg: EnvConfig,
+    accel_dist_mps2: F64 | None = None, substeps: int = 2,
+) -> tuple[F64, F64, F64]:
+    """One control step of the closed-loop point-mass model, any leading shape (..., 3).
+
+    The flight controller's velocity loop, as a second-order response: the commanded
+    velocity is limited (climb and descent speed), the desired acceleration is
+    (cmd - v) / `vel_tau_s` limited by the horizontal (tilt) and vertical acceleration
+    limits, and the actual acceleration follows it with the attitude loop's lag
+    `accel_tau_s` (what makes a real multicopter start late). Returns (pos, vel, acc).
+    """
+    cmd = cmd_ned_mps.copy()
+    cmd[..., 2] = np.clip(cmd[..., 2], -cfg.max_climb_mps, cfg.max_descent_mps)
+    h = dt_s / substeps
+    beta = np.exp(-h / cfg.accel_tau_s)
+    lim_xy, lim_z = cfg.max_accel_xy_mps2, cfg.max_accel_z_mps2
+    pos, vel, acc = pos_ned_m, vel_ned_mps, acc_ned_mps2
+    for _ in range(substeps):
+        a_des = (cmd - vel) / cfg.vel_tau_s
+        nxy = _norm(a_des[..., :2])[..., None]
+        a_des[..., :2] *= np.minimum(1.0, lim_xy / np.maximum(nxy, 1e-9))
+        a_des[..., 2] = np.clip(a_des[..., 2], -lim_z, lim_z)
+        new_acc = a_des + (acc - a_des) * beta
+        if accel_dist_mps2 is not None:
+            new_acc = new_acc + accel_dist_mps2 * (1.0 - beta)
+        new_vel = vel + 0.5 * (acc + new_acc) * h
+        pos = pos + 0.5 * (vel + new_vel) * h
+        vel, acc = new_vel, new_acc
+    return pos, vel, acc
 
 
 def _norm(x: F64) -> F64:
