@@ -125,7 +125,9 @@ class ParamStore:
             return f"{name}: {value} is not a finite number"
         if spec.is_int and value != int(value):
             return f"{name} is an integer parameter, got {value}"
-        if not spec.min <= value <= spec.max:
+        # Values arrive as float32: 0.4 is 0.4000000059604645 on the wire.
+        slack = 1e-6 * max(1.0, abs(spec.min), abs(spec.max))
+        if not spec.min - slack <= value <= spec.max + slack:
             return f"{name}: {value:g} outside [{spec.min:g}, {spec.max:g}]"
         self._values[name] = float(value)
         return None

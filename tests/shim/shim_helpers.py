@@ -81,3 +81,12 @@ async def first(gen: Any, pred: Callable[[Any], bool], timeout_s: float) -> Any:
 
 def events_of(srv: SitlServer, k: int, kind: str) -> list[Any]:
     return [e for e in srv.events if e.k == k and e.kind == kind]
+
+
+async def wait_mode(tel: Any, mode: int, timeout_s: float) -> float:
+    """Poll the latest flight mode (a subscription only reports changes after it starts)."""
+
+    async def is_mode() -> bool:
+        return int(await tel.flight_mode()) == int(mode)
+
+    return await wait_for(is_mode, timeout_s)

@@ -22,7 +22,7 @@ from mavsdk.asyncio.system import System
 from mavsdk.plugins.mission import MissionItem, MissionPlan
 from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
 from mavsdk.plugins.telemetry import FlightMode, LandedState
-from shim_helpers import first, mavsdk_systems, mission, served, wait_for
+from shim_helpers import first, mavsdk_systems, mission, served, wait_for, wait_mode
 
 from fieldbci.core.frames import ned_to_geodetic
 
@@ -76,12 +76,12 @@ async def _fly(k: int, system: System, speed: float, home_lat: float, home_lon: 
     await act.takeoff()
     up = await first(tel.subscribe_position(), lambda p: p.relative_altitude_m > 3.6, sim_timeout(10))
     out["takeoff_alt_m"] = up.relative_altitude_m
-    await first(tel.subscribe_flight_mode(), lambda m: int(m) == FlightMode.HOLD, sim_timeout(5))
+    await wait_mode(tel, FlightMode.HOLD, sim_timeout(5))
 
     # Offboard velocity: 1.5 m/s north.
     await off.set_velocity_ned(VelocityNedYaw(1.5, 0.0, 0.0, 0.0))
     await off.start()
-    await first(tel.subscribe_flight_mode(), lambda m: int(m) == FlightMode.OFFBOARD, 3.0)
+    await wait_mode(tel, FlightMode.OFFBOARD, 3.0)
     v = await first(tel.subscribe_velocity_ned(), lambda v: abs(v.north_m_s - 1.5) < 0.25, sim_timeout(5))
     out["offboard_vn_mps"] = v.north_m_s
     # Offboard position: a point 3 m further north at 5 m.
@@ -97,7 +97,7 @@ async def _fly(k: int, system: System, speed: float, home_lat: float, home_lon: 
 
     # Hold: the vehicle stays put.
     await act.hold()
-    await first(tel.subscribe_flight_mode(), lambda m: int(m) == FlightMode.HOLD, 3.0)
+    await wait_mode(tel, FlightMode.HOLD, 3.0)
     p0 = (await tel.position_velocity_ned()).position
     await asyncio.sleep(1.0 / speed)
     p1 = (await tel.position_velocity_ned()).position
@@ -118,7 +118,7 @@ async def _fly(k: int, system: System, speed: float, home_lat: float, home_lon: 
                                  camera_photo_distance_m=float("nan"), vehicle_action=MissionItem.VehicleAction.NONE))
     await mis.upload_mission(MissionPlan(items))
     await mis.start_mission()
-    await first(tel.subscribe_flight_mode(), lambda m: int(m) == FlightMode.MISSION, 3.0)
+    await wait_mode(tel, FlightMode.MISSION, 3.0)
     out["mission_s"] = await wait_for(mis.is_mission_finished, sim_timeout(40))
     last = (await tel.position_velocity_ned()).position
     out["mission_end_err_m"] = math.dist((last.north_m, last.east_m), corners[-1])
@@ -127,10 +127,10 @@ async def _fly(k: int, system: System, speed: float, home_lat: float, home_lon: 
     # Home: RTL for even k, plain land for odd k; PX4 disarms by itself after touchdown.
     if k % 2 == 0:
         await act.return_to_launch()
-        await first(tel.subscribe_flight_mode(), lambda m: int(m) == FlightMode.RETURN_TO_LAUNCH, 3.0)
+        await wait_mode(tel, FlightMode.RETURN_TO_LAUNCH, 3.0)
     else:
         await act.land()
-        await first(tel.subscribe_flight_mode(), lambda m: int(m) == FlightMode.LAND, 3.0)
+        await wait_mode(tel, FlightMode.LAND, 3.0)
     await first(tel.subscribe_armed(), lambda a: not a, sim_timeout(40))
     landed = await first(tel.subscribe_landed_state(), lambda s: s == LandedState.ON_GROUND, 5.0)
     assert landed == LandedState.ON_GROUND
@@ -160,6 +160,10 @@ def test_mavsdk_flies_all_six_vehicles(speed: float, port: int) -> None:
                 results = await asyncio.gather(*(
                     _fly(sid - 1, systems[sid], speed, home.lat_deg, home.lon_deg) for sid in sorted(systems)))
             assert not [e for e in srv.events if e.kind == "error"]
+            for k, v in enumerate(srv.vehicles):  # ground truth: on the ground, disarmed
+                results[k]["truth_agl_m"] = v.alt_above_ground_m()
+                results[k]["truth_from_home_m"] = math.dist(v.pos_ned_m[:2], v.home_ned_m[:2])
+                assert not v.armed
             ratio = srv.stats.sim_wall_ratio
             assert ratio == pytest.approx(speed, rel=0.15), ratio
             return results
@@ -167,6 +171,7 @@ def test_mavsdk_flies_all_six_vehicles(speed: float, port: int) -> None:
     results = asyncio.run(main())
     for k, r in enumerate(results):
         assert r["takeoff_alt_m"] > 3.6
-        assert r["end_alt_m"] < 0.5
+        assert r["end_alt_m"] < 1.5  # telemetry carries the mission's 0.3 m position noise
+        assert abs(r["truth_agl_m"]) < 0.1, (k, r)
         if k % 2 == 0:  # RTL: back where it armed
-            assert r["end_from_home_m"] < 1.5, (k, r)
+            assert r["truth_from_home_m"] < 1.0, (k, r)
