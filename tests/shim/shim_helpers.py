@@ -62,7 +62,8 @@ async def wait_for(pred: Callable[[], Awaitable[bool]], timeout_s: float, poll_s
     """Wall seconds until `pred()` holds; raises TimeoutError after `timeout_s`."""
     t0 = time.monotonic()
     async with asyncio.timeout(timeout_s):
-        while not await pred():
+        # MAVSDK's getters (is_mission_finished, flight_mode) have no event to await.
+        while not await pred():  # noqa: ASYNC110
             await asyncio.sleep(poll_s)
     return time.monotonic() - t0
 
@@ -77,6 +78,16 @@ async def first(gen: Any, pred: Callable[[Any], bool], timeout_s: float) -> Any:
     finally:
         await gen.aclose()
     raise AssertionError("stream ended")
+
+
+def poll_until(pred: Callable[[], bool], timeout_s: float, poll_s: float = 0.02) -> float:
+    """Wall seconds until `pred()` holds (checked from outside the server's thread)."""
+    t0 = time.monotonic()
+    while not pred():
+        if time.monotonic() - t0 > timeout_s:
+            raise TimeoutError(f"condition not met within {timeout_s} s")
+        time.sleep(poll_s)
+    return time.monotonic() - t0
 
 
 def events_of(srv: SitlServer, k: int, kind: str) -> list[Any]:

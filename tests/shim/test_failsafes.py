@@ -15,7 +15,7 @@ from mavsdk.asyncio.system import System
 from mavsdk.component_type import ComponentType
 from mavsdk.plugins.offboard import VelocityNedYaw
 from mavsdk.plugins.telemetry import FlightMode
-from shim_helpers import events_of, first, mavsdk_systems, mission, served, wait_mode
+from shim_helpers import events_of, first, mavsdk_systems, mission, poll_until, served, wait_mode
 
 from fieldbci.shim import SitlServer
 
@@ -32,12 +32,7 @@ async def _up(system: System, alt_m: float = 4.0) -> None:
 
 
 def _wait_event(srv: SitlServer, k: int, text: str, timeout_s: float) -> None:
-    async def poll() -> None:
-        async with asyncio.timeout(timeout_s):
-            while not [e for e in events_of(srv, k, "failsafe") if text in e.message]:
-                await asyncio.sleep(0.02)
-
-    asyncio.run(poll())
+    poll_until(lambda: bool([e for e in events_of(srv, k, "failsafe") if text in e.message]), timeout_s)
 
 
 def test_offboard_loss_then_gcs_loss() -> None:
@@ -77,12 +72,7 @@ def test_offboard_loss_then_gcs_loss() -> None:
         assert any("OFFBOARD -> AUTO_LOITER (failsafe offboard loss)" in s for s in modes), modes
         assert any("AUTO_LOITER -> AUTO_RTL (failsafe GCS link loss)" in s for s in modes), modes
 
-        async def landed() -> None:
-            async with asyncio.timeout(30.0):
-                while v.armed:
-                    await asyncio.sleep(0.05)
-
-        asyncio.run(landed())  # RTL flies home, lands and disarms with nobody connected
+        poll_until(lambda: not v.armed, 30.0)  # RTL flies home, lands and disarms with nobody connected
         assert math.dist(v.pos_ned_m[:2], v.home_ned_m[:2]) < 1.5
 
 

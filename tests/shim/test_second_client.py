@@ -14,7 +14,6 @@ from shim_helpers import mission, served
 
 from fieldbci.shim.params import param_specs
 
-
 SEEN_MODES: list[str] = []  # every mode any heartbeat of sysid 2 showed, in order
 
 
