@@ -66,6 +66,10 @@ class ControllerGains:
     kp_rate_yaw_per_s: float = 6.0
 
 
+# Plain ints for the hot path: comparing numpy arrays with IntEnum members goes through
+# the enum machinery on every call.
+_DISARMED, _IDLE, _VELOCITY, _POSITION, _LAND = (int(m) for m in Mode)
+
 # Touchdown: weight on wheels and barely moving vertically for this long ends a landing.
 TOUCHDOWN_HOLD_S = 0.3
 TOUCHDOWN_MAX_VZ_MPS = 0.25
@@ -245,9 +249,9 @@ class FlightController:
         dt = self.dt_s * self.outer_every
         modes = self.modes
         yaw = rpy_rad[:, 2]
-        flying = modes >= Mode.VELOCITY
-        pos_mode = modes == Mode.POSITION
-        land_mode = modes == Mode.LAND
+        flying = modes >= _VELOCITY
+        pos_mode = modes == _POSITION
+        land_mode = modes == _LAND
         any_land = bool(land_mode.any())
 
         # Position -> velocity.
@@ -301,10 +305,10 @@ class FlightController:
             self.touchdown_s = np.where(down, self.touchdown_s + dt, 0.0)
             landed = self.touchdown_s >= TOUCHDOWN_HOLD_S
             if landed.any():
-                modes[landed] = Mode.IDLE
+                modes[landed] = _IDLE
                 self.vel_int[landed] = 0.0
-        self._idle = modes == Mode.IDLE
-        self._off = modes == Mode.DISARMED
+        self._idle = modes == _IDLE
+        self._off = modes == _DISARMED
         self._any_ground_mode = bool(self._idle.any() or self._off.any())
 
     def _inner(self, rpy_rad: NDArray[np.float64], rates_frd_radps: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -1,0 +1,373 @@
+"""The headless in-process trial: the whole swarm on JSBSim, as fast as the CPU allows.
+
+Sequence (sim time, one clock):
+1. takeoff: every vehicle climbs straight up from its ground position to its own
+   transit layer (altitudes 2 m apart, ordered like the final slot altitudes);
+2. assemble: each flies level, on its layer, above its slot at the spiral start, then
+   all move onto their slots (the master onto the spiral start, facing along it) and wait
+   until the formation has settled within `settle_tolerance_m`;
+3. cruise: the master flies `MasterGuidance` at the control rate, hovering with the
+   settle rule; it broadcasts its state and command at `radio.broadcast_hz` through the
+   radio model; the followers fly their policy;
+4. land: each climbs or descends to its layer, flies back above its ground position and
+   lands there (return-to-launch), so no vehicle ever descends onto another.
+
+Layers keep every pair apart during assembly and landing: horizontal moves happen 2 m
+apart in altitude, and vertical moves keep the order of vehicles sharing a column.
+
+Followers: "expert" (privileged: the master's true state and command), "hover" (ignores
+the master and holds where it was when the cruise began: the deliberately bad follower),
+or any object with `reset(n_followers)` and `act(views) -> (N, 3)` given `FollowerView`s
+built from the follower's noisy GPS/velocity and the broadcasts its link delivered.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fieldbci.core.rates import CONTROL_DT_NS, PHYSICS_DT_NS
+from fieldbci.core.records import FollowerView, MasterBroadcast
+from fieldbci.dynamics.controller import Mode
+from fieldbci.dynamics.state import SwarmState
+from fieldbci.dynamics.swarm import JSBSimSwarm
+from fieldbci.headless.broadcast import BroadcastChannel
+from fieldbci.headless.result import HeadlessResult, MetricsRecorder
+from fieldbci.mission.formation import expert_follower_velocity, slot_errors_m
+from fieldbci.mission.guidance import MasterGuidance, Phase
+from fieldbci.mission.loader import Mission
+from fieldbci.mission.slots import slot_positions_ned
+from fieldbci.radio.compute import compute_cycles
+
+log = logging.getLogger(__name__)
+
+LAYER_SPACING_M = 2.0
+MIN_LAYER_ALT_M = 5.0
+TRUTH_EVERY_STEPS = 8  # 50 Hz truth samples at 400 Hz physics
+CHUNK_STEPS = 4  # physics steps per inner chunk: divides both 8 (truth) and 20 (control)
+TAKEOFF_TIMEOUT_S = 40.0
+TRANSIT_TIMEOUT_S = 60.0
+LAND_TIMEOUT_S = 90.0
+
+
+class FollowerPolicyLike(Protocol):
+    def reset(self, n_followers: int) -> None: ...
+    def act(self, views: Sequence[FollowerView]) -> NDArray[np.float64]: ...
+
+
+class _SimTimeUp(Exception):
+    """`max_sim_s` reached: the trial stops where it is."""
+
+
+def _policy_kind(policy: object) -> str:
+    if isinstance(policy, str):
+        if policy not in ("expert", "hover", "expert-telemetry"):
+            raise ValueError(f"follower_policy must be 'expert', 'hover' or a policy object, got {policy!r}")
+        return policy
+    algo = getattr(policy, "algo", None)
+    if algo in ("expert", "expert-telemetry") and not hasattr(policy, "act"):
+        return str(algo)
+    if not (hasattr(policy, "reset") and hasattr(policy, "act")):
+        raise TypeError("follower_policy needs reset(n_followers) and act(views) methods")
+    return "learned"
+
+
+def _yaw_rate(rpy: NDArray[np.float64], rates: NDArray[np.float64]) -> float:
+    """Euler yaw rate psi' = (q sin(phi) + r cos(phi)) / cos(theta) of one vehicle (rad/s)."""
+    phi, theta = float(rpy[0]), float(rpy[1])
+    return (float(rates[1]) * math.sin(phi) + float(rates[2]) * math.cos(phi)) / max(math.cos(theta), 0.1)
+
+
+def _t3(v: NDArray[np.float64]) -> tuple[float, float, float]:
+    return (float(v[0]), float(v[1]), float(v[2]))
+
+
+class _Trial:
+    def __init__(self, mission: Mission, policy: Any, seed: int, flog: Any, max_sim_s: float | None) -> None:
+        self.mission = mission
+        self.kind = _policy_kind(policy)
+        self.policy = policy
+        self.policy_name = self.kind if self.kind != "learned" else str(getattr(policy, "algo", type(policy).__name__))
+        self.seed = seed
+        self.flog = flog
+        self.max_sim_ns = None if max_sim_s is None else int(max_sim_s * 1e9)
+        ss = np.random.SeedSequence(seed)
+        radio_seed, sensor_seed, world_seed = ss.spawn(3)
+        self.swarm = JSBSimSwarm(mission, seed=int(world_seed.generate_state(1)[0]))
+        self.ctl = self.swarm.controller
+        self.n = mission.n_vehicles
+        self.nf = mission.n_followers
+        self.offsets = mission.slot_offsets_frd_m()
+        self.sensor_rng = np.random.default_rng(sensor_seed)
+        self.channel = BroadcastChannel(self.nf, mission.radio, np.random.default_rng(radio_seed))
+        self.cycles = float(compute_cycles(mission.compute.sample_bits, mission.compute.workload_cycles_per_bit))
+        self.metrics = MetricsRecorder(mission)
+        self.state = self.swarm.state()
+        self.phase = -1  # guidance phase during cruise; -1 outside it
+        self._steps = 0
+
+    # --- stepping ------------------------------------------------------------------------
+    def advance_control_period(self) -> None:
+        """One 50 ms control period of physics, sampling truth at 50 Hz."""
+        for _ in range(CONTROL_DT_NS // PHYSICS_DT_NS // CHUNK_STEPS):
+            self.swarm.step(CHUNK_STEPS)
+            self._steps += CHUNK_STEPS
+            if self._steps % TRUTH_EVERY_STEPS == 0:
+                self.state = self.swarm.state()
+                self.metrics.sample(self.state, self.phase)
+                if self.flog is not None:
+                    for k in range(self.n):
+                        self.flog.truth(self.state.t_ns, k, self.state)
+        if self._steps % TRUTH_EVERY_STEPS:
+            self.state = self.swarm.state()
+        if self.max_sim_ns is not None and self.swarm.t_ns >= self.max_sim_ns:
+            raise _SimTimeUp
+
+    def hold_until(self, targets: NDArray[np.float64], yaw: NDArray[np.float64] | None,
+                   done: Callable[[SwarmState], bool], timeout_s: float, what: str) -> bool:
+        """Command position setpoints (n, 3) each control step until `done` or the timeout."""
+        t_end = self.swarm.t_ns + int(timeout_s * 1e9)
+        while True:
+            for k in range(self.n):
+                y = None if yaw is None else float(yaw[k])
+                self.ctl.set_position(k, targets[k], yaw_rad=y)
+                if self.flog is not None:
+                    self.flog.setpoint(self.swarm.t_ns, k, None, yaw_rad=y, pos_ned_m=targets[k], mode="position")
+            self.advance_control_period()
+            if done(self.state):
+                return True
+            if self.swarm.t_ns >= t_end:
+                log.warning("%s: %s not done after %.0f s; going on", self.mission.name, what, timeout_s)
+                self.event(None, "timeout", f"{what} not done after {timeout_s:.0f} s", "warning")
+                return False
+
+    def event(self, k: int | None, kind: str, message: str, severity: str = "info") -> None:
+        if self.flog is not None:
+            self.flog.event(self.swarm.t_ns, k, kind, message, severity)
+
+    def phase_log(self, phase: str, hover_index: int | None = None, detail: str = "") -> None:
+        self.metrics.mark(phase, self.swarm.t_ns)
+        if self.flog is not None:
+            self.flog.mission(self.swarm.t_ns, phase, hover_index=hover_index, detail=detail)
+
+    # --- the trial -----------------------------------------------------------------------
+    def layers(self) -> NDArray[np.float64]:
+        """(n,) transit altitude above home of each vehicle: 2 m apart, ordered like the
+        vehicles' final altitudes (ties by index) so column-mates never cross."""
+        start_alt = self.mission.path.spiral.start_alt_m
+        final_alt = np.concatenate([[start_alt], start_alt - self.offsets[:, 2]])
+        order = np.lexsort((np.arange(self.n), final_alt))
+        layer = np.empty(self.n)
+        base = max(float(final_alt.min()), MIN_LAYER_ALT_M)
+        layer[order] = base + LAYER_SPACING_M * np.arange(self.n)
+        return layer
+
+    def run(self) -> bool:
+        m = self.mission
+        ground = self.swarm.ground_offsets_ned_m
+        layer = self.layers()
+        start = m.spiral.position_ned(np.array([0.0]))[0]
+        yaw0 = float(m.spiral.heading_rad(np.array([0.0]))[0])
+        slots0 = np.vstack([start[None], slot_positions_ned(start, yaw0, self.offsets)])
+
+        self.phase_log("takeoff")
+        for k in range(self.n):
+            self.ctl.arm(k)
+            self.event(k, "arm", "armed")
+        up = np.column_stack([ground[:, 0], ground[:, 1], -layer])
+        self.hold_until(up, None, lambda s: bool(np.all(np.abs(s.pos_ned_m[:, 2] - up[:, 2]) < 0.5)),
+                        TAKEOFF_TIMEOUT_S, "takeoff")
+
+        self.phase_log("assemble")
+        yaws = np.full(self.n, yaw0)
+        above = np.column_stack([slots0[:, 0], slots0[:, 1], -layer])
+        self.hold_until(above, yaws, lambda s: bool(np.all(np.linalg.norm(s.pos_ned_m[:, :2] - above[:, :2], axis=1) < 0.5)),
+                        TRANSIT_TIMEOUT_S, "transit to the formation")
+        tol = m.path.settle_tolerance_m
+
+        def settled(s: SwarmState) -> bool:
+            err = np.linalg.norm(s.pos_ned_m - slots0, axis=1)
+            return bool(err.max() < min(tol, 0.3) and np.abs(s.vel_ned_mps).max() < 0.3)
+
+        self.hold_until(slots0, yaws, settled, m.path.settle_timeout_s + 30.0, "assembly")
+
+        finished = self.cruise()
+
+        self.phase_log("land")
+        cur = self.state.pos_ned_m
+        lift = np.column_stack([cur[:, 0], cur[:, 1], -layer])
+        self.hold_until(lift, None, lambda s: bool(np.all(np.abs(s.pos_ned_m[:, 2] - lift[:, 2]) < 0.5)),
+                        TAKEOFF_TIMEOUT_S, "climb to the return layers")
+        home = np.column_stack([ground[:, 0], ground[:, 1], -layer])
+        self.hold_until(home, None, lambda s: bool(np.all(np.linalg.norm(s.pos_ned_m[:, :2] - home[:, :2], axis=1) < 0.5)),
+                        TRANSIT_TIMEOUT_S, "return to launch")
+        for k in range(self.n):
+            self.ctl.land(k)
+        t_end = self.swarm.t_ns + int(LAND_TIMEOUT_S * 1e9)
+        while not all(self.ctl.mode(k) == Mode.IDLE for k in range(self.n)):
+            if self.flog is not None:
+                for k in range(self.n):
+                    self.flog.setpoint(self.swarm.t_ns, k, None, mode="land")
+            self.advance_control_period()
+            if self.swarm.t_ns >= t_end:
+                self.event(None, "timeout", "landing not done", "warning")
+                return False
+        for k in range(self.n):
+            self.ctl.disarm(k)
+            self.event(k, "disarm", "landed and disarmed")
+        self.phase_log("landed")
+        return finished
+
+    def cruise(self) -> bool:
+        m = self.mission
+        guidance = MasterGuidance(m, 1)
+        if self.kind == "learned":
+            self.policy.reset(self.nf)
+        tol = m.path.settle_tolerance_m
+        bcast_period_ns = int(round(1e9 / m.radio.broadcast_hz))
+        next_bcast_ns = self.swarm.t_ns
+        t0_ns = self.swarm.t_ns
+        hold_pos = self.state.pos_ned_m[1:].copy()
+        prev_action = np.zeros((self.nf, 3))
+        settled_logged = -1
+        dt_s = CONTROL_DT_NS * 1e-9
+        self.phase = int(Phase.CRUISE)
+        self.phase_log("cruise_start")
+        while True:
+            s = self.state
+            t_ns = self.swarm.t_ns
+            mpos, myaw = s.pos_ned_m[0], float(s.rpy_rad[0, 2])
+            err = slot_errors_m(mpos[None], np.array([myaw]), s.pos_ned_m[None, 1:], self.offsets)[0]
+            is_settled = bool(err.max() <= tol)
+            out = guidance.step((t_ns - t0_ns) * 1e-9, dt_s, mpos[None], np.array([is_settled]))
+            vel_cmd, yaw_cmd = out.vel_cmd_ned_mps[0], float(out.yaw_cmd_rad[0])
+            self.metrics.track(mpos, out.ref_pos_ned_m[0])
+            hi = int(out.hover_index[0])
+            if out.hover_ended[0]:
+                self.phase_log("hover_end", hover_index=hi - 1)
+            if out.hover_started[0]:
+                self.phase_log("hover_start", hover_index=hi)
+            if out.phase[0] == Phase.HOVER and is_settled and settled_logged != hi:
+                settled_logged = hi
+                self.phase_log("hover_settled", hover_index=hi)
+            if out.finished[0]:
+                self.phase = -1
+                self.phase_log("cruise_end")
+                return True
+            self.phase = int(out.phase[0])
+
+            # Master: guidance command, then its broadcast (state now + the command it flies).
+            self.ctl.set_velocity(0, vel_cmd, yaw_cmd)
+            if self.flog is not None:
+                self.flog.setpoint(t_ns, 0, vel_cmd, yaw_rad=yaw_cmd, mode="velocity")
+                self.flog.policy(t_ns, 0, vel_cmd, obs_age_s=0.0, belief_norm=None, compute_cycles=self.cycles)
+            self.channel.deliver(t_ns)
+            if t_ns >= next_bcast_ns:
+                self.broadcast(s, vel_cmd, t_ns)
+                next_bcast_ns += bcast_period_ns
+
+            # Followers.
+            actions, yaws = self.follower_actions(s, vel_cmd, yaw_cmd, prev_action, hold_pos)
+            for i in range(self.nf):
+                k = i + 1
+                if self.kind == "hover":
+                    self.ctl.set_position(k, hold_pos[i])
+                else:
+                    self.ctl.set_velocity(k, actions[i], yaws[i])
+                if self.flog is not None:
+                    if self.kind == "hover":
+                        self.flog.setpoint(t_ns, k, None, pos_ned_m=hold_pos[i], mode="position")
+                    else:
+                        self.flog.setpoint(t_ns, k, actions[i], yaw_rad=yaws[i], mode="velocity")
+                    latest = self.channel.latest[i]
+                    age = None if latest is None else (t_ns - latest.t_sent_ns) * 1e-9
+                    self.flog.policy(t_ns, k, actions[i], obs_age_s=age,
+                                     belief_norm=self._belief_norm(i), compute_cycles=self.cycles)
+            prev_action = actions
+            self.advance_control_period()
+
+    def _belief_norm(self, i: int) -> float | None:
+        fn = getattr(self.policy, "belief_norm", None)
+        if callable(fn):
+            try:
+                return float(fn(i))
+            except (TypeError, ValueError, IndexError):
+                return None
+        return None
+
+    def broadcast(self, s: SwarmState, vel_cmd: NDArray[np.float64], t_ns: int) -> None:
+        msg = MasterBroadcast(
+            t_sent_ns=t_ns, pos_ned_m=_t3(s.pos_ned_m[0]), vel_ned_mps=_t3(s.vel_ned_mps[0]),
+            yaw_rad=float(s.rpy_rad[0, 2]), vel_cmd_ned_mps=_t3(vel_cmd), phase=int(self.phase),
+        )
+        dist = np.linalg.norm(s.pos_ned_m[1:] - s.pos_ned_m[0], axis=1)
+        tx = self.channel.send(msg, dist)
+        if self.flog is not None:
+            for i in range(self.nf):
+                ok = bool(tx.delivered[i])
+                self.flog.radio(t_ns, 0, i + 1, distance_m=float(dist[i]), sinr_db=float(tx.sinr_db[i]),
+                                delivered=ok, delay_s=float(tx.delay_s[i]) if ok else float("nan"),
+                                bits=tx.bits, energy_j=float(tx.energy_j[i]))
+
+    def follower_actions(self, s: SwarmState, vel_cmd: NDArray[np.float64], yaw_cmd: float,
+                         prev_action: NDArray[np.float64], hold_pos: NDArray[np.float64]
+                         ) -> tuple[NDArray[np.float64], list[float | None]]:
+        nf = self.nf
+        if self.kind == "hover":
+            return np.zeros((nf, 3)), [None] * nf
+        if self.kind in ("expert", "expert-telemetry"):
+            mpos, fpos = s.pos_ned_m[0], s.pos_ned_m[1:]
+            if self.kind == "expert-telemetry":
+                sd = self.mission.sensors.gps_noise_m
+                mpos = mpos + self.sensor_rng.normal(0.0, sd, 3)
+                fpos = fpos + self.sensor_rng.normal(0.0, sd, fpos.shape)
+            w = _yaw_rate(s.rpy_rad[0], s.rates_frd_radps[0])
+            act = expert_follower_velocity(mpos[None], np.array([float(s.rpy_rad[0, 2])]), np.array([w]),
+                                           vel_cmd[None], fpos[None], self.offsets)[0]
+            return act, [yaw_cmd] * nf
+        sens = self.mission.sensors
+        gps = s.pos_ned_m[1:] + self.sensor_rng.normal(0.0, sens.gps_noise_m, (nf, 3))
+        vel = s.vel_ned_mps[1:] + self.sensor_rng.normal(0.0, sens.vel_noise_mps, (nf, 3))
+        views = []
+        yaws: list[float | None] = []
+        for i in range(nf):
+            latest = self.channel.latest[i]
+            age = math.inf if latest is None else (s.t_ns - latest.t_sent_ns) * 1e-9
+            views.append(FollowerView(
+                t_ns=s.t_ns, follower_index=i, pos_ned_m=_t3(gps[i]), vel_ned_mps=_t3(vel[i]),
+                yaw_rad=float(s.rpy_rad[i + 1, 2]), slot_offset_frd_m=_t3(self.offsets[i]),
+                last_broadcast=latest, broadcast_age_s=age, prev_action_ned_mps=_t3(prev_action[i]),
+            ))
+            yaws.append(None if latest is None else latest.yaw_rad)
+        act = np.asarray(self.policy.act(views), dtype=np.float64)
+        if act.shape != (nf, 3) or not np.all(np.isfinite(act)):
+            raise ValueError(f"follower policy returned {act.shape} (finite: {np.isfinite(act).all()}), "
+                             f"expected ({nf}, 3) finite velocities")
+        return act, yaws
+
+
+def run_headless(mission: Mission, *, follower_policy: str | FollowerPolicyLike = "expert", seed: int = 0,
+                 log: Any = None, max_sim_s: float | None = None) -> HeadlessResult:
+    """Fly one whole trial of `mission` on JSBSim in this process; see the module docstring.
+
+    `log`: a `fieldbci.telemetry.FlightLog` (or None); the caller closes it.
+    `max_sim_s`: stop the trial at this sim time (the result says it did not complete).
+    """
+    trial = _Trial(mission, follower_policy, seed, log, max_sim_s)
+    t0 = time.perf_counter()
+    try:
+        completed = trial.run()
+    except _SimTimeUp:
+        trial.event(None, "timeout", f"max_sim_s={max_sim_s} reached", "warning")
+        completed = False
+    wall_s = time.perf_counter() - t0
+    return trial.metrics.result(
+        policy=trial.policy_name, seed=seed, completed=completed, sim_s=trial.swarm.t_ns * 1e-9,
+        wall_s=wall_s, channel=trial.channel,
+    )

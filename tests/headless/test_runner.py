@@ -1,0 +1,130 @@
+"""Whole headless trials on JSBSim: spiral_5 with expert followers, bad and learned-style
+followers on tiny.yaml, a real MCAP log, and the sim-time limit."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.typing import NDArray
+
+from fieldbci.core.records import FollowerView
+from fieldbci.headless.result import HeadlessResult
+from fieldbci.headless.runner import run_headless
+from fieldbci.mission import load_mission
+from fieldbci.mission.formation import expert_follower_velocity
+from fieldbci.telemetry import FlightLog, read_log
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def spiral5() -> HeadlessResult:
+    return run_headless(load_mission(REPO / "missions" / "spiral_5.yaml"), follower_policy="expert", seed=0)
+
+
+def test_spiral5_expert_keeps_formation(spiral5: HeadlessResult) -> None:
+    r = spiral5
+    assert r.completed
+    assert r.slot_error_mean_cruise_m.shape == (5,)
+    assert r.mean_slot_error_cruise_m < 0.3, r.summary_lines()
+    assert r.mean_slot_error_mission_m < 0.3
+    assert np.all(r.slot_error_max_cruise_m < 1.0)
+
+
+def test_spiral5_no_pair_closer_than_1_5_m(spiral5: HeadlessResult) -> None:
+    assert spiral5.min_separation_m >= 1.5, spiral5.summary_lines()
+    assert spiral5.separation_violation_s == 0.0
+
+
+def test_spiral5_mission_timing_and_link(spiral5: HeadlessResult) -> None:
+    r = spiral5
+    # 315 m at 9 m/s with ramps into and out of 4 stops (~48 s) plus 4 hovers of 10 s.
+    assert 80.0 < r.completion_s < 100.0
+    assert r.sim_s > r.completion_s + 20.0  # takeoff, assembly and landing come on top
+    # About a quarter of the broadcasts to a follower 3 m away are lost (DESIGN.md).
+    assert 0.6 < r.delivery_ratio < 0.85
+    assert r.broadcasts == pytest.approx(5 * 10 * r.completion_s, rel=0.02)
+    assert np.all(r.propulsion_energy_j > 100.0 * r.completion_s)  # > 100 W each, all along
+
+
+class BroadcastFollower:
+    """A non-privileged follower: the expert law fed only from its views (noisy own GPS,
+    the newest delivered broadcast, dead-reckoned over its age)."""
+
+    algo = "broadcast-expert"
+
+    def __init__(self) -> None:
+        self.seen: list[FollowerView] = []
+
+    def reset(self, n_followers: int) -> None:
+        self.n = n_followers
+
+    def act(self, views: Sequence[FollowerView]) -> NDArray[np.float64]:
+        self.seen.extend(views)
+        out = np.zeros((len(views), 3))
+        for i, v in enumerate(views):
+            b = v.last_broadcast
+            if b is None:
+                continue
+            mpos = np.array(b.pos_ned_m) + np.array(b.vel_ned_mps) * v.broadcast_age_s
+            out[i] = expert_follower_velocity(
+                mpos[None], np.array([b.yaw_rad]), np.zeros(1), np.array([b.vel_cmd_ned_mps]),
+                np.array([[v.pos_ned_m]]), np.array([v.slot_offset_frd_m]),
+            )[0, 0]
+        return out
+
+
+def test_followers_see_only_noisy_sensors_and_delivered_broadcasts() -> None:
+    mission = load_mission(REPO / "missions" / "tiny.yaml")
+    policy = BroadcastFollower()
+    learned = run_headless(mission, follower_policy=policy, seed=3)
+    hover = run_headless(mission, follower_policy="hover", seed=3)
+    assert learned.completed and hover.completed
+    assert learned.policy == "broadcast-expert" and hover.policy == "hover"
+    views = policy.seen
+    assert {v.follower_index for v in views} == {0, 1, 2}
+    ages = np.array([v.broadcast_age_s for v in views if v.last_broadcast is not None])
+    assert ages.min() >= 0.0 and np.median(ages) < 0.2  # 10 Hz broadcasts, some lost
+    assert ages.max() > 0.15  # ...and losses show as older views
+    assert all(v.last_broadcast is None and np.isinf(v.broadcast_age_s) for v in views[:3])
+    # Own position comes from GPS with the mission's 0.3 m noise: consecutive views of one
+    # follower disagree with their own velocity by about sqrt(2) * 0.3 m per axis.
+    f0 = [v for v in views if v.follower_index == 0]
+    pos = np.array([v.pos_ned_m for v in f0])
+    vel = np.array([v.vel_ned_mps for v in f0])
+    jump = pos[1:] - pos[:-1] - vel[:-1] * 0.05
+    assert 0.3 < float(jump.std(axis=0).mean()) < 0.6
+    # The bad follower stays where it was: its error grows as the master leaves.
+    assert hover.mean_slot_error_cruise_m > 10.0
+    assert learned.mean_slot_error_cruise_m < 1.0
+    assert hover.completion_s > learned.completion_s  # never settles: every hover times out
+
+
+def test_trial_is_logged_to_mcap(tmp_path: Path) -> None:
+    mission = load_mission(REPO / "missions" / "tiny.yaml")
+    path = tmp_path / "tiny.mcap"
+    flog = FlightLog.create(path, mission=mission, seed=5, speed=0.0, source="test")
+    try:
+        r = run_headless(mission, seed=5, log=flog)
+    finally:
+        flog.close()
+    data = read_log(path)
+    truth = data.vehicle(2, "truth")
+    assert len(truth) == pytest.approx(r.sim_s * 50, abs=3)
+    phases = [m["phase"] for m in data.topic("/mission").messages]
+    assert phases == ["takeoff", "assemble", "cruise_start", "hover_start", "hover_settled", "hover_end",
+                      "hover_start", "hover_settled", "hover_end", "cruise_end", "land", "landed"]
+    radio = data.topic("/radio").messages
+    assert len(radio) == r.broadcasts
+    assert sum(m["delivered"] for m in radio) / len(radio) == pytest.approx(r.delivery_ratio)
+    assert len(data.vehicle(0, "policy")) == len(data.vehicle(3, "policy")) > 100
+
+
+def test_max_sim_s_stops_the_trial() -> None:
+    r = run_headless(load_mission(REPO / "missions" / "tiny.yaml"), seed=0, max_sim_s=12.0)
+    assert not r.completed
+    assert 12.0 <= r.sim_s < 12.1
+    assert np.isnan(r.completion_s)
