@@ -81,6 +81,8 @@ class BciConfig(GailConfig):
     """Adam learning rate of the belief (psi) and the prediction heads in the belief update."""
     aux_steps: int = 2
     """Belief-update Adam steps per iteration."""
+    aux_max_kl: float = 0.005
+    """Trust region of the belief update: mean KL of the policy before/after it (0 = none)."""
     aux_env_fraction: float = 0.25
     """Fraction of the rollout's environments (all their followers) used by the belief update."""
     q_lr: float = 1e-3
@@ -342,7 +344,7 @@ class BciTrainer(AdversarialTrainer):
                 self.actor, ro.obs[:, cols], ro.prev_action[:, cols], ro.h_in[:, cols],
                 ro.starts[:, cols], cfg.bptt_chunk,
             )
-            target = self.actor.obs_norm(ro.obs[:, cols]).detach()
+            target = self._prediction_target(ro.obs[:, cols])
             starts = ro.starts[:, cols]
             out["forward"] = prediction_loss(self.fwd_head(beliefs), target, starts, +1)
             out["backward"] = prediction_loss(self.bwd_head(beliefs), target, starts, -1)
@@ -364,12 +366,42 @@ class BciTrainer(AdversarialTrainer):
                 out["adv"] = -F.softplus(-la).mean() - F.softplus(le).mean()
         return out
 
+    def _prediction_target(self, obs: torch.Tensor) -> torch.Tensor:
+        """Observations standardised for the prediction losses. The actor's normaliser floors
+        the variance at 1e-4, so a feature constant in the demonstrations (e.g.
+        `has_broadcast`) would dominate the MSE wherever the agent's differs; a unit floor
+        keeps every feature's error on the scale of the feature itself."""
+        norm = self.actor.obs_norm
+        return ((obs - norm.mean) / torch.sqrt(norm.var + 1.0)).detach()
+
+    def _policy_means(self, ro: Rollout, cols: torch.Tensor) -> torch.Tensor:
+        assert ro.h_in is not None
+        means, _ = chunked_unroll(
+            self.actor, ro.obs[:, cols], ro.prev_action[:, cols], ro.h_in[:, cols],
+            ro.starts[:, cols], self.config.bptt_chunk,
+        )
+        return means
+
     def _after_policy_step(self, ro: Rollout) -> dict[str, float]:
         cfg = self.config
         figures: dict[str, float] = {}
         if cfg.aux_steps <= 0:
             return figures
+        # The belief update moves psi outside TRPO; hold it to the same trust region: after
+        # each Adam step, the policy's mean KL on a part of the rollout must stay within
+        # `aux_max_kl` of the policy before the belief update, else the step is halved
+        # (and finally undone). Without this, a few Adam steps on the regularisers undo what
+        # imitation learned.
+        from fieldbci.learning.trpo import flat_params, gaussian_kl, set_flat_params
+
+        b = ro.obs.shape[1]
+        ref_cols = torch.randperm(b, generator=self.gen)[: max(1, int(round(b * cfg.fvp_fraction)))]
+        with torch.no_grad():
+            ref_means = self._policy_means(ro, ref_cols)
+        log_std = self.actor.log_std.detach()
+        shrinks = 0
         for _ in range(cfg.aux_steps):
+            before = flat_params(self.belief_params)
             terms = self.belief_losses(ro)
             loss = torch.zeros(())
             if "forward" in terms and cfg.zeta_forward > 0:
@@ -395,6 +427,20 @@ class BciTrainer(AdversarialTrainer):
                 self.aux_opt.step()
             if "q_loss" in terms:
                 self.q_opt.step()
+            if cfg.aux_max_kl > 0 and loss.requires_grad:
+                after = flat_params(self.belief_params)
+                frac = 1.0
+                for _ in range(6):
+                    set_flat_params(self.belief_params, before + frac * (after - before))
+                    with torch.no_grad():
+                        kl = float(gaussian_kl(ref_means, log_std, self._policy_means(ro, ref_cols), log_std).mean())
+                    if kl <= cfg.aux_max_kl:
+                        break
+                    frac *= 0.5
+                    shrinks += 1
+                else:
+                    set_flat_params(self.belief_params, before)
+        figures["aux_shrinks"] = float(shrinks)
         for key in ("forward", "backward", "adv"):
             if key in terms:
                 figures[f"loss_{key}"] = float(terms[key].detach())

@@ -116,8 +116,8 @@ class GailConfig:
     """Hidden units of each follower's discriminator (two tanh layers)."""
     disc_lr: float = 3e-4
     """Adam learning rate of the discriminators."""
-    disc_steps: int = 1
-    """Discriminator Adam steps per iteration (MAGAIL uses 1)."""
+    disc_steps: int = 5
+    """Discriminator Adam steps per iteration (MAGAIL's code uses 1 on bigger batches)."""
     disc_batch: int = 2048
     """Samples per follower and side in each discriminator step."""
     soft_labels: bool = True
@@ -126,7 +126,7 @@ class GailConfig:
     """Weight of the gradient penalty on expert/agent interpolates; 0 disables it."""
     value_hidden: int = 64
     """Hidden units of the (shared) value network."""
-    bc_warmstart_steps: int = 300
+    bc_warmstart_steps: int = 500
     """Behaviour-cloning Adam steps on the demonstrations before adversarial training; 0 = off."""
     bc_lr: float = 1e-3
     """Learning rate of the BC warm start."""
@@ -687,3 +687,32 @@ def act_clip(action: torch.Tensor, env: Any) -> torch.Tensor:
     """The action as the env applied it (speed-limited), the recurrent actor's next input."""
     speed = action.norm(dim=-1, keepdim=True).clamp_min(1e-9)
     return action * torch.clamp(env.config.max_speed_mps / speed, max=1.0)
+
+
+@torch.no_grad()
+def evaluate_actor(actor: Any, env: Any, n_steps: int | None = None) -> dict[str, float]:
+    """Fly the actor's mean (deterministic) in ``env`` from a reset for ``n_steps`` (default:
+    one horizon). Returns ``normalized_reward`` (mean imitation hit) and ``slot_error_m``."""
+    t_len = int(env.config.horizon_steps if n_steps is None else n_steps)
+    e, n = env.n_envs, env.n_followers
+    b = e * n
+    obs = env.reset()
+    recurrent = bool(getattr(actor, "recurrent", False))
+    h = actor.initial_state(b) if recurrent else None
+    hits = 0.0
+    err = 0.0
+    for _ in range(t_len):
+        o = torch.from_numpy(np.ascontiguousarray(obs)).reshape(b, -1)
+        if recurrent:
+            prev = torch.from_numpy(np.ascontiguousarray(env.last_action)).reshape(b, 3)
+            mean, h = actor.step(o, prev, h)
+        else:
+            mean = actor(o)
+        res = env.step(mean.reshape(e, n, 3).numpy())
+        if recurrent:
+            done_cols = torch.from_numpy(res.done).repeat_interleave(n)
+            h = torch.where(done_cols[:, None], torch.zeros_like(h), h)
+        hits += float(res.imitation_hit.mean())
+        err += float(res.slot_error_m.mean())
+        obs = res.obs
+    return {"normalized_reward": hits / t_len, "slot_error_m": err / t_len}

@@ -118,5 +118,5 @@ def bc_feedforward(
         opt.zero_grad()
         loss.backward()
         opt.step()
-        loss_value = float(loss)
+        loss_value = float(loss.detach())
     return loss_value
