@@ -52,6 +52,13 @@ class LearnedPolicy:
         self._h = self.actor.initial_state(self.n_followers) if self.recurrent else None
         self.last_belief_norm = np.zeros(self.n_followers)
 
+    def belief_norm(self, i: int) -> float | None:
+        """Norm of follower i's belief after the last `act` (None for a feed-forward actor);
+        the runners log it on `/uav{k}/policy`."""
+        if not self.recurrent or i >= len(self.last_belief_norm):
+            return None
+        return float(self.last_belief_norm[i])
+
     def act(self, views: Sequence[FollowerView]) -> NDArray[np.float64]:
         """Velocity setpoints (N, 3) NED m/s for the N followers' views of this step."""
         if len(views) != self.n_followers:
