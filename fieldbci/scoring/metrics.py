@@ -64,11 +64,12 @@ def normalized_reward(
         else:
             vf = np.zeros((len(steps), 3))
         hit = np.zeros(len(steps), dtype=bool)
+        tol2 = tolerance_mps * tolerance_mps
         for w in range(width):
             j = j_hi - w
             inside = j >= j_lo
-            dist = np.linalg.norm(vf - mv[np.maximum(j, 0)], axis=1)
-            hit |= inside & (dist <= tolerance_mps)
+            diff = vf - mv[np.maximum(j, 0)]
+            hit |= inside & (np.einsum("ti,ti->t", diff, diff) <= tol2)
         hit &= has
         per.append(float(hit.sum()) / len(steps))
     total = float(np.mean([p for p in per if p is not None]))
@@ -202,10 +203,14 @@ def separation(t_ns: NDArray[np.int64], pos_ned_m: NDArray[np.float64], airborne
     tick when at least one of the two is airborne (the ground row is not a near miss).
     NaN positions (a vehicle missing at a tick) are ignored."""
     n_t, n_v = pos_ned_m.shape[:2]
-    d = np.linalg.norm(pos_ned_m[:, :, None, :] - pos_ned_m[:, None, :, :], axis=-1)  # (T, V, V)
-    counts = (airborne[:, :, None] | airborne[:, None, :]) & ~np.isnan(d)
     iu = np.triu_indices(n_v, 1)
-    dp = np.where(counts, d, np.inf)[:, iu[0], iu[1]]  # (T, P)
+    # One pair at a time: (T, P) distances without a (T, V, V, 3) temporary.
+    dp = np.empty((n_t, len(iu[0])))
+    for p, (i, j) in enumerate(zip(iu[0].tolist(), iu[1].tolist(), strict=True)):
+        diff = pos_ned_m[:, i] - pos_ned_m[:, j]
+        dist = np.sqrt(np.einsum("ti,ti->t", diff, diff))
+        counts = (airborne[:, i] | airborne[:, j]) & ~np.isnan(dist)
+        dp[:, p] = np.where(counts, dist, np.inf)
     series = dp.min(axis=1) if dp.shape[1] else np.full(n_t, np.inf)
     if not np.isfinite(series).any():
         return Separation(None, None, None, 0, 0.0, [None] * n_v, t_ns, series)
@@ -214,10 +219,10 @@ def separation(t_ns: NDArray[np.int64], pos_ned_m: NDArray[np.float64], airborne
     rising = below & ~np.vstack([np.zeros((1, dp.shape[1]), dtype=bool), below[:-1]])
     dt_s = np.diff(t_ns, append=t_ns[-1]) / NS if n_t > 1 else np.zeros(n_t)
     per_v: list[float | None] = []
-    dfull = np.where(counts, d, np.inf)
-    dfull[:, np.arange(n_v), np.arange(n_v)] = np.inf
+    pair_min = dp.min(axis=0) if n_t else np.full(len(iu[0]), np.inf)
     for k in range(n_v):
-        m = float(dfull[:, k, :].min())
+        mine = pair_min[(iu[0] == k) | (iu[1] == k)]
+        m = float(mine.min()) if mine.size else np.inf
         per_v.append(m if np.isfinite(m) else None)
     return Separation(
         min_m=float(dp[ti, pi]),

@@ -48,7 +48,7 @@ def _truth(data: FlightLogData) -> tuple[NDArray[np.int64], NDArray[np.float64],
     t = master.t_ns[order]
     pos = np.full((len(t), n_v, 3), np.nan)
     airborne = np.zeros((len(t), n_v), dtype=bool)
-    yaw = master.vectors("rpy_rad")[order, 2] if len(t) else np.zeros(0)
+    yaw = master.vectors("rpy_rad")[order, 2] if len(t) else np.zeros(0)  # only the master's heading is needed
     for k in range(n_v):
         tr = data.vehicle(k, "truth")
         o = np.argsort(tr.t_ns, kind="stable")
@@ -56,7 +56,7 @@ def _truth(data: FlightLogData) -> tuple[NDArray[np.int64], NDArray[np.float64],
         if not ok.any():
             continue
         p = tr.vectors("pos_ned_m")[o]
-        ground = tr.column("on_ground", dtype=bool)[o]
+        ground = tr.scalars("on_ground", fill=0.0)[o] > 0.5
         pos[ok, k] = p[idx[ok]]
         airborne[ok, k] = ~ground[idx[ok]]
     return t, pos, yaw, airborne
@@ -136,18 +136,18 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
     # --- energy ------------------------------------------------------------------------------
     cpu_hz = mission.cpu_hz()
     xi = mission.compute.xi
-    e_comp = [mt.computation_energy_j(data.vehicle(k, "policy").column("compute_cycles", dtype=np.float64), float(cpu_hz[k]), xi)
+    e_comp = [mt.computation_energy_j(data.vehicle(k, "policy").scalars("compute_cycles", fill=0.0), float(cpu_hz[k]), xi)
               if len(data.vehicle(k, "policy")) else 0.0 for k in range(n_v)]
     radio = data.topic("/radio")
     if len(radio):
-        sender = radio.column("sender", dtype=np.int64)
-        receiver = radio.column("receiver", dtype=np.int64)
-        delivered = radio.column("delivered", dtype=bool)
-        sinr_db = np.array([np.nan if v is None else v for v in radio.column("sinr_db")], dtype=np.float64)
-        bits = radio.column("bits", dtype=np.float64)
-        delay = np.array([np.nan if v is None else v for v in radio.column("delay_s")], dtype=np.float64)
+        sender = radio.scalars("sender").astype(np.int64)
+        receiver = radio.scalars("receiver").astype(np.int64)
+        delivered = radio.scalars("delivered", fill=0.0) > 0.5
+        sinr_db = radio.scalars("sinr_db")
+        bits = radio.scalars("bits")
+        delay = radio.scalars("delay_s")
         e_tx = mt.communication_energy_j(sinr_db, delivered, bits, mission.radio)
-        logged = radio.column("energy_j", dtype=np.float64)
+        logged = radio.scalars("energy_j")
         if not np.allclose(e_tx, logged, rtol=1e-6, atol=1e-15):
             warnings.append("communication energy recomputed from SINR (eqs. 6-9) differs from the logged energy_j")
     else:
@@ -159,7 +159,7 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
     for k in range(n_v):
         tr = data.vehicle(k, "truth")
         o = np.argsort(tr.t_ns, kind="stable")
-        e_prop.append(mt.propulsion_energy_j(tr.t_ns[o], tr.column("propulsion_power_w", dtype=np.float64)[o]))
+        e_prop.append(mt.propulsion_energy_j(tr.t_ns[o], tr.scalars("propulsion_power_w", fill=0.0)[o]))
 
     # --- separation and link -----------------------------------------------------------------
     sep = mt.separation(t, pos, airborne, mission.swarm.min_separation_m)

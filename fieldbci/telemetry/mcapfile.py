@@ -14,11 +14,13 @@ import zlib
 from collections import defaultdict
 from dataclasses import dataclass, field
 
+import numpy as np
 import zstandard
+from numpy.typing import NDArray
 
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
-OP_METADATA, OP_DATA_END = 0x0C, 0x0F
+OP_MESSAGE_INDEX, OP_METADATA, OP_DATA_END = 0x07, 0x0C, 0x0F
 
 _REC = struct.Struct("<BQ")
 _MSG = struct.Struct("<HIQQ")
@@ -136,7 +138,8 @@ def scan_mcap(data: bytes) -> Scan:
             scan.profile, q = _str(data, body)
             scan.library, _ = _str(data, q)
         elif op == OP_CHUNK:
-            ok, reason = _chunk(scan, dctx, data, body, end)
+            index, _ = _message_indexes(data, end)
+            ok, reason = _chunk(scan, dctx, data, body, end, index)
             if not ok:
                 scan.truncated = True
                 scan.truncation_reason = f"chunk at byte {p}: {reason}"
@@ -163,7 +166,73 @@ def scan_mcap(data: bytes) -> Scan:
     return scan
 
 
-def _chunk(scan: Scan, dctx: zstandard.ZstdDecompressor, data: bytes, body: int, end: int) -> tuple[bool, str]:
+def _message_indexes(data: bytes, p: int) -> tuple[list[tuple[int, NDArray[np.uint64]]] | None, int]:
+    """The MessageIndex records right after a chunk: [(channel_id, (n, 2) log_time, offset)].
+
+    None unless the group is complete, i.e. followed by another whole record (the writer
+    puts all of a chunk's indexes right after it; a cut file may hold only some)."""
+    out: list[tuple[int, NDArray[np.uint64]]] = []
+    n = len(data)
+    while p + 9 <= n:
+        op, ln = _REC.unpack_from(data, p)
+        if p + 9 + ln > n:
+            return None, p
+        if op != OP_MESSAGE_INDEX:
+            return (out or None), p
+        cid, arr_len = struct.unpack_from("<HI", data, p + 9)
+        arr = np.frombuffer(data, dtype="<u8", count=arr_len // 8, offset=p + 15).reshape(-1, 2)
+        out.append((cid, arr))
+        p += 9 + ln
+    return None, p
+
+
+def _indexed(scan: Scan, inner: bytes, index: list[tuple[int, NDArray[np.uint64]]]) -> bool:
+    """Messages of a chunk through its message indexes: no Python work per record header.
+    Records the indexes do not cover (schemas, channels) are parsed from the gaps.
+    False (nothing added) when an index entry does not point at a message of its channel."""
+    index = [(cid, arr) for cid, arr in index if len(arr)]
+    if not index:
+        return False
+    offs = np.concatenate([arr[:, 1] for _, arr in index]).astype(np.int64)
+    times = np.concatenate([arr[:, 0] for _, arr in index])
+    cids = np.concatenate([np.full(len(arr), cid, dtype=np.uint16) for cid, arr in index])
+    if offs.max() + 31 > len(inner):
+        return False
+    u8 = np.frombuffer(inner, dtype=np.uint8)
+    hdr = u8[offs[:, None] + np.arange(31)]  # opcode, length, channel, sequence, log time, publish time
+    lens = hdr[:, 1:9].copy().view("<u8")[:, 0].astype(np.int64)
+    if (hdr[:, 0] != OP_MESSAGE).any() or (hdr[:, 9:11].copy().view("<u2")[:, 0] != cids).any():
+        return False
+    if (hdr[:, 15:23].copy().view("<u8")[:, 0] != times).any():
+        return False
+    ends = offs + 9 + lens
+    if ends.max() > len(inner):
+        return False
+    # Bytes no index covers hold the chunk's other records (schemas and channels).
+    by_off = np.argsort(offs, kind="stable")
+    so, se = offs[by_off], np.maximum.accumulate(ends[by_off])
+    gap_starts = np.concatenate([[0], se])
+    gap_ends = np.concatenate([so, [len(inner)]])
+    for g0, g1 in zip(gap_starts.tolist(), gap_ends.tolist(), strict=True):
+        if g1 > g0:
+            _inner(scan, inner, g0, g1)
+    # Channel by channel, in file order (as the record walk gives them).
+    order = np.lexsort((offs, cids))
+    starts_l, ends_l = (offs[order] + 31).tolist(), ends[order].tolist()
+    datas = [inner[x:y] for x, y in zip(starts_l, ends_l, strict=True)]
+    times_l = times[order].tolist()
+    cid_sorted = cids[order]
+    bounds = np.flatnonzero(np.diff(cid_sorted)) + 1
+    edges = [0, *bounds.tolist(), len(order)]
+    for i0, i1 in zip(edges[:-1], edges[1:], strict=True):
+        cid = int(cid_sorted[i0])
+        scan.log_times[cid].extend(times_l[i0:i1])
+        scan.datas[cid].extend(datas[i0:i1])
+    return True
+
+
+def _chunk(scan: Scan, dctx: zstandard.ZstdDecompressor, data: bytes, body: int, end: int,
+           index: list[tuple[int, NDArray[np.uint64]]] | None = None) -> tuple[bool, str]:
     _t0, _t1, size, crc = _CHUNK.unpack_from(data, body)
     compression, q = _str(data, body + _CHUNK.size)
     (rec_len,) = _U64.unpack_from(data, q)
@@ -184,7 +253,8 @@ def _chunk(scan: Scan, dctx: zstandard.ZstdDecompressor, data: bytes, body: int,
     if crc != 0 and zlib.crc32(inner) != crc:
         return False, "CRC mismatch"
     try:
-        _inner(scan, inner, 0, len(inner))
+        if index is None or not _indexed(scan, inner, index):
+            _inner(scan, inner, 0, len(inner))
     except (struct.error, UnicodeDecodeError) as exc:
         return False, f"malformed records: {exc}"
     scan.chunks += 1

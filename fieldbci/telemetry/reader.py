@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,6 +20,15 @@ from fieldbci.errors import FieldbciError
 from fieldbci.mission.loader import Mission, MissionError, parse_mission
 from fieldbci.telemetry.mcapfile import McapFormatError, Scan, scan_mcap
 from fieldbci.telemetry.schemas import END_METADATA_NAME, METADATA_NAME, vehicle_topic
+
+_FIELD_RE: dict[str, re.Pattern[bytes]] = {}
+
+
+def _field_re(key: str) -> re.Pattern[bytes]:
+    # The value of a top-level field: a flat list, or a scalar up to the next , } or ].
+    if key not in _FIELD_RE:
+        _FIELD_RE[key] = re.compile(rb'"' + re.escape(key.encode()) + rb'"\s*:\s*(\[[^\[\]{}]*\]|[^,{}\[\]]*)')
+    return _FIELD_RE[key]
 
 
 class FlightLogError(FieldbciError):
@@ -39,6 +49,56 @@ class TopicData:
 
     def __len__(self) -> int:
         return len(self.t_ns)
+
+    def _extract(self, key: str) -> NDArray[np.bytes_] | None:
+        """Raw JSON text of field `key` of every message, found by one regex pass over all
+        messages (decoding the JSON of a 10-minute log takes seconds; this, a fraction).
+        None when the field is not found exactly once per message (nested objects with the
+        same key, a missing field): callers then decode the JSON."""
+        if self._messages is not None or not self._raw:
+            return None
+        found = _field_re(key).findall(b"\x1e".join(self._raw))
+        if len(found) != len(self._raw):
+            return None
+        return np.array([v.strip() for v in found]) if found and found[0][-1:].isspace() else np.array(found)
+
+    def _fast_vectors(self, key: str, width: int, fill: float) -> NDArray[np.float64] | None:
+        vals = self._extract(key)
+        if vals is None:
+            return None
+        null = vals == b"null"
+        good = vals[~null]
+        out = np.full((len(vals), width), fill)
+        if len(good):
+            if not all(v[:1] == b"[" for v in (good[0], good[-1])):
+                return None
+            flat = b",".join(good.tolist()).replace(b"[", b"").replace(b"]", b"")
+            try:
+                nums = np.array(flat.split(b","), dtype=np.bytes_)
+                if nums.size != len(good) * width or (nums == b"null").any():
+                    return None
+                out[~null] = nums.astype(np.float64).reshape(len(good), width)
+            except ValueError:
+                return None
+        return out
+
+    def scalars(self, key: str, fill: float = np.nan) -> NDArray[np.float64]:
+        """(n,) float array of a numeric or boolean field; null or missing become `fill`."""
+        vals = self._extract(key)
+        if vals is not None:
+            null = vals == b"null"
+            out = np.full(len(vals), fill)
+            good = vals[~null]
+            if len(good) and good[0] in (b"true", b"false"):
+                out[~null] = good == b"true"
+                return out
+            try:
+                out[~null] = good.astype(np.float64)
+                return out
+            except ValueError:
+                pass
+        raw = [m.get(key) for m in self.messages]
+        return np.array([fill if v is None or isinstance(v, str | list | dict) else float(v) for v in raw], dtype=np.float64)
 
     @property
     def messages(self) -> list[dict[str, Any]]:
@@ -63,6 +123,9 @@ class TopicData:
 
     def vectors(self, key: str, width: int = 3, fill: float = np.nan) -> NDArray[np.float64]:
         """(n, width) float array of a list field; null or missing entries become `fill`."""
+        fast = self._fast_vectors(key, width, fill)
+        if fast is not None:
+            return fast
         vals = [m.get(key) for m in self.messages]
         try:
             arr = np.array(vals, dtype=np.float64)
