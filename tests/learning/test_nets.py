@@ -5,7 +5,14 @@ import pytest
 import torch
 from torch import nn
 
-from fieldbci.learning.nets import ACTOR_KINDS, BeliefActor, MlpActor, ObsNormalizer, build_actor, register_actor
+from fieldbci.learning.nets import (
+    ACTOR_KINDS,
+    BeliefActor,
+    MlpActor,
+    ObsNormalizer,
+    build_actor,
+    register_actor,
+)
 
 D = 25
 

@@ -7,7 +7,7 @@ import numpy as np
 from fieldbci.core.records import FollowerView, MasterBroadcast
 from fieldbci.learning.obs import AGE_CLIP_S, OBS_DIM, OBS_LAYOUT, obs_from_arrays, obs_from_views
 
-I = {name: i for i, name in enumerate(OBS_LAYOUT)}
+IDX = {name: i for i, name in enumerate(OBS_LAYOUT)}
 
 
 def _view(bc: MasterBroadcast | None, age: float, pos=(12.0, 1.0, -19.0), idx: int = 0) -> FollowerView:
@@ -31,22 +31,22 @@ def test_layout_size_and_hand_computed_slot_error() -> None:
     # Heading east: the "left" slot (0, -3, 0) lies 3 m north of the master. Master dead-reckoned
     # 0.1 s at 9 m/s east: predicted slot (13, 0.9, -20); own GPS (12, 1, -19).
     np.testing.assert_allclose(o[0, :3], [1.0, -0.1, -1.0], atol=1e-5)
-    np.testing.assert_allclose(o[0, I["master_cmd_e_mps"]], 9.5)
-    np.testing.assert_allclose(o[0, I["age_s"]], 0.1, atol=1e-6)
-    assert o[0, I["has_broadcast"]] == 1.0
-    np.testing.assert_allclose(o[0, [I["yaw_cos"], I["yaw_sin"]]], [0.0, 1.0], atol=1e-6)
-    np.testing.assert_allclose(o[0, [I["slot_n_m"], I["slot_e_m"]]], [3.0, 0.0], atol=1e-5)
-    assert o[0, I["phase_hover"]] == 1.0 and o[0, I["phase_cruise"]] == 0.0
+    np.testing.assert_allclose(o[0, IDX["master_cmd_e_mps"]], 9.5)
+    np.testing.assert_allclose(o[0, IDX["age_s"]], 0.1, atol=1e-6)
+    assert o[0, IDX["has_broadcast"]] == 1.0
+    np.testing.assert_allclose(o[0, [IDX["yaw_cos"], IDX["yaw_sin"]]], [0.0, 1.0], atol=1e-6)
+    np.testing.assert_allclose(o[0, [IDX["slot_n_m"], IDX["slot_e_m"]]], [3.0, 0.0], atol=1e-5)
+    assert o[0, IDX["phase_hover"]] == 1.0 and o[0, IDX["phase_cruise"]] == 0.0
 
 
 def test_no_broadcast_zeroes_master_features() -> None:
     o = obs_from_views([_view(None, math.inf)])[0]
-    master = [i for n, i in I.items() if n.startswith(("slot_err", "master_", "yaw_", "phase_", "slot_n", "slot_e"))]
-    master.append(I["slot_d_ned_m"])
+    master = [i for n, i in IDX.items() if n.startswith(("slot_err", "master_", "yaw_", "phase_", "slot_n", "slot_e"))]
+    master.append(IDX["slot_d_ned_m"])
     assert np.all(o[master] == 0.0)
-    assert o[I["has_broadcast"]] == 0.0 and o[I["age_s"]] == AGE_CLIP_S
-    np.testing.assert_allclose(o[[I["slot_f_m"], I["slot_r_m"]]], [0.0, -3.0])
-    np.testing.assert_allclose(o[I["own_vel_e_mps"]], 8.0)
+    assert o[IDX["has_broadcast"]] == 0.0 and o[IDX["age_s"]] == AGE_CLIP_S
+    np.testing.assert_allclose(o[[IDX["slot_f_m"], IDX["slot_r_m"]]], [0.0, -3.0])
+    np.testing.assert_allclose(o[IDX["own_vel_e_mps"]], 8.0)
 
 
 def test_views_and_arrays_agree_and_clip() -> None:
