@@ -18,7 +18,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from fieldbci.controllers.clock import SimClock
+from fieldbci.controllers.clock import SimClock, Ticker
 from fieldbci.controllers.vehicle import VehicleLink
 from fieldbci.core.records import MasterBroadcast
 from fieldbci.mission.loader import Mission
@@ -129,6 +129,18 @@ class Fleet:
         self._stage_done: dict[str, set[int]] = {}
         self._stage_changed = asyncio.Event()
         self.progress: dict[str, Any] = {"stage": "preflight"}
+        self._tickers: list[Ticker] = []
+
+    def ticker(self, period_ns: int) -> Ticker:
+        """A sim-time ticker whose missed ticks count in `missed_ticks`."""
+        t = Ticker(self.clock, period_ns)
+        self._tickers.append(t)
+        return t
+
+    @property
+    def missed_ticks(self) -> int:
+        """Control steps skipped because a controller ran late (the loop could not keep up)."""
+        return sum(t.missed for t in self._tickers)
 
     @property
     def n_vehicles(self) -> int:
@@ -186,16 +198,23 @@ class Fleet:
         return all(j in done for j in range(self.n_vehicles) if self.alive(j))
 
     def follower_slot_errors_m(self) -> tuple[list[int], NDArray[np.float64]]:
-        """Live followers with telemetry and their distance to their slot, from telemetry only."""
+        """Live followers with telemetry and their distance to their slot, from telemetry only.
+
+        Positions are the averaged raw GPS fixes where every vehicle has them (see
+        `TelemetrySnapshot.gps_avg_ned_m`), the autopilots' estimates otherwise.
+        """
         master = self.links[0].tel
-        if master.pos_ned_m is None:
-            return [], np.zeros(0)
         ks = [k for k in self.live_followers() if self.links[k].tel.pos_ned_m is not None]
-        if not ks:
+        if master.pos_ned_m is None or not ks:
             return [], np.zeros(0)
+        avg = [self.links[k].tel.gps_avg_ned_m() for k in [0, *ks]]
+        if all(a is not None for a in avg):
+            mp = np.array(avg[0])
+            pos = np.array(avg[1:])
+        else:
+            mp = np.array(master.pos_ned_m)
+            pos = np.array([self.links[k].tel.pos_ned_m for k in ks])
         c, s = math.cos(master.yaw_rad), math.sin(master.yaw_rad)
-        mp = np.array(master.pos_ned_m)
         off = self.offsets_frd_m[[k - 1 for k in ks]]
         slots = mp + np.stack([c * off[:, 0] - s * off[:, 1], s * off[:, 0] + c * off[:, 1], off[:, 2]], -1)
-        pos = np.array([self.links[k].tel.pos_ned_m for k in ks])
         return ks, np.linalg.norm(pos - slots, axis=1)

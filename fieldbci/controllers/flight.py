@@ -12,7 +12,6 @@ import logging
 import math
 
 from fieldbci.controllers.assembly import AssemblyPlan
-from fieldbci.controllers.clock import Ticker
 from fieldbci.controllers.fleet import Fleet
 from fieldbci.controllers.vehicle import MODE_OFFBOARD, VehicleLink
 from fieldbci.core.rates import CONTROL_DT_NS
@@ -83,7 +82,7 @@ async def start_offboard(fleet: Fleet, link: VehicleLink, pos_ned_m: tuple[float
 async def fly_to(fleet: Fleet, link: VehicleLink, pos_ned_m: tuple[float, float, float],
                  yaw_rad: float, timeout_sim_s: float) -> bool:
     """Offboard position setpoint each control step until within ARRIVE_TOL_M; False on timeout."""
-    ticker = Ticker(fleet.clock, CONTROL_DT_NS)
+    ticker = fleet.ticker(CONTROL_DT_NS)
     deadline_ns = fleet.now_ns() + int(timeout_sim_s * 1e9)
     async with asyncio.timeout(wall_bound_s(fleet, timeout_sim_s)):
         while True:

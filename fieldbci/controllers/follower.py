@@ -17,7 +17,6 @@ import time
 import numpy as np
 
 from fieldbci.controllers.assembly import AssemblyPlan
-from fieldbci.controllers.clock import Ticker
 from fieldbci.controllers.fleet import Fleet
 from fieldbci.controllers.flight import VehicleFailure, assemble, check_link, wall_bound_s
 from fieldbci.controllers.policies import ExpertPolicy, FollowerPolicy, expert_velocity
@@ -57,7 +56,7 @@ class FollowerController:
     async def _hold_slot_until_cruise(self) -> None:
         fleet, link = self.fleet, self.link
         slot = self.plan.slot(self.k)
-        ticker = Ticker(fleet.clock, CONTROL_DT_NS)
+        ticker = fleet.ticker(CONTROL_DT_NS)
         async with asyncio.timeout(wall_bound_s(fleet, fleet.timeouts.assemble_sim_s + 10.0)):
             while not fleet.cruise_started.is_set():
                 t = await ticker.tick()
@@ -118,7 +117,7 @@ class FollowerController:
 
     async def _fly_policy(self) -> None:
         fleet, link = self.fleet, self.link
-        ticker = Ticker(fleet.clock, CONTROL_DT_NS)
+        ticker = fleet.ticker(CONTROL_DT_NS)
         while not fleet.cruise_done.is_set():
             t = await ticker.tick()
             check_link(fleet, link, offboard=True)

@@ -17,7 +17,6 @@ import math
 import numpy as np
 
 from fieldbci.controllers.assembly import AssemblyPlan
-from fieldbci.controllers.clock import Ticker
 from fieldbci.controllers.fleet import Fleet
 from fieldbci.controllers.flight import assemble, check_link, wall_bound_s
 from fieldbci.controllers.vehicle import VehicleLink
@@ -74,7 +73,7 @@ class MasterController:
     async def _hold_until_settled(self) -> None:
         fleet, link = self.fleet, self.link
         start = self.plan.slot(0)
-        ticker = Ticker(fleet.clock, CONTROL_DT_NS)
+        ticker = fleet.ticker(CONTROL_DT_NS)
         timeout_s = fleet.timeouts.assemble_sim_s
         t_end = fleet.now_ns() + int(timeout_s * 1e9)
         async with asyncio.timeout(wall_bound_s(fleet, timeout_s)):
@@ -96,13 +95,13 @@ class MasterController:
         fleet, link = self.fleet, self.link
         guidance = MasterGuidance(fleet.mission, 1)
         n_hover = len(fleet.mission.path.hover_points)
-        ticker = Ticker(fleet.clock, CONTROL_DT_NS)
-        dt_s = CONTROL_DT_NS / 1e9
+        ticker = fleet.ticker(CONTROL_DT_NS)
         t0 = fleet.now_ns()
         fleet.log.mission(t0, "cruise_start")
         fleet.master_cmd.cruising = True
         fleet.cruise_started.set()
         prev_yaw: float | None = None
+        prev_t = t0
         hover_settled_logged = False
         # Guidance needs at most: the path at cruise speed, every hover with its settle
         # timeout, and slack for the speed ramps.
@@ -112,6 +111,10 @@ class MasterController:
         async with asyncio.timeout(wall_bound_s(fleet, budget_s)):
             while True:
                 t = await ticker.tick()
+                # Guidance advances by the sim time that really passed: a late tick (busy
+                # loop) must not slow the carrot down.
+                dt_s = (t - prev_t) / 1e9
+                prev_t = t
                 check_link(fleet, link, offboard=True)
                 pos = link.tel.pos_ned_m
                 assert pos is not None
@@ -149,7 +152,7 @@ class MasterController:
         """Put the master's state and command on the radio at broadcast_hz (sim time)."""
         fleet, tel = self.fleet, self.link.tel
         period_ns = int(round(1e9 / fleet.mission.radio.broadcast_hz))
-        ticker = Ticker(fleet.clock, period_ns)
+        ticker = fleet.ticker(period_ns)
         while True:
             t = await ticker.tick()
             if tel.pos_ned_m is None:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+from collections import deque
 from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -23,6 +24,7 @@ from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, Veloc
 from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from fieldbci.controllers.clock import wall_s
+from fieldbci.core.frames import Geodetic, geodetic_to_ned
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +34,7 @@ MODE_RTL = 5
 MODE_LAND = 6
 MODE_OFFBOARD = 7
 LANDED_ON_GROUND = 1
+GPS_AVG_FIXES = 5  # raw GPS fixes averaged by the GCS (1 s of sim time at the shim's 5 Hz)
 
 
 _mavsdk_log = logging.getLogger("mavsdk")
@@ -75,6 +78,20 @@ class TelemetrySnapshot:
     position_wall_s: float = -math.inf
     n_position: int = 0
     mode_changes: list[tuple[float, int]] = field(default_factory=list)
+    gps_fixes_ned_m: deque[tuple[float, float, float]] = field(
+        default_factory=lambda: deque(maxlen=GPS_AVG_FIXES))
+
+    def gps_avg_ned_m(self) -> tuple[float, float, float] | None:
+        """Mean of the last raw GPS fixes (NED about home), None before the first.
+
+        The autopilot's position estimate carries a slowly varying error; raw fixes carry
+        fresh noise each, so their average is what a GCS trusts for a distance check.
+        """
+        if not self.gps_fixes_ned_m:
+            return None
+        n = len(self.gps_fixes_ned_m)
+        return (sum(p[0] for p in self.gps_fixes_ned_m) / n, sum(p[1] for p in self.gps_fixes_ned_m) / n,
+                sum(p[2] for p in self.gps_fixes_ned_m) / n)
 
     def on_ground(self) -> bool:
         """Landed, as a GCS can tell: disarmed (PX4 disarms a couple of seconds after
@@ -104,9 +121,10 @@ class TelemetrySnapshot:
 class VehicleLink:
     """MAVSDK link to vehicle `k` at `url` (e.g. ``udpin://127.0.0.1:14540``)."""
 
-    def __init__(self, k: int, url: str) -> None:
+    def __init__(self, k: int, url: str, home: Geodetic | None = None) -> None:
         self.k = k
         self.url = url
+        self.home = home
         self.tel = TelemetrySnapshot()
         self._mavsdk: Mavsdk | None = None
         self.system: System | None = None
@@ -148,6 +166,8 @@ class VehicleLink:
             tg.create_task(self._follow(tel.subscribe_landed_state(), self._on_landed))
             tg.create_task(self._follow(tel.subscribe_health_all_ok(), self._on_health))
             tg.create_task(self._follow(self.system.is_connected_state(), self._on_connected))
+            if self.home is not None:
+                tg.create_task(self._follow(tel.subscribe_raw_gps(), self._on_raw_gps))
 
     async def _follow(self, gen: AsyncIterator[Any], handler: Callable[[Any], None]) -> None:
         try:
@@ -166,6 +186,11 @@ class VehicleLink:
         self.tel.vel_ned_mps = (float(v.north_m_s), float(v.east_m_s), float(v.down_m_s))
         self.tel.position_wall_s = wall_s()
         self.tel.n_position += 1
+
+    def _on_raw_gps(self, g: Any) -> None:
+        assert self.home is not None
+        ned = geodetic_to_ned(self.home, float(g.latitude_deg), float(g.longitude_deg), float(g.absolute_altitude_m))
+        self.tel.gps_fixes_ned_m.append((float(ned[0]), float(ned[1]), float(ned[2])))
 
     def _on_att(self, e: Any) -> None:
         self.tel.yaw_rad = math.radians(float(e.yaw_deg))
@@ -197,15 +222,20 @@ class VehicleLink:
 
     # Commands: thin wrappers so controllers speak SI units and radians.
 
+    # Setpoints: MAVSDK's C++ set_* stores the setpoint and queues one message; it does not
+    # wait for the vehicle. The asyncio wrapper sends each call through the thread pool,
+    # which at 20 Hz x speed x vehicles costs more than the call itself, so the controllers'
+    # per-step setpoints call the plugin directly (`_plugin` is the wrapped sync plugin).
+
     async def set_velocity_ned(self, vel_ned_mps: tuple[float, float, float], yaw_rad: float) -> None:
         assert self.offboard is not None
         n, e, d = vel_ned_mps
-        await self.offboard.set_velocity_ned(VelocityNedYaw(n, e, d, math.degrees(yaw_rad)))
+        self.offboard._plugin.set_velocity_ned(VelocityNedYaw(n, e, d, math.degrees(yaw_rad)))
 
     async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
         assert self.offboard is not None
         n, e, d = pos_ned_m
-        await self.offboard.set_position_ned(PositionNedYaw(n, e, d, math.degrees(yaw_rad)))
+        self.offboard._plugin.set_position_ned(PositionNedYaw(n, e, d, math.degrees(yaw_rad)))
 
     async def wait_for(self, predicate: Callable[[TelemetrySnapshot], bool], timeout_s: float,
                        what: str) -> None:

@@ -50,6 +50,7 @@ class TrialResult:
     radio_delivery_ratio: float = float("nan")
     vehicles_cpu_s: float = 0.0  # the shim's thread alone (physics and MAVLink)
     clock_slips: int = 0  # times the vehicles' physics fell behind speed x wall
+    missed_ticks: int = 0  # controller steps skipped because the event loop ran late
 
     @property
     def realtime_factor(self) -> float:
@@ -83,4 +84,5 @@ class TrialResult:
             "policy_latency_ms": self.latency_summary_ms(),
             "vehicles_cpu_s": self.vehicles_cpu_s,
             "clock_slips": self.clock_slips,
+            "missed_ticks": self.missed_ticks,
         }

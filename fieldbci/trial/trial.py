@@ -69,6 +69,21 @@ def resolve_policy(policy: PolicyLike) -> FollowerPolicy | ExpertPolicy:
     raise FieldbciError(f"policy: expected 'expert', a checkpoint path or a policy object, got {type(policy).__name__}")
 
 
+def _check_policy_fits(policy: object, mission: Mission, allow_other_mission: bool) -> None:
+    header = getattr(policy, "header", None)
+    if not isinstance(header, dict):
+        return
+    n = header.get("n_followers")
+    if n is not None and int(n) != mission.n_followers and not allow_other_mission:
+        raise FieldbciError(f"policy: trained for {n} followers, mission {mission.name} has {mission.n_followers}")
+    sha = header.get("mission_sha256")
+    if sha and sha != mission.sha256 and not allow_other_mission:
+        raise FieldbciError(
+            f"policy: trained on mission {header.get('mission_name', '?')}, not {mission.name} "
+            "(allow_other_mission / --allow-other-mission to fly it anyway)"
+        )
+
+
 def default_log_path(mission: Mission, directory: str | os.PathLike[str] = "flightlogs") -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     return Path(directory) / f"fly-{mission.name}-{stamp}.mcap"
@@ -91,6 +106,7 @@ class Trial:
         progress: Callable[[TrialProgress], None] | None = None,
         progress_period_s: float = 0.5,
         score: bool = True,
+        allow_other_mission: bool = False,
     ) -> None:
         self.mission = mission if isinstance(mission, Mission) else load_mission(Path(mission))
         if not MIN_SPEED <= speed <= MAX_SPEED:
@@ -98,6 +114,12 @@ class Trial:
         if not 1024 <= base_port <= 65535 - self.mission.n_vehicles:
             raise FieldbciError(f"base port: {base_port} leaves no room for {self.mission.n_vehicles} UDP ports")
         self.policy = resolve_policy(policy)
+        _check_policy_fits(self.policy, self.mission, allow_other_mission)
+        if not isinstance(self.policy, ExpertPolicy):
+            import torch
+
+            # One thread per policy step: the cores are for the vehicles' physics.
+            torch.set_num_threads(1)
         self.speed = float(speed)
         self.seed = int(seed)
         self.log_path = None if log_path is None else Path(log_path)
@@ -148,7 +170,7 @@ class Trial:
         self._vehicles = SitlVehicles(m, speed=self.speed, base_port=self.base_port, bind=self.bind,
                                       seed=self.seed, on_step=self.truth.on_step, on_event=self._on_shim_event)
         self._vehicles.start()
-        self._links = [VehicleLink(k, url) for k, url in enumerate(self._vehicles.urls())]
+        self._links = [VehicleLink(k, url, m.home) for k, url in enumerate(self._vehicles.urls())]
         async with asyncio.TaskGroup() as tg:
             for link in self._links:
                 tg.create_task(link.connect(self.timeouts.connect_s))
@@ -238,6 +260,7 @@ class Trial:
             policy_latency_s=latency, radio_delivery_ratio=getattr(fleet.radio, "delivery_ratio", float("nan")),
             vehicles_cpu_s=self._vehicles.cpu_s if self._vehicles is not None else 0.0,
             clock_slips=self._vehicles.clock_slips if self._vehicles is not None else 0,
+            missed_ticks=fleet.missed_ticks,
         )
 
     async def _fly(self, fleet: Fleet) -> None:
