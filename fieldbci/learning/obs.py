@@ -72,37 +72,51 @@ def obs_from_arrays(
     own_pos = np.asarray(own_pos_ned_m, dtype=np.float64)
     own_vel = np.asarray(own_vel_ned_mps, dtype=np.float64)
     has = np.asarray(has_broadcast, dtype=bool)
-    age = np.where(has, np.minimum(np.asarray(age_s, dtype=np.float64), AGE_CLIP_S), AGE_CLIP_S)
     yaw = np.asarray(bc_yaw_rad, dtype=np.float64)
     offset = np.asarray(slot_offset_frd_m, dtype=np.float64)
-    c, s = np.cos(yaw), np.sin(yaw)
+    bc_pos = np.asarray(bc_pos_ned_m, dtype=np.float64)
+    bc_vel = np.asarray(bc_vel_ned_mps, dtype=np.float64)
+    bc_cmd = np.asarray(bc_cmd_ned_mps, dtype=np.float64)
+    age_a = np.asarray(age_s, dtype=np.float64)
+    phase = np.asarray(bc_phase, dtype=np.int64)
+    lead = np.broadcast_shapes(
+        own_pos.shape[:-1], own_vel.shape[:-1], bc_pos.shape[:-1], bc_vel.shape[:-1], bc_cmd.shape[:-1],
+        offset.shape[:-1], has.shape, yaw.shape, age_a.shape, phase.shape,
+    )
+    has = np.broadcast_to(has, lead)
+    age = np.where(has, np.minimum(age_a, AGE_CLIP_S), AGE_CLIP_S)
+    hf = has.astype(np.float64)
+    c, s = np.cos(yaw) * hf, np.sin(yaw) * hf  # zero without a broadcast
     # Offset rotated into NED by the broadcast heading (the heading frame is forward-right-down).
     off_n = c * offset[..., 0] - s * offset[..., 1]
     off_e = s * offset[..., 0] + c * offset[..., 1]
-    off_ned = np.stack(np.broadcast_arrays(off_n, off_e, offset[..., 2]), axis=-1)
-    bc_pos = np.asarray(bc_pos_ned_m, dtype=np.float64)
-    bc_vel = np.asarray(bc_vel_ned_mps, dtype=np.float64)
+    off_d = offset[..., 2] * hf
+    out = np.empty((*lead, OBS_DIM), dtype=np.float32)
+    hm = hf[..., None]
     # Dead-reckon the master over the age of the message: stale state is the POMDP's point,
     # but a constant-velocity guess is what any follower would do with it.
-    pred_slot = bc_pos + bc_vel * age[..., None] + off_ned
-    hm = has[..., None]
-    slot_err = np.where(hm, np.clip(pred_slot - own_pos, -POS_CLIP_M, POS_CLIP_M), 0.0)
-    m_vel = np.where(hm, np.clip(bc_vel, -VEL_CLIP_MPS, VEL_CLIP_MPS), 0.0)
-    m_cmd = np.where(hm, np.clip(np.asarray(bc_cmd_ned_mps, dtype=np.float64), -VEL_CLIP_MPS, VEL_CLIP_MPS), 0.0)
-    v_own = np.clip(own_vel, -VEL_CLIP_MPS, VEL_CLIP_MPS)
-    hf = has.astype(np.float64)
-    phase = np.asarray(bc_phase, dtype=np.int64)
-    onehot = (phase[..., None] == np.arange(N_PHASES)) & hm
-    shape = np.broadcast_shapes(slot_err.shape, v_own.shape, off_ned.shape)
-    lead = shape[:-1]
-    parts = [
-        slot_err, m_vel, m_cmd, v_own,
-        age[..., None], hf[..., None],
-        (c * hf)[..., None], (s * hf)[..., None],
-        offset, np.where(hm, off_ned, 0.0), onehot.astype(np.float64),
-    ]
-    out = np.concatenate([np.broadcast_to(p, (*lead, p.shape[-1])) for p in parts], axis=-1)
-    return out.astype(np.float32)
+    pred = bc_pos + bc_vel * age[..., None]
+    out[..., 0] = pred[..., 0] + off_n - own_pos[..., 0]
+    out[..., 1] = pred[..., 1] + off_e - own_pos[..., 1]
+    out[..., 2] = pred[..., 2] + off_d - own_pos[..., 2]
+    out[..., 0:3] = np.clip(out[..., 0:3], -POS_CLIP_M, POS_CLIP_M) * hm
+    out[..., 3:6] = np.clip(bc_vel, -VEL_CLIP_MPS, VEL_CLIP_MPS) * hm
+    out[..., 6:9] = np.clip(bc_cmd, -VEL_CLIP_MPS, VEL_CLIP_MPS) * hm
+    out[..., 9:12] = np.clip(own_vel, -VEL_CLIP_MPS, VEL_CLIP_MPS)
+    out[..., 12] = age
+    out[..., 13] = hf
+    out[..., 14] = c
+    out[..., 15] = s
+    out[..., 16:19] = offset
+    out[..., 19] = off_n
+    out[..., 20] = off_e
+    out[..., 21] = off_d
+    out[..., 22:25] = (phase[..., None] == np.arange(N_PHASES)) & has[..., None]
+    # Where there is no broadcast its fields may hold anything finite; zero them exactly
+    # (0 * finite = 0, but a NaN or inf placeholder must not leak).
+    if not has.all():
+        out[..., 0:9][~has] = 0.0
+    return out
 
 
 def obs_from_views(views: Sequence[FollowerView]) -> NDArray[np.float32]:
