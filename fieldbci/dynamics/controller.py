@@ -6,6 +6,11 @@ Cascade (PX4's multicopter structure, simplified):
     thrust vector + yaw --> roll, pitch, yaw setpoints --P--> body rates --P--> torques
     torques + collective --X mixer--> four rotor thrusts --static table--> throttles
 
+Rates: the attitude and rate loops and the mixer run at RATE_LOOP_HZ (200 Hz; the motors'
+0.053 s time constant is 10x slower than that), the position and velocity loops at
+POSITION_LOOP_HZ (100 Hz, as PX4 runs its position controller slower than its attitude
+loops). The physics holds each motor command for PHYSICS_HZ / RATE_LOOP_HZ frames.
+
 Every array has the vehicles on its first axis; the hot path (`compute`) has no per-vehicle
 Python loop, so one call costs the same for 1 or 100 vehicles. The surrogate runs this
 very class, so JSBSim and the surrogate fly the same control law.
@@ -20,6 +25,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fieldbci.dynamics import airframe as af
+
+RATE_LOOP_HZ = 200
+POSITION_LOOP_HZ = 100
 
 
 class Mode(IntEnum):
@@ -89,9 +97,9 @@ MIX, UNMIX = _mixer_matrices()
 class FlightController:
     """Per-vehicle modes and setpoints; `compute` turns states into four throttles each."""
 
-    def __init__(self, n_vehicles: int, *, dt_s: float = 0.0025, limits: ControllerLimits | None = None,
+    def __init__(self, n_vehicles: int, *, dt_s: float = 1.0 / RATE_LOOP_HZ, limits: ControllerLimits | None = None,
                  gains: ControllerGains | None = None, ground_down_m: ArrayLike | None = None,
-                 outer_every: int = 4) -> None:
+                 outer_every: int = RATE_LOOP_HZ // POSITION_LOOP_HZ) -> None:
         self.n = n_vehicles
         self.dt_s = dt_s
         self.limits = limits or ControllerLimits()
@@ -217,13 +225,14 @@ class FlightController:
         deceleration than the tilt limit allows from a long way out, and overshoot)."""
         g, lim = self.gains, self.limits
         kp = g.kp_pos_per_s
-        out = np.empty_like(err_ned_m)
-        for sl, acc in ((slice(0, 2), lim.brake_accel_xy_mps2), (slice(2, 3), lim.brake_accel_z_mps2)):
-            e = err_ned_m[:, sl]
-            d = np.linalg.norm(e, axis=1, keepdims=True)
-            d_lin = acc / (kp * kp)
-            v = np.where(d > d_lin, np.sqrt(2.0 * acc * np.maximum(d - 0.5 * d_lin, 0.0)), kp * d)
-            out[:, sl] = e * (v / np.maximum(d, 1e-9))
+        d = np.empty((err_ned_m.shape[0], 2))  # horizontal and vertical distances
+        d[:, 0] = np.hypot(err_ned_m[:, 0], err_ned_m[:, 1])
+        d[:, 1] = np.abs(err_ned_m[:, 2])
+        acc = np.array([lim.brake_accel_xy_mps2, lim.brake_accel_z_mps2])
+        d_lin = acc / (kp * kp)
+        v = np.where(d > d_lin, np.sqrt(2.0 * acc * np.maximum(d - 0.5 * d_lin, 0.0)), kp * d)
+        gain = v / np.maximum(d, 1e-9)
+        out = err_ned_m * gain[:, (0, 0, 1)]
         return out
 
     # --- the hot path -------------------------------------------------------------------
@@ -232,9 +241,9 @@ class FlightController:
                 on_ground: NDArray[np.bool_]) -> NDArray[np.float64]:
         """Throttles (n, 4), engine order FR, AL, FL, AR, for the states (n, 3)/(n,).
 
-        The position/velocity loop runs every `outer_every` calls (100 Hz at 400 Hz, like
-        PX4's position controller running slower than its attitude loop), and at once after
-        any new command; the attitude/rate loops and the mixer run on every call.
+        Call it every `dt_s`. The position/velocity loop runs every `outer_every` calls,
+        and at once after any new command; the attitude/rate loops and the mixer run on
+        every call.
         """
         self._last_yaw = rpy_rad[:, 2]
         if self._dirty or self._count % self.outer_every == 0:

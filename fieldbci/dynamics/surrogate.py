@@ -61,14 +61,18 @@ class Surrogate:
     def __init__(self, n: int, dt_s: float = 0.0025, *, home: Geodetic = DEFAULT_HOME,
                  wind_ned_mps: ArrayLike = (0.0, 0.0, 0.0), gust_std_mps: float = 0.0, seed: int = 0,
                  limits: ControllerLimits | None = None, gains: ControllerGains | None = None,
-                 outer_every: int = 4) -> None:
+                 control_every: int = 2) -> None:
         self.n = n
         self.dt_s = dt_s
         self.dt_ns = round(dt_s * 1e9)
         self.home = home
         self.wind_ned_mps = np.broadcast_to(np.asarray(wind_ned_mps, dtype=np.float64), (n, 3)).copy()
         self.gusts = GaussMarkovGusts(n, gust_std_mps, seed=seed)
-        self.controller = FlightController(n, dt_s=dt_s, limits=limits, gains=gains, outer_every=outer_every)
+        # The controller runs every `control_every` frames, as on JSBSimSwarm (RATE_LOOP_HZ).
+        self.control_every = control_every
+        self.controller = FlightController(n, dt_s=dt_s * control_every, limits=limits, gains=gains)
+        self._frame = 0
+        self._cmd = np.zeros((n, 4))
         tab = propeller_tables()
         self._j, self._ct, self._cp = tab["J"], tab["C_THRUST"], tab["C_POWER"]
         self._cp0 = float(self._cp[0])
@@ -142,7 +146,10 @@ class Surrogate:
 
     def _step_once(self) -> None:
         dt = self.dt_s
-        cmd = self.controller.compute(self.pos, self.vel, self.rpy, self.omega, self.on_ground)
+        if self._frame % self.control_every == 0:
+            self._cmd = self.controller.compute(self.pos, self.vel, self.rpy, self.omega, self.on_ground)
+        self._frame += 1
+        cmd = self._cmd
         q = self.q
         w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
         # Body z axis in NED (third column of the body-to-NED rotation).

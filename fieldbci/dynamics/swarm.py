@@ -1,9 +1,9 @@
 """The swarm on JSBSim: one `FGFDMExec` F450 per vehicle, stepped together at 400 Hz.
 
-Each step: the flight controller (vectorised over the swarm) turns the last state into
-motor commands, gusts are written, every FDM runs one frame, and the new state is read
-back through cached property nodes into one (n, 16) matrix, converted to SI/NED with a
-handful of array operations.
+Each step: every FDM runs one frame at 400 Hz; every second frame (the controller's
+RATE_LOOP_HZ) the state is read back through cached property nodes into one (n, 16)
+matrix, converted to SI/NED with a handful of array operations, and the flight controller
+(vectorised over the swarm) turns it into motor commands. Gusts are written every frame.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from fieldbci.core.rates import PHYSICS_DT_NS
-from fieldbci.dynamics.controller import FlightController
+from fieldbci.core.rates import PHYSICS_DT_NS, PHYSICS_HZ
+from fieldbci.dynamics.controller import RATE_LOOP_HZ, FlightController
 from fieldbci.dynamics.gusts import GaussMarkovGusts
 from fieldbci.dynamics.jsbsim_vehicle import FT_M, N_STATE, JSBSimVehicle
 from fieldbci.dynamics.state import SwarmState
@@ -49,8 +49,10 @@ class JSBSimSwarm:
         self.gusts = GaussMarkovGusts(self.n_vehicles, mission.environment.gust_std_mps, seed=seed)
         self._gusty = mission.environment.gust_std_mps > 0.0
         self._write_gusts()
-        self.controller = FlightController(self.n_vehicles, dt_s=self.dt_s,
+        self.control_every = PHYSICS_HZ // RATE_LOOP_HZ  # physics frames per controller call
+        self.controller = FlightController(self.n_vehicles, dt_s=self.dt_s * self.control_every,
                                            ground_down_m=offsets[:, 2])
+        self._frame = 0
         # Geodetic -> local NED is linear over a mission's extent (see core.frames).
         s = math.sin(math.radians(home.lat_deg))
         w = math.sqrt(1.0 - _WGS84_E2 * s * s)
@@ -60,6 +62,7 @@ class JSBSimSwarm:
         self._geo_scale = np.array([math.radians(1.0) * r_n, math.radians(1.0) * r_e, -1.0])
         self._raw = np.empty((self.n_vehicles, N_STATE))
         self._read()
+        self._stale = False
 
     # --- internals ---------------------------------------------------------------------
     def _write_gusts(self) -> None:
@@ -83,19 +86,30 @@ class JSBSimSwarm:
         """Advance `n_steps` physics frames of 2.5 ms: controller, gusts, JSBSim, read back."""
         ctrl = self.controller
         vehicles = self.vehicles
+        every = self.control_every
         for _ in range(n_steps):
-            cmd = ctrl.compute(self._pos, self._vel, self._rpy, self._rates, self._wow).tolist()
-            for v, c in zip(vehicles, cmd, strict=True):
-                v.set_motor_cmd(c[0], c[1], c[2], c[3])
+            if self._frame % every == 0:
+                # The controller runs at RATE_LOOP_HZ; the state is read only when it does
+                # (or when someone asks for it), and the commands hold in between.
+                if self._stale:
+                    self._read()
+                    self._stale = False
+                cmd = ctrl.compute(self._pos, self._vel, self._rpy, self._rates, self._wow).tolist()
+                for v, c in zip(vehicles, cmd, strict=True):
+                    v.set_motor_cmd(c[0], c[1], c[2], c[3])
             if self._gusty:
                 self.gusts.step(self.dt_s)
                 self._write_gusts()
             for v in vehicles:
                 v.run()
-            self._read()
+            self._stale = True
+            self._frame += 1
             self.t_ns += self.dt_ns
 
     def state(self) -> SwarmState:
+        if self._stale:
+            self._read()
+            self._stale = False
         r = self._raw
         return SwarmState(
             t_ns=self.t_ns,
