@@ -11,7 +11,6 @@ which is what `total_env_steps` budgets.
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
@@ -105,7 +104,7 @@ class _BCBase:
         while it < c.max_iters and (it == 0 or self.env_steps < total_env_steps):
             losses = [self._update() for _ in range(c.updates_per_iter)]
             remaining = max(total_env_steps - self.env_steps, env.n_envs)
-            n_steps = max(1, min(horizon, math.ceil(remaining / env.n_envs)))
+            n_steps = max(1, min(horizon, remaining // env.n_envs))
             figs = evaluate_actor(self.actor, env, n_steps)
             self.env_steps += n_steps * env.n_envs
             it += 1
