@@ -1,0 +1,106 @@
+"""Real `fieldbci sim` flights (JSBSim, headless) logged and scored from the log alone:
+expert followers score well, hovering followers clearly worse, and a flight SIGKILLed
+mid-cruise still reads and scores up to the cut."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from fieldbci.scoring import score_log
+from fieldbci.telemetry import read_log
+
+REPO = Path(__file__).resolve().parents[2]
+S = 1_000_000_000
+
+
+def _sim(*args: str, timeout_s: float = 500) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "fieldbci", "sim", *args], capture_output=True, text=True,
+                          cwd=REPO, timeout=timeout_s)
+
+
+@pytest.fixture(scope="module")
+def expert(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], str]:
+    log = tmp_path_factory.mktemp("sim") / "spiral5-expert.mcap"
+    res = _sim(str(REPO / "missions" / "spiral_5.yaml"), "--log", str(log))
+    assert res.returncode == 0, res.stderr
+    return score_log(log), res.stdout
+
+
+def test_expert_spiral5_scores_from_the_log(expert: tuple[dict[str, Any], str]) -> None:
+    scores, stdout = expert
+    assert scores["completed"] and not scores["truncated"]
+    assert scores["normalized_reward"] > 0.95
+    assert scores["mean_position_error_m"] < 0.3
+    assert scores["mean_position_error_cruise_m"] < 0.3
+    assert all(row["normalized_reward"] > 0.95 for row in scores["per_vehicle"][1:])
+    assert scores["separation_violations"] == 0 and scores["min_separation_m"] > 1.5
+    # 315 m at 9 m/s plus four hovers of 10 s: about 86 s when the formation settles at once.
+    assert 80.0 < scores["completion_time_s"] < 100.0
+    assert 0.6 < scores["link_delivery_ratio"] < 0.85  # about a quarter of broadcasts lost (DESIGN.md)
+    assert scores["energy_j"]["computation"] > 0 and scores["energy_j"]["communication"] > 0
+    assert scores["energy_j"]["propulsion"] > 1e4
+    # The runner's own in-process figures (from its state, not the log) agree with the log's.
+    m = re.search(r"mean slot error: cruise ([0-9.]+) m, mission ([0-9.]+) m", stdout)
+    assert m, stdout
+    assert scores["mean_position_error_cruise_m"] == pytest.approx(float(m.group(1)), abs=2e-3)
+    assert scores["mean_position_error_m"] == pytest.approx(float(m.group(2)), abs=2e-3)
+
+
+def test_hovering_followers_score_clearly_worse(expert: tuple[dict[str, Any], str], tmp_path: Path) -> None:
+    log = tmp_path / "spiral5-hover.mcap"
+    # Hovering followers never settle: every hover waits out its timeout. 80 s of sim time
+    # covers takeoff, assembly and the first cruise leg and hover; scored up to there.
+    res = _sim(str(REPO / "missions" / "spiral_5.yaml"), "--followers", "hover", "--max-sim-s", "80", "--log", str(log))
+    assert res.returncode == 1, res.stderr  # not completed
+    bad = score_log(log)
+    good = expert[0]
+    assert bad["policy_algo"] == "hover" and bad["completed"] is False
+    assert bad["normalized_reward"] < good["normalized_reward"] - 0.1
+    assert bad["mean_position_error_m"] > 10.0 > 100 * good["mean_position_error_m"]
+
+
+def test_sigkilled_sim_reads_and_scores_up_to_the_cut(tmp_path: Path) -> None:
+    log = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "fieldbci", "sim", str(REPO / "missions" / "tiny.yaml"), "--log", str(log)],
+                            cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    seen_t = 0
+    try:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.5)
+            if not log.exists() or log.stat().st_size < 1000:
+                continue
+            try:
+                data = read_log(log)
+            except Exception:  # noqa: BLE001 - before the first chunk there is little to read
+                continue
+            mission = data.topic("/mission")
+            starts = [t for t, m in zip(mission.t_ns, mission.messages, strict=True) if m["phase"] == "cruise_start"]
+            truth = data.topic("/uav0/truth").t_ns
+            if starts and len(truth) and truth.max() > starts[0] + 5 * S:
+                seen_t = int(truth.max())
+                os.kill(proc.pid, signal.SIGKILL)
+                break
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait(timeout=30)
+    assert proc.returncode == -signal.SIGKILL, "the sim finished before it could be killed mid-cruise"
+    data = read_log(log)
+    assert data.truncated and not data.closed_cleanly
+    assert int(data.topic("/uav0/truth").t_ns.max()) >= seen_t  # nothing already flushed is lost
+    scores = score_log(log)
+    assert scores["truncated"] is True and scores["completed"] is False
+    assert scores["completion_time_s"] is None
+    assert scores["normalized_reward"] > 0.9
+    assert scores["mean_position_error_m"] < 0.3
+    assert len(scores["per_vehicle"]) == 4
