@@ -1,5 +1,6 @@
 """Whole headless trials on JSBSim: spiral_5 with expert followers, bad and learned-style
-followers on tiny.yaml, a real MCAP log, and the sim-time limit."""
+followers on tiny.yaml, and the sim-time limit (the MCAP log is checked through
+`fieldbci sim` in test_sim_command.py)."""
 
 from __future__ import annotations
 
@@ -15,7 +16,6 @@ from fieldbci.headless.result import HeadlessResult
 from fieldbci.headless.runner import run_headless
 from fieldbci.mission import load_mission
 from fieldbci.mission.formation import expert_follower_velocity
-from fieldbci.telemetry import FlightLog, read_log
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -101,26 +101,6 @@ def test_followers_see_only_noisy_sensors_and_delivered_broadcasts() -> None:
     assert hover.mean_slot_error_cruise_m > 10.0
     assert learned.mean_slot_error_cruise_m < 1.0
     assert hover.completion_s > learned.completion_s  # never settles: every hover times out
-
-
-def test_trial_is_logged_to_mcap(tmp_path: Path) -> None:
-    mission = load_mission(REPO / "missions" / "tiny.yaml")
-    path = tmp_path / "tiny.mcap"
-    flog = FlightLog.create(path, mission=mission, seed=5, speed=0.0, source="test")
-    try:
-        r = run_headless(mission, seed=5, log=flog)
-    finally:
-        flog.close()
-    data = read_log(path)
-    truth = data.vehicle(2, "truth")
-    assert len(truth) == pytest.approx(r.sim_s * 50, abs=3)
-    phases = [m["phase"] for m in data.topic("/mission").messages]
-    assert phases == ["takeoff", "assemble", "cruise_start", "hover_start", "hover_settled", "hover_end",
-                      "hover_start", "hover_settled", "hover_end", "cruise_end", "land", "landed"]
-    radio = data.topic("/radio").messages
-    assert len(radio) == r.broadcasts
-    assert sum(m["delivered"] for m in radio) / len(radio) == pytest.approx(r.delivery_ratio)
-    assert len(data.vehicle(0, "policy")) == len(data.vehicle(3, "policy")) > 100
 
 
 def test_max_sim_s_stops_the_trial() -> None:

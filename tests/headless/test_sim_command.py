@@ -30,9 +30,21 @@ def test_sim_prints_errors_and_separation_and_writes_the_log(tmp_path: Path) -> 
     assert float(sep.split()[2]) >= 1.5
     logs = list(tmp_path.glob("sim-tiny-expert-seed2-*.mcap"))
     assert len(logs) == 1 and f"log: {logs[0]}" in out.stdout
+    assert out.stderr == ""
+    # The log holds the whole trial: truth at 50 Hz, every link transmission, every phase.
     data = read_log(logs[0])
     assert data.info["seed"] == "2" and data.info["source"] == "sim"
-    assert out.stderr == ""
+    sim_s = float(next(ln for ln in lines if ln.startswith("completion")).split("sim ")[1].split()[0])
+    assert len(data.vehicle(2, "truth")) == pytest.approx(sim_s * 50, abs=3)
+    phases = [m["phase"] for m in data.topic("/mission").messages]
+    assert phases == ["takeoff", "assemble", "cruise_start", "hover_start", "hover_settled", "hover_end",
+                      "hover_start", "hover_settled", "hover_end", "cruise_end", "land", "landed"]
+    link = next(ln for ln in lines if ln.startswith("link:")).split()
+    radio = data.topic("/radio").messages
+    assert len(radio) == int(link[1])
+    assert 100.0 * sum(m["delivered"] for m in radio) / len(radio) == pytest.approx(float(link[3].rstrip("%")), abs=0.06)
+    assert len(data.vehicle(0, "policy")) == len(data.vehicle(3, "policy")) > 100
+    assert len(data.vehicle(1, "setpoint")) > len(data.vehicle(1, "policy"))  # assembly and landing too
 
 
 @pytest.mark.parametrize(
