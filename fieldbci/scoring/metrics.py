@@ -35,7 +35,8 @@ def normalized_reward(
     """The imitation score of DESIGN.md.
 
     At each master control step t in [t0_ns, t1_ns], follower i scores +1 when its command
-    at t (its newest setpoint at or before t, at most `stale_s` old) is within
+    at t (its newest setpoint at or before t, at most `stale_s` or three of its median
+    command periods old) is within
     `tolerance_mps` (Euclidean) of the master's command at some instant of [t - delay_s, t].
     Commands are held between steps, so the master commands in that window are the one
     active at t - delay_s and every one issued in (t - delay_s, t]. The master compared
@@ -59,7 +60,10 @@ def normalized_reward(
         has = fi >= 0
         fi_c = np.maximum(fi, 0)
         if len(ft):
-            has &= (steps - ft[fi_c]) <= int(round(stale_s * NS))
+            # Stale after stale_s, or three of the follower's own control periods when it
+            # commands slower in sim time (a SITL flight faster than real time).
+            period = float(np.median(np.diff(ft))) if len(ft) > 1 else 0.0
+            has &= (steps - ft[fi_c]) <= max(int(round(stale_s * NS)), int(3 * period))
             vf = fv[fi_c]
         else:
             vf = np.zeros((len(steps), 3))

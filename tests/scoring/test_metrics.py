@@ -41,9 +41,18 @@ def test_reward_window_edge_without_delay() -> None:
     assert per == [7 / 8]  # with no delay window the 1 s-late copy misses the step at t = 5
     total, per = mt.normalized_reward(t, master, [(t, lag1)], tolerance_mps=1.0, delay_s=1.0, t0_ns=1 * S, t1_ns=8 * S)
     assert per == [1.0]
-    # A follower that stopped commanding after t = 2 s stops scoring (stale commands).
+    # A follower that stopped commanding after t = 2 s stops scoring once its last command is
+    # stale: three of its 1 s command periods, so it still holds 1 m/s at t = 3, 4, 5 (hits:
+    # the master's window at t = 5 reaches back to its 1 m/s at t = 4), and no more: 5/8.
     total, per = mt.normalized_reward(t, master, [(t[:3], lag1[:3])], tolerance_mps=1.0, delay_s=1.0, t0_ns=1 * S, t1_ns=8 * S)
-    assert per == [2 / 8]
+    assert per == [5 / 8]
+    # At 20 Hz the staleness limit is 0.25 s: a follower silent after t = 2 s scores its
+    # steps up to 2.25 s only. Master steps in [1, 8] s: 141; follower hits: 1.0 .. 2.25 s = 26.
+    t20 = np.arange(0, 8 * 20 + 1, dtype=np.int64) * (S // 20)
+    still = np.zeros((len(t20), 3))
+    total, per = mt.normalized_reward(t20, still, [(t20[:41], still[:41])], tolerance_mps=1.0, delay_s=1.0,
+                                      t0_ns=1 * S, t1_ns=8 * S)
+    assert per == [26 / 141]
 
 
 def test_position_error_mission_and_cruise(scores: dict) -> None:
