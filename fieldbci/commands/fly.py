@@ -31,6 +31,10 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the vehicles' sensors and the radio (default 0)")
     p.add_argument("--log", metavar="PATH", help="MCAP log path (default: flightlogs/fly-<mission>-<time>.mcap)")
     p.add_argument("--base-port", type=int, default=14540, help="UDP port of vehicle 0; vehicle k on +k (default 14540)")
+    p.add_argument("--allow-other-mission", action="store_true",
+                   help="fly a checkpoint trained on another mission (same swarm size)")
+    p.add_argument("--vehicles", choices=("process", "thread"), default="process",
+                   help="run the shim vehicles in a child process (default) or a thread of this one")
     p.add_argument("--json", action="store_true", help="print the result and score as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
 
@@ -53,7 +57,9 @@ async def fly(args: argparse.Namespace) -> int:
             print(p.line(), file=sys.stderr, flush=True)
 
     trial = Trial(mission, policy=args.policy, speed=args.speed, seed=args.seed, log_path=log_path,
-                  base_port=args.base_port, progress=progress, progress_period_s=0.5 if tty else 1.0)
+                  base_port=args.base_port, progress=progress,
+                  allow_other_mission=getattr(args, "allow_other_mission", False),
+                  vehicles=getattr(args, "vehicles", "process"), progress_period_s=0.5 if tty else 1.0)
     loop = asyncio.get_running_loop()
     main_task = asyncio.current_task()
     interrupts = 0

@@ -41,7 +41,7 @@ from fieldbci.errors import FieldbciError
 from fieldbci.mission.loader import Mission, load_mission
 from fieldbci.shim.server import MAX_SPEED, MIN_SPEED
 from fieldbci.trial.result import TrialProgress, TrialResult
-from fieldbci.trial.vehicles import SitlVehicles
+from fieldbci.trial.vehicles import SitlVehicles, SitlVehiclesProcess, Vehicles
 from fieldbci.trial.world import RadioWorld, TruthRecorder
 
 log = logging.getLogger(__name__)
@@ -107,12 +107,16 @@ class Trial:
         progress_period_s: float = 0.5,
         score: bool = True,
         allow_other_mission: bool = False,
+        vehicles: str = "process",
     ) -> None:
         self.mission = mission if isinstance(mission, Mission) else load_mission(Path(mission))
         if not MIN_SPEED <= speed <= MAX_SPEED:
             raise FieldbciError(f"speed: must be within {MIN_SPEED:g}..{MAX_SPEED:g} x real time, got {speed:g}")
         if not 1024 <= base_port <= 65535 - self.mission.n_vehicles:
             raise FieldbciError(f"base port: {base_port} leaves no room for {self.mission.n_vehicles} UDP ports")
+        if vehicles not in ("process", "thread"):
+            raise FieldbciError(f"vehicles: 'process' or 'thread', got {vehicles!r}")
+        self.vehicles_mode = vehicles
         self.policy = resolve_policy(policy)
         _check_policy_fits(self.policy, self.mission, allow_other_mission)
         if not isinstance(self.policy, ExpertPolicy):
@@ -130,7 +134,7 @@ class Trial:
         self._progress_period_s = progress_period_s
         self._score = score
         self._flight_log: Any | None = None
-        self._vehicles: SitlVehicles | None = None
+        self._vehicles: Vehicles | None = None
         self._links: list[VehicleLink] = []
         self.truth = TruthRecorder(self.mission.n_vehicles, None, self.speed)
         self.fleet: Fleet | None = None
@@ -167,9 +171,10 @@ class Trial:
                 metadata={"base_port": str(self.base_port)},
             )
         self.truth.log = self._flight_log
-        self._vehicles = SitlVehicles(m, speed=self.speed, base_port=self.base_port, bind=self.bind,
-                                      seed=self.seed, on_step=self.truth.on_step, on_event=self._on_shim_event)
-        self._vehicles.start()
+        make = SitlVehiclesProcess if self.vehicles_mode == "process" else SitlVehicles
+        self._vehicles = make(m, speed=self.speed, base_port=self.base_port, bind=self.bind,
+                              seed=self.seed, on_step=self.truth.on_step, on_event=self._on_shim_event)
+        await asyncio.to_thread(self._vehicles.start)
         self._links = [VehicleLink(k, url, m.home) for k, url in enumerate(self._vehicles.urls())]
         async with asyncio.TaskGroup() as tg:
             for link in self._links:

@@ -1,21 +1,43 @@
-"""The shim vehicles of a trial: `fieldbci.shim.SitlServer` on its own thread, in-process.
+"""The shim vehicles of a trial: `fieldbci.shim.SitlServer`, in a child process or a thread.
 
-In-process keeps ground truth one function call away (the server's per-step hook feeds the
-trial's `TruthRecorder`, which logs /uav{k}/truth into the same MCAP file), and stopping the
-trial can never leave an orphaned vehicle process behind.
+Either way the server's per-step hook feeds the trial's `TruthRecorder` (which logs
+/uav{k}/truth into the trial's MCAP file) and its events reach the trial's /events.
+- `SitlVehiclesProcess` (default): the server in `python -m fieldbci.trial.vehicle_process`,
+  states streamed back over a pipe; the physics gets its own core and interpreter lock.
+  The child stops when its stdin closes, so it cannot outlive the trial.
+- `SitlVehicles`: the server on a thread of this process (simplest; shares one lock).
 """
 
 from __future__ import annotations
 
+import json
 import logging
+import os
+import subprocess
+import sys
+import threading
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
+from fieldbci.errors import FieldbciError
 from fieldbci.mission.loader import Mission
+from fieldbci.trial.vehicle_process import read_frame, unpack_state, write_frame
 
 log = logging.getLogger(__name__)
 
 JOIN_TIMEOUT_S = 10.0
+READY_TIMEOUT_S = 60.0  # importing JSBSim and building the swarm in a fresh interpreter
+
+
+class Vehicles(Protocol):
+    def urls(self) -> list[str]: ...
+    def start(self) -> None: ...
+    def stop(self) -> None: ...
+    def silence(self, k: int) -> None: ...
+    @property
+    def cpu_s(self) -> float: ...
+    @property
+    def clock_slips(self) -> int: ...
 
 
 class SitlVehicles:
@@ -55,3 +77,106 @@ class SitlVehicles:
 
     def silence(self, k: int) -> None:
         self.server.silence(k)
+
+
+class SitlVehiclesProcess:
+    """The same as `SitlVehicles`, with the server in a child process (see module docstring)."""
+
+    def __init__(self, mission: Mission, *, speed: float, base_port: int, bind: str, seed: int,
+                 on_step: Callable[[Any], None], on_event: Callable[[int, str, str], None]) -> None:
+        self.mission = mission
+        self.args = ["--speed", repr(float(speed)), "--base-port", str(base_port), "--bind", bind,
+                     "--seed", str(seed)]
+        self.on_step = on_step
+        self.on_event = on_event
+        self.proc: subprocess.Popen[bytes] | None = None
+        self._reader: threading.Thread | None = None
+        self._ready = threading.Event()
+        self._urls: list[str] = []
+        self._summary: dict[str, Any] = {}
+        self._error = ""
+        self._lock = threading.Lock()
+        self._stopped = False
+
+    def urls(self) -> list[str]:
+        return list(self._urls)
+
+    def start(self) -> None:
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "fieldbci.trial.vehicle_process", *self.args],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env,
+        )
+        assert self.proc.stdin is not None
+        write_frame(self.proc.stdin, b"M", self.mission.yaml_text.encode(), self._lock)
+        self._reader = threading.Thread(target=self._read, name="fieldbci-vehicles-reader", daemon=True)
+        self._reader.start()
+        if not self._ready.wait(READY_TIMEOUT_S) or not self._urls:
+            self.stop()
+            raise FieldbciError(f"vehicles: the shim process did not start: {self._error or 'no answer'}")
+
+    def _read(self) -> None:
+        assert self.proc is not None and self.proc.stdout is not None
+        stream = self.proc.stdout
+        while True:
+            frame = read_frame(stream)
+            if frame is None:
+                break
+            kind, payload = frame
+            try:
+                if kind == b"S":
+                    self.on_step(unpack_state(payload))
+                elif kind == b"E":
+                    ev = json.loads(payload)
+                    self.on_event(int(ev["k"]), str(ev["kind"]), str(ev["message"]))
+                elif kind == b"R":
+                    self._urls = list(json.loads(payload)["urls"])
+                    self._ready.set()
+                elif kind == b"X":
+                    info = json.loads(payload)
+                    self._error = str(info.get("error", ""))
+                    self._summary = info
+            except Exception:  # a hook failing must not stop the stream of states
+                log.exception("vehicles: handling a %r frame", kind)
+        self._ready.set()
+
+    def _command(self, cmd: dict[str, Any]) -> None:
+        if self.proc is None or self.proc.stdin is None or self.proc.stdin.closed:
+            return
+        try:
+            with self._lock:
+                self.proc.stdin.write((json.dumps(cmd) + "\n").encode())
+                self.proc.stdin.flush()
+        except (BrokenPipeError, ValueError, OSError):
+            pass
+
+    def stop(self) -> None:
+        """Stop the vehicles, wait for the child and its last frames (idempotent)."""
+        if self.proc is None or self._stopped:
+            return
+        self._stopped = True
+        self._command({"cmd": "stop"})
+        try:
+            assert self.proc.stdin is not None
+            self.proc.stdin.close()
+        except OSError:
+            pass
+        try:
+            self.proc.wait(JOIN_TIMEOUT_S + 5.0)
+        except subprocess.TimeoutExpired:
+            log.warning("vehicles: the shim process did not stop; killing it")
+            self.proc.kill()
+            self.proc.wait()
+        if self._reader is not None:
+            self._reader.join(5.0)
+
+    def silence(self, k: int) -> None:
+        self._command({"cmd": "silence", "k": int(k)})
+
+    @property
+    def cpu_s(self) -> float:
+        return float(self._summary.get("cpu_s", 0.0))
+
+    @property
+    def clock_slips(self) -> int:
+        return int(self._summary.get("clock_slips", 0))

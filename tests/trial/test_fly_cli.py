@@ -3,6 +3,7 @@ complete and exits 130, leaving no process and no bound port behind. Bad input: 
 
 from __future__ import annotations
 
+import os
 import signal
 import socket
 import subprocess
@@ -38,6 +39,7 @@ def test_sigint_mid_trial_lands_and_closes_the_log(tmp_path: Path) -> None:
         [*FIELDBCI, "fly", "missions/tiny.yaml", "--speed", "5", "--log", str(log_path),
          "--base-port", str(BASE_PORT)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,  # its own process group, as a shell job has
     )
     lines: list[str] = []
     cruising = threading.Event()
@@ -54,8 +56,11 @@ def test_sigint_mid_trial_lands_and_closes_the_log(tmp_path: Path) -> None:
     try:
         assert cruising.wait(90.0), "no cruise progress line:\n" + "".join(lines)
         time.sleep(1.0)  # well inside the spiral
-        proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=120)
+        # Ctrl-C at a terminal: SIGINT to the whole group (the trial and its vehicles' process).
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout=120)  # stderr belongs to the reader thread; stdout is short
+        assert proc.stdout is not None
+        out = proc.stdout.read()
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -76,8 +81,9 @@ def test_sigint_mid_trial_lands_and_closes_the_log(tmp_path: Path) -> None:
         assert data.vehicle(k, "truth").messages[-1]["on_ground"], f"uav{k} still flying"
     assert "log:" in out
 
-    # Nothing left behind: no process of this trial, every vehicle port free again.
-    assert _processes_mentioning(str(log_path)) == []
+    # Nothing left behind: no process of this trial (the fly process nor its vehicles'
+    # child, both started with this base port), every vehicle port free again.
+    assert _processes_mentioning(f"--base-port {BASE_PORT}") == []
     for port in [BASE_PORT + 40 + k for k in range(4)] + [BASE_PORT + k for k in range(4)]:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", port))
