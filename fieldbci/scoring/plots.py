@@ -25,7 +25,7 @@ def _shade_phases(ax: Any, series: TrialSeries, t0_ns: int) -> None:
     for t, ph, _ in series.phases:
         if ph in ("cruise_start", "cruise_end", "takeoff", "land"):
             ax.axvline((t - t0_ns) / NS, color="grey", lw=0.8, ls="--")
-            ax.text((t - t0_ns) / NS, ax.get_ylim()[1], ph, rotation=90, va="top", fontsize=7, color="grey")
+            ax.text((t - t0_ns) / NS, ax.get_ylim()[1], ph, rotation=90, va="top", fontsize=7, color="grey", clip_on=True)
 
 
 def plot_trial(series: TrialSeries, mission: Mission, scores: dict[str, Any], out_dir: Path) -> list[Path]:
@@ -58,14 +58,23 @@ def plot_trial(series: TrialSeries, mission: Mission, scores: dict[str, Any], ou
     fig.savefig(paths[-1], dpi=110)
     plt.close(fig)
 
-    fig, ax = plt.subplots(figsize=(10, 4))
-    for i in range(series.error_m.shape[1]):
-        ax.plot(t_s, series.error_m[:, i], lw=0.8, label=f"uav{i + 1} ({mission.swarm.slots[i]})")
-    ax.set_ylim(bottom=0)
-    _shade_phases(ax, series, t0)
-    ax.set_xlabel("sim time (s)")
-    ax.set_ylabel("distance to slot (m)")
+    # Whole flight above; below, the mission window alone, where the errors are centimetres.
+    fig, (ax, zoom) = plt.subplots(2, 1, figsize=(10, 7))
+    mt = series.mission_times
+    w0 = mt.cruise_start_ns if mt.cruise_start_ns is not None else t0
+    w1 = mt.end_ns if mt.end_ns is not None else (int(series.t_ns[-1]) if len(series.t_ns) else t0)
+    inside = (series.t_ns >= w0) & (series.t_ns <= w1)
+    for a, mask in ((ax, np.ones(len(t_s), dtype=bool)), (zoom, inside)):
+        for i in range(series.error_m.shape[1]):
+            a.plot(t_s[mask], series.error_m[mask, i], lw=0.8, label=f"uav{i + 1} ({mission.swarm.slots[i]})")
+        a.set_ylim(bottom=0)
+        _shade_phases(a, series, t0)
+        a.set_ylabel("distance to slot (m)")
+    if inside.any():
+        zoom.set_xlim((w0 - t0) / NS, (w1 - t0) / NS)
+    zoom.set_xlabel("sim time (s)")
     ax.set_title(f"position error: {title}")
+    zoom.set_title("mission window (cruise_start to the end of the last hover)", fontsize=9)
     ax.legend(fontsize=7, ncol=3)
     paths.append(out_dir / "position_error.png")
     fig.savefig(paths[-1], dpi=110, bbox_inches="tight")
