@@ -24,21 +24,35 @@ MM_PER_M = 1000.0
 CM_PER_M = 100.0
 
 
+INT32_MAX = 2**31 - 1
+
+
+def _int32(x: float) -> int:
+    """Round and saturate to int32; NaN becomes 0 (a field must never break the frame)."""
+    if x != x:
+        return 0
+    return max(-INT32_MAX, min(INT32_MAX, int(round(max(-3e9, min(3e9, x))))))
+
+
 def lat_e7(deg: float) -> int:
-    return int(round(deg * E7))
+    return _int32(deg * E7)
 
 
 def mm(m: float) -> int:
-    return int(round(m * MM_PER_M))
+    return _int32(m * MM_PER_M)
 
 
 def cms(mps: float) -> int:
     """Metres per second to int16 cm/s, saturated (MAVLink's velocity fields are int16)."""
-    return max(-32767, min(32767, int(round(mps * CM_PER_M))))
+    if mps != mps:
+        return 0
+    return max(-32767, min(32767, int(round(max(-1e6, min(1e6, mps * CM_PER_M))))))
 
 
 def cdeg_heading(yaw_rad: float) -> int:
     """Heading (rad) to MAVLink's 0..35999 centidegrees."""
+    if not math.isfinite(yaw_rad):
+        return 65535  # MAVLink's "unknown"
     return int(round(math.degrees(yaw_rad) % 360.0 * 100.0)) % 36000
 
 

@@ -116,6 +116,8 @@ def _execute(v: Vehicle, cmd: int, p: list[float]):  # type: ignore[no-untyped-d
             target = v.global_to_ned(p[4], p[5], p[6])
         else:
             return _deny(v, "set home", "invalid position", DENIED)
+        if not v.inside_geofence(target) or abs(float(target[2] - v.ground_ned_m[2])) > 100.0:
+            return _deny(v, "set home", "position outside the geofence or far from the ground", DENIED)
         navigator.set_home(v, target)
         return ACCEPTED, None
     if cmd == M.MAV_CMD_REQUEST_MESSAGE:
@@ -126,6 +128,8 @@ def _execute(v: Vehicle, cmd: int, p: list[float]):  # type: ignore[no-untyped-d
         return ACCEPTED, None
     if cmd == M.MAV_CMD_GET_MESSAGE_INTERVAL:
         msg_id = int(p[0])
+        if not v.streams.supports(msg_id):
+            return _deny(v, "message interval", f"message {msg_id} is not streamed", DENIED)
         return ACCEPTED, lambda: v.send(v.mav.message_interval_encode(msg_id, v.streams.interval_us(msg_id)))
     if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
         return ACCEPTED, lambda: v.send(v.autopilot_version())

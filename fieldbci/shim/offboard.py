@@ -30,6 +30,12 @@ GLOBAL_FRAMES = frozenset({M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_A
 
 
 def handle_local(v: Vehicle, msg: MAVLinkMessage) -> None:
+    # Ignored fields may hold NaN or inf; rotating them must not warn (they are dropped later).
+    with np.errstate(invalid="ignore", over="ignore"):
+        _handle_local(v, msg)
+
+
+def _handle_local(v: Vehicle, msg: MAVLinkMessage) -> None:
     if not v.for_me(msg.target_system, msg.target_component):
         return
     frame = msg.coordinate_frame
@@ -38,6 +44,11 @@ def handle_local(v: Vehicle, msg: MAVLinkMessage) -> None:
         return
     pos = np.array([msg.x, msg.y, msg.z], dtype=np.float64)
     vel = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64)
+    if not (np.all(np.abs(pos) < 1e7) or msg.type_mask & POS_BITS) or not (
+        np.all(np.abs(vel) < 1e4) or msg.type_mask & VEL_BITS
+    ):
+        v.event_limited("rejected", "offboard setpoint with NaN, infinite or absurd values ignored")
+        return
     yaw_now = float(v.rpy_rad[2])
     if frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
         c, s = math.cos(yaw_now), math.sin(yaw_now)

@@ -256,12 +256,16 @@ class SitlServer:
     def _wall_jobs(self, now: float, next_hb: list[float]) -> None:
         for i, v in enumerate(self.vehicles):
             v.now_wall_s = now
-            if now >= next_hb[i]:
-                next_hb[i] = max(next_hb[i] + HEARTBEAT_WALL_S, now - HEARTBEAT_WALL_S / 2)
-                v.heartbeat()
-                self.endpoints[i].forget_stale(now)
-            failsafe.check_wall(v)
-            mission_transfer.retry(v)
+            try:
+                if now >= next_hb[i]:
+                    next_hb[i] = max(next_hb[i] + HEARTBEAT_WALL_S, now - HEARTBEAT_WALL_S / 2)
+                    v.heartbeat()
+                    self.endpoints[i].forget_stale(now)
+                failsafe.check_wall(v)
+                mission_transfer.retry(v)
+            except Exception:
+                log.exception("vehicle %d: wall-time job error", i)
+                v.event_limited("error", "wall-time job error")
 
     def _refresh(self, v: Vehicle, st: Any, k: int, dt_s: float) -> None:
         v.update_state(int(st.t_ns), st.pos_ned_m[k], st.vel_ned_mps[k], st.rpy_rad[k], st.rates_frd_radps[k],
@@ -277,11 +281,11 @@ class SitlServer:
             try:
                 failsafe.check_sim(v)
                 navigator.tick(v)
+                for msg_id in v.streams.due(v.t_ns):
+                    v.send_stream(msg_id)
             except Exception:  # keep the other vehicles flying whatever happens to one
                 log.exception("vehicle %d: navigation error", k)
                 v.event_limited("error", "navigation error")
-            for msg_id in v.streams.due(v.t_ns):
-                v.send_stream(msg_id)
         self.stats.chunks += 1
         self.stats.sim_s += dt_s
         if self._hooks.on_step is not None:

@@ -101,3 +101,10 @@ async def wait_mode(tel: Any, mode: int, timeout_s: float) -> float:
         return int(await tel.flight_mode()) == int(mode)
 
     return await wait_for(is_mode, timeout_s)
+
+
+async def wait_armable(tel: Any, timeout_s: float) -> float:
+    async def armable() -> bool:
+        return bool((await tel.health()).is_armable)
+
+    return await wait_for(armable, timeout_s)

@@ -15,7 +15,16 @@ from mavsdk.asyncio.system import System
 from mavsdk.component_type import ComponentType
 from mavsdk.plugins.offboard import VelocityNedYaw
 from mavsdk.plugins.telemetry import FlightMode
-from shim_helpers import events_of, first, mavsdk_systems, mission, poll_until, served, wait_mode
+from shim_helpers import (
+    events_of,
+    first,
+    mavsdk_systems,
+    mission,
+    poll_until,
+    served,
+    wait_armable,
+    wait_mode,
+)
 
 from fieldbci.shim import SitlServer
 
@@ -25,7 +34,7 @@ SPEED = 5.0
 async def _up(system: System, alt_m: float = 4.0) -> None:
     act, tel, par = ActionAsync(system), TelemetryAsync(system), ParamAsync(system)
     await par.set_param_float("MIS_TAKEOFF_ALT", alt_m)
-    await first(tel.subscribe_health(), lambda h: h.is_armable, 5.0)
+    await wait_armable(tel, 5.0)
     await act.arm()
     await act.takeoff()
     await first(tel.subscribe_position(), lambda p: p.relative_altitude_m > alt_m - 0.4, 10.0)
