@@ -177,6 +177,7 @@ class FlightLog:
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._error: BaseException | None = None
         self._closed = False
+        self._warned_closed = False
         self._lock = threading.Lock()
         self.messages_written = 0
         self._thread = threading.Thread(target=self._run, name=f"flightlog:{path.name}", daemon=True)
@@ -250,19 +251,26 @@ class FlightLog:
         self._seq[cid] = 0
 
     # ---- producer API (hot path: snapshot, enqueue, return) -------------------------------
-    def _check(self, k: int | None) -> None:
+    def _check(self, k: int | None) -> bool:
+        """True when the message should be queued. After close() messages are dropped (a
+        task still running at shutdown must not crash the trial), with one warning."""
         if self._error is not None:
             raise RuntimeError(f"flight log writer failed: {self._error!r}") from self._error
-        if self._closed:
-            raise RuntimeError(f"flight log {self.path} is closed")
         if k is not None and not 0 <= k < self.n_vehicles:
             raise ValueError(f"vehicle index {k} outside 0..{self.n_vehicles - 1}")
+        if self._closed:
+            if not self._warned_closed:
+                self._warned_closed = True
+                log.warning("flight log %s is closed; dropping messages written after close()", self.path)
+            return False
+        return True
 
     def truth(self, t_ns: int, k: int, state: Any) -> None:
         """Ground truth of vehicle k. `state` has arrays over vehicles (row k is taken) or
         one vehicle's values: pos_ned_m, vel_ned_mps, rpy_rad, rates_frd_radps, motor_cmd,
         propulsion_power_w, on_ground and optionally geodetic [lat_deg, lon_deg, alt_m]."""
-        self._check(k)
+        if not self._check(k):
+            return
         key = (id(state), int(t_ns))
         if key != self._snap_key:
             # One copy of the whole state per tick, shared by the n_vehicles calls of that tick.
@@ -275,7 +283,8 @@ class FlightLog:
 
     def telemetry(self, t_ns: int, k: int, fields: Mapping[str, Any]) -> None:
         """What MAVSDK gave vehicle k's controller (scalars, strings, bools, lists)."""
-        self._check(k)
+        if not self._check(k):
+            return
         self._queue.put((1, int(t_ns), self._topic_ch["telemetry"][k], dict(fields)))
 
     def setpoint(
@@ -288,7 +297,8 @@ class FlightLog:
         mode: str = "velocity",
     ) -> None:
         """What vehicle k's controller commanded at this control step (master too)."""
-        self._check(k)
+        if not self._check(k):
+            return
         msg = {"mode": mode, "vel_ned_mps": _vec(vel_ned_mps), "yaw_rad": _num(yaw_rad), "pos_ned_m": _vec(pos_ned_m)}
         self._queue.put((1, int(t_ns), self._topic_ch["setpoint"][k], msg))
 
@@ -304,7 +314,8 @@ class FlightLog:
         obs: Mapping[str, Any] | None = None,
     ) -> None:
         """One policy step of vehicle k (master too: its guidance is its policy)."""
-        self._check(k)
+        if not self._check(k):
+            return
         msg = {
             "action_ned_mps": _vec(action_ned_mps),
             "obs_age_s": _num(obs_age_s),
@@ -328,8 +339,8 @@ class FlightLog:
         energy_j: float,
     ) -> None:
         """One transmission on one link (a broadcast to N followers is N messages)."""
-        self._check(sender)
-        self._check(receiver)
+        if not (self._check(sender) and self._check(receiver)):
+            return
         ok = bool(delivered)
         msg = {
             "sender": int(sender),
@@ -345,7 +356,8 @@ class FlightLog:
 
     def mission(self, t_ns: int, phase: str, *, hover_index: int | None = None, detail: str = "") -> None:
         """A mission phase change; `phase` is one of schemas.MISSION_PHASES."""
-        self._check(None)
+        if not self._check(None):
+            return
         if phase not in MISSION_PHASES:
             raise ValueError(f"unknown mission phase {phase!r}; one of {', '.join(MISSION_PHASES)}")
         msg = {"phase": phase, "hover_index": None if hover_index is None else int(hover_index), "detail": detail}
@@ -353,7 +365,8 @@ class FlightLog:
 
     def event(self, t_ns: int, k: int | None, kind: str, message: str, severity: str = "info") -> None:
         """Arm, mode change, failsafe, warning, error... of vehicle k (None: the whole trial)."""
-        self._check(k)
+        if not self._check(k):
+            return
         if severity not in SEVERITIES:
             raise ValueError(f"unknown severity {severity!r}; one of {', '.join(SEVERITIES)}")
         msg = {"vehicle": None if k is None else int(k), "kind": kind, "message": message, "severity": severity}
@@ -361,8 +374,8 @@ class FlightLog:
 
     def flush(self) -> None:
         """Ask the writer thread to close the chunk in progress and flush the file."""
-        self._check(None)
-        self._queue.put((2, 0, 0, None))
+        if self._check(None):
+            self._queue.put((2, 0, 0, None))
 
     def close(self) -> None:
         """Drain the queue, write the summary and indexes, close the file. Idempotent."""

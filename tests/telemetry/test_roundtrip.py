@@ -199,3 +199,20 @@ def test_non_finite_values_become_null(tmp_path: Path) -> None:
     assert data.topic("/uav1/telemetry").messages == [{"x": None, "v": [1.0, None]}]
     assert data.topic("/uav1/policy").messages[0]["obs_age_s"] is None
     assert data.info["seed"] == ""
+
+
+def test_writer_checks_and_late_messages(tmp_path: Path, caplog: pytest.LogCaptureFixture) -> None:
+    mission = load_mission(REPO / "missions" / "tiny.yaml")
+    log = FlightLog.create(tmp_path / "late.mcap", mission=mission, seed=1)
+    with pytest.raises(ValueError, match="vehicle index 4"):
+        log.setpoint(0, 4, [0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="unknown mission phase"):
+        log.mission(0, "cruise")
+    log.event(0, 1, "arm", "armed")
+    log.close()
+    log.close()  # idempotent
+    log.event(1, 1, "late", "after close")  # a task still running at shutdown: dropped, warned
+    assert "closed" in caplog.text
+    data = read_log(tmp_path / "late.mcap")
+    assert data.topic("/events").messages == [{"vehicle": 1, "kind": "arm", "message": "armed", "severity": "info"}]
+    assert log.messages_written == data.message_count == int(data.metadata["fieldbci.end"]["messages"])
