@@ -41,7 +41,8 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_ODOMETRY: 0.0,
     M.MAVLINK_MSG_ID_HIGHRES_IMU: 0.0,
 }
-MAX_RATE_HZ = 400.0  # one per physics step at most; the loop sends at most once per tick
+MAX_RATE_HZ = 400.0
+MAX_INTERVAL_US = 100e6  # slower than one per 100 s is refused (and MESSAGE_INTERVAL is int32)  # one per physics step at most; the loop sends at most once per tick
 
 SENSORS = (
     M.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -87,7 +88,7 @@ class StreamTable:
     def set_interval(self, msg_id: int, interval_us: float) -> bool:
         """MAVLink semantics: -1 off, 0 default, >0 the interval in microseconds."""
         s = self.streams.get(msg_id)
-        if s is None or not math.isfinite(interval_us):
+        if s is None or not math.isfinite(interval_us) or interval_us > MAX_INTERVAL_US:
             return False
         if interval_us < 0:
             s.interval_ns = 0
