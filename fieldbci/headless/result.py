@@ -32,6 +32,7 @@ class HeadlessResult:
     completed: bool  # the guidance finished the path and every vehicle landed
     sim_s: float
     wall_s: float
+    cpu_s: float  # process CPU time (all threads: the log writer's too)
     completion_s: float  # cruise start to cruise end (nan if the cruise did not finish)
     slot_error_mean_cruise_m: NDArray[np.float64]
     slot_error_max_cruise_m: NDArray[np.float64]
@@ -80,7 +81,7 @@ class HeadlessResult:
             f"link: {self.broadcasts} transmissions, {100 * self.delivery_ratio:.1f}% delivered, mean delay "
             f"{1e3 * self.mean_delay_s:.2f} ms, {self.comm_energy_j:.3g} J",
             f"completion {self.completion_s:.1f} s; sim {self.sim_s:.1f} s in {self.wall_s:.1f} s wall "
-            f"({self.real_time_factor:.1f}x); {'completed' if self.completed else 'NOT completed'}",
+            f"({self.real_time_factor:.1f}x; {self.cpu_s:.1f} s CPU); {'completed' if self.completed else 'NOT completed'}",
         ]
         return lines
 
@@ -137,14 +138,14 @@ class MetricsRecorder:
         return self._sum[key] / c if c else np.full_like(self._sum[key], np.nan)
 
     def result(self, *, policy: str, seed: int, completed: bool, sim_s: float, wall_s: float,
-               channel: BroadcastChannel) -> HeadlessResult:
+               cpu_s: float, channel: BroadcastChannel) -> HeadlessResult:
         mk = self.marks
         done = "cruise_start" in mk and "cruise_end" in mk
         completion = (mk["cruise_end"] - mk["cruise_start"]) * 1e-9 if done else float("nan")
         tr = np.array(self._track) if self._track else np.array([np.nan])
         return HeadlessResult(
             mission_name=self.mission.name, policy=policy, seed=seed, completed=completed, sim_s=sim_s,
-            wall_s=wall_s, completion_s=completion,
+            wall_s=wall_s, cpu_s=cpu_s, completion_s=completion,
             slot_error_mean_cruise_m=self._mean("cruise"), slot_error_max_cruise_m=self._max["cruise"].copy(),
             slot_error_mean_mission_m=self._mean("mission"), slot_error_max_mission_m=self._max["mission"].copy(),
             master_track_error_mean_m=float(np.mean(tr)), master_track_error_max_m=float(np.max(tr)),

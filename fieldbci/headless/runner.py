@@ -2,7 +2,7 @@
 
 Sequence (sim time, one clock):
 1. takeoff: every vehicle climbs straight up from its ground position to its own
-   transit layer (altitudes 2 m apart, ordered like the final slot altitudes);
+   transit layer (altitudes 2.5 m apart, ordered like the final slot altitudes);
 2. assemble: each flies level, on its layer, above its slot at the spiral start, then
    all move onto their slots (the master onto the spiral start, facing along it) and wait
    until the formation has settled within `settle_tolerance_m`;
@@ -12,7 +12,7 @@ Sequence (sim time, one clock):
 4. land: each climbs or descends to its layer, flies back above its ground position and
    lands there (return-to-launch), so no vehicle ever descends onto another.
 
-Layers keep every pair apart during assembly and landing: horizontal moves happen 2 m
+Layers keep every pair apart during assembly and landing: horizontal moves happen 2.5 m
 apart in altitude, and vertical moves keep the order of vehicles sharing a column.
 
 Followers: "expert" (privileged: the master's true state and command), "hover" (ignores
@@ -47,7 +47,7 @@ from fieldbci.radio.compute import compute_cycles
 
 log = logging.getLogger(__name__)
 
-LAYER_SPACING_M = 2.0
+LAYER_SPACING_M = 2.5
 MIN_LAYER_ALT_M = 5.0
 TRUTH_EVERY_STEPS = 8  # 50 Hz truth samples at 400 Hz physics
 CHUNK_STEPS = 4  # physics steps per inner chunk: divides both 8 (truth) and 20 (control)
@@ -158,7 +158,7 @@ class _Trial:
 
     # --- the trial -----------------------------------------------------------------------
     def layers(self) -> NDArray[np.float64]:
-        """(n,) transit altitude above home of each vehicle: 2 m apart, ordered like the
+        """(n,) transit altitude above home of each vehicle: 2.5 m apart, ordered like the
         vehicles' final altitudes (ties by index) so column-mates never cross."""
         start_alt = self.mission.path.spiral.start_alt_m
         final_alt = np.concatenate([[start_alt], start_alt - self.offsets[:, 2]])
@@ -360,14 +360,13 @@ def run_headless(mission: Mission, *, follower_policy: str | FollowerPolicyLike 
     `max_sim_s`: stop the trial at this sim time (the result says it did not complete).
     """
     trial = _Trial(mission, follower_policy, seed, log, max_sim_s)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     try:
         completed = trial.run()
     except _SimTimeUp:
         trial.event(None, "timeout", f"max_sim_s={max_sim_s} reached", "warning")
         completed = False
-    wall_s = time.perf_counter() - t0
     return trial.metrics.result(
         policy=trial.policy_name, seed=seed, completed=completed, sim_s=trial.swarm.t_ns * 1e-9,
-        wall_s=wall_s, channel=trial.channel,
+        wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0, channel=trial.channel,
     )
