@@ -193,7 +193,8 @@ class _Trial:
 
         def settled(s: SwarmState) -> bool:
             err = np.linalg.norm(s.pos_ned_m - slots0, axis=1)
-            return bool(err.max() < min(tol, 0.3) and np.abs(s.vel_ned_mps).max() < 0.3)
+            # The mission's own settle rule, and nobody still moving.
+            return bool(err.max() <= tol and np.linalg.norm(s.vel_ned_mps, axis=1).max() < 0.5)
 
         self.hold_until(slots0, yaws, settled, m.path.settle_timeout_s + 30.0, "assembly")
 
