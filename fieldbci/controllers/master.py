@@ -2,8 +2,8 @@
 
 After the layered assembly (flight.assemble) it holds the spiral's start point until the
 formation has settled, then flies `MasterGuidance` at CONTROL_HZ of sim time with offboard
-velocity setpoints. It judges "settled" from the followers' telemetry only, smoothed over
-SETTLE_SMOOTH_S (a GCS filters the GPS noise of two vehicles before trusting a distance).
+velocity setpoints. It judges "settled" from the followers' telemetry only
+(averaged raw GPS fixes: a GCS filters the GPS noise before trusting a distance).
 A second task broadcasts the master's state and commanded action on the radio at
 `radio.broadcast_hz`.
 """
@@ -28,26 +28,26 @@ from fieldbci.radio.compute import compute_cycles
 
 log = logging.getLogger(__name__)
 
-SETTLE_SMOOTH_S = 0.5
 
 
 class SettleMonitor:
-    """Exponentially smoothed slot error of each live follower, from telemetry."""
+    """Whether every live follower is within settle tolerance of its slot, from telemetry.
+
+    Distances come from `Fleet.follower_slot_errors_m` (averaged raw GPS fixes), so a
+    single noisy fix neither settles nor unsettles the formation.
+    """
 
     def __init__(self, fleet: Fleet) -> None:
         self.fleet = fleet
         self.tol_m = fleet.mission.path.settle_tolerance_m
-        self.ema_m: dict[int, float] = {}
+        self.last_errors_m: dict[int, float] = {}
 
-    def update(self, dt_s: float) -> bool:
+    def update(self, dt_s: float = 0.0) -> bool:
         ks, err = self.fleet.follower_slot_errors_m()
-        a = min(1.0, dt_s / SETTLE_SMOOTH_S)
-        for k, e in zip(ks, err, strict=True):
-            prev = self.ema_m.get(k, float(e))
-            self.ema_m[k] = prev + a * (float(e) - prev)
+        self.last_errors_m = {k: float(e) for k, e in zip(ks, err, strict=True)}
         live = self.fleet.live_followers()
         # A follower without telemetry is not settled; a failed one no longer counts.
-        return all(k in self.ema_m and self.ema_m[k] <= self.tol_m for k in live if k in ks) and set(live) <= set(ks)
+        return set(live) <= set(ks) and all(self.last_errors_m[k] <= self.tol_m for k in live)
 
 
 class MasterController:
