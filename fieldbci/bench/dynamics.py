@@ -62,21 +62,22 @@ def bench_jsbsim(mission_path: str, sim_s: float) -> dict[str, Any]:
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0
     final = swarm.state()
-    # The split, measured in isolation on the same swarm.
+    # The split, measured in isolation on the same swarm, in CPU time (steadier when shared).
     reps = 2000
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for _ in range(reps):
         for v in swarm.vehicles:
             v.run()
-    run_us = (time.perf_counter() - t0) / reps * 1e6
-    t0 = time.perf_counter()
+    run_us = (time.process_time() - t0) / reps * 1e6
+    t0 = time.process_time()
     for _ in range(reps):
         swarm._read()
-    read_us = (time.perf_counter() - t0) / reps * 1e6
-    t0 = time.perf_counter()
+    read_us = (time.process_time() - t0) / reps * 1e6
+    t0 = time.process_time()
     for _ in range(reps):
         ctl.compute(swarm._pos, swarm._vel, swarm._rpy, swarm._rates, swarm._wow)
-    ctl_us = (time.perf_counter() - t0) / reps * 1e6
+    ctl_us = (time.process_time() - t0) / reps * 1e6
+    every = swarm.control_every
     return {
         "vehicles": n,
         "sim_s": control_periods * 0.05,
@@ -85,9 +86,11 @@ def bench_jsbsim(mission_path: str, sim_s: float) -> dict[str, Any]:
         "real_time_factor": control_periods * 0.05 / wall,
         "real_time_factor_cpu": control_periods * 0.05 / cpu,
         "step_us": wall / (control_periods * 20) * 1e6,
-        "jsbsim_run_us_per_step": run_us,
-        "read_state_us_per_step": read_us,
-        "controller_us_per_step": ctl_us,
+        "step_cpu_us": cpu / (control_periods * 20) * 1e6,
+        "jsbsim_run_cpu_us_per_step": run_us,
+        "read_state_cpu_us_per_call": read_us,
+        "controller_cpu_us_per_call": ctl_us,
+        "controller_every_steps": every,
         "build_s": build_s,
         "still_flying": bool(np.all(final.pos_ned_m[:, 2] < -2.0)),
     }
@@ -120,8 +123,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"JSBSim swarm, {js['vehicles']} vehicles at 400 Hz with the flight controller:")
     print(f"  {js['sim_s']:.0f} s sim in {js['wall_s']:.2f} s wall ({js['cpu_s']:.2f} s CPU): "
           f"{js['real_time_factor']:.1f}x real time ({js['real_time_factor_cpu']:.1f}x per CPU second); goal >= 20x")
-    print(f"  per 2.5 ms step {js['step_us']:.0f} us: JSBSim run {js['jsbsim_run_us_per_step']:.0f} us, "
-          f"state read {js['read_state_us_per_step']:.0f} us, controller {js['controller_us_per_step']:.0f} us")
+    e = js["controller_every_steps"]
+    print(f"  per 2.5 ms step {js['step_us']:.0f} us wall, {js['step_cpu_us']:.0f} us CPU, of which JSBSim's run() "
+          f"{js['jsbsim_run_cpu_us_per_step']:.0f} us; every {e} steps: state read "
+          f"{js['read_state_cpu_us_per_call']:.0f} us, controller {js['controller_cpu_us_per_call']:.0f} us (CPU)")
     print(f"  (building the {js['vehicles']} FDMs took {js['build_s']:.2f} s; still flying: {js['still_flying']})")
     print("Surrogate (numpy), 400 Hz with the same controller:")
     for s in sur:
