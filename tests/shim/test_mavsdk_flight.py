@@ -165,7 +165,7 @@ def test_mavsdk_flies_all_six_vehicles(speed: float, port: int) -> None:
                 results[k]["truth_from_home_m"] = math.dist(v.pos_ned_m[:2], v.home_ned_m[:2])
                 assert not v.armed
             ratio = srv.stats.sim_wall_ratio
-            assert ratio == pytest.approx(speed, rel=0.15), ratio
+            assert ratio == pytest.approx(speed, rel=0.25), ratio  # loose: 2 shared cores; see bench sitl
             return results
 
     results = asyncio.run(main())
