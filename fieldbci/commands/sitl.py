@@ -6,6 +6,8 @@ import argparse
 import logging
 import signal
 import sys
+import threading
+import time
 from typing import Any
 
 from fieldbci.errors import FieldbciError
@@ -22,6 +24,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--bind", default="127.0.0.1", help="address the vehicles bind (default 127.0.0.1)")
     p.add_argument("--seed", type=int, default=0, help="random seed of sensor noise and gusts")
     p.add_argument("--verbose", action="store_true", help="log every event")
+    p.add_argument("--status-every", type=float, default=0.0, metavar="S",
+                   help="print a clock/CPU status line to stderr every S wall seconds (0: never)")
     p.set_defaults(func=run)
 
 
@@ -43,6 +47,8 @@ def run(args: argparse.Namespace) -> int:
         server.stop()
 
     old = {s: signal.signal(s, _stop) for s in (signal.SIGINT, signal.SIGTERM)}
+    if args.status_every > 0:
+        threading.Thread(target=_status_lines, args=(server, args.status_every), daemon=True).start()
     try:
         server.serve_forever()
     finally:
@@ -53,3 +59,12 @@ def run(args: argparse.Namespace) -> int:
           f"({st['sim_wall_ratio']:.2f}x), {st['datagrams_in']} datagrams in, {st['datagrams_out']} out",
           file=sys.stderr)
     return 0
+
+
+def _status_lines(server: SitlServer, every_s: float) -> None:
+    """Machine-readable lines for `fieldbci bench sitl`: sim and wall clocks, CPU of this process."""
+    while not server.stopping:
+        time.sleep(every_s)
+        st = server.stats
+        print(f"status sim_s={st.sim_s:.4f} wall_s={st.wall_s:.4f} cpu_s={time.process_time():.4f} "
+              f"physics_s={st.physics_s:.4f} slips={st.clock_slips}", file=sys.stderr, flush=True)

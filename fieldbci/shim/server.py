@@ -55,6 +55,7 @@ class ServerStats:
     sim_s: float = 0.0
     wall_s: float = 0.0
     cpu_s: float = 0.0  # CPU time of the loop's thread
+    physics_s: float = 0.0  # CPU time inside the swarm's step (JSBSim and its flight controller)
     chunks: int = 0
     clock_slips: int = 0
     datagrams_in: int = 0
@@ -170,6 +171,10 @@ class SitlServer:
         with contextlib.suppress(OSError):
             self._wake_w.send(b"x")
 
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
     def start_in_thread(self) -> threading.Thread:
         """`start()`, then `serve_forever()` in a daemon thread; `stop()` + `join()` to end."""
         self.start()
@@ -212,6 +217,7 @@ class SitlServer:
         try:
             while not self._stop.is_set():
                 now = time.monotonic()
+                self.stats.wall_s = now - wall_start
                 self._drain(now)
                 if now >= next_wall_jobs:
                     next_wall_jobs = now + WALL_JOBS_EVERY_S
@@ -231,7 +237,7 @@ class SitlServer:
                     if key.fileobj is self._wake_r:
                         with contextlib.suppress(OSError):
                             self._wake_r.recv(64)
-                self.stats.wall_s = time.monotonic() - wall_start
+                self.stats.cpu_s = time.thread_time() - cpu0
         finally:
             self.stats.wall_s = time.monotonic() - wall_start
             self.stats.sim_s = (int(self.swarm.t_ns) - sim_start) * 1e-9
@@ -272,7 +278,9 @@ class SitlServer:
                        st.accel_frd_mps2[k], bool(st.on_ground[k]), float(st.propulsion_power_w[k]), dt_s)
 
     def _step_chunk(self, now: float) -> None:
+        t0 = time.thread_time()
         self.swarm.step(self.chunk_steps)
+        self.stats.physics_s += time.thread_time() - t0
         st = self.swarm.state()
         dt_s = self.chunk_steps * self.swarm.dt_ns * 1e-9
         for k, v in enumerate(self.vehicles):
@@ -297,5 +305,6 @@ class SitlServer:
         s.datagrams_out = sum(ep.datagrams_out for ep in self.endpoints)
         s.bad_frames = sum(v.codec.bad_frames for v in self.vehicles)
         return {"sim_s": s.sim_s, "wall_s": s.wall_s, "sim_wall_ratio": s.sim_wall_ratio, "cpu_s": s.cpu_s,
+                "physics_s": s.physics_s,
                 "clock_slips": s.clock_slips, "datagrams_in": s.datagrams_in, "datagrams_out": s.datagrams_out,
                 "bad_frames": s.bad_frames}
