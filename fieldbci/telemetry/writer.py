@@ -93,11 +93,15 @@ def _sanitize(obj: Any) -> Any:
     return obj
 
 
+# One encoder for every message: json.dumps with arguments builds a new one per call.
+_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
+
+
 def _encode(msg: Mapping[str, Any]) -> bytes:
     try:
-        return json.dumps(msg, separators=(",", ":"), allow_nan=False).encode()
+        return _ENCODER.encode(msg).encode()
     except (ValueError, TypeError):
-        return json.dumps(_sanitize(msg), separators=(",", ":"), allow_nan=False).encode()
+        return _ENCODER.encode(_sanitize(msg)).encode()
 
 
 class FlightLog:
@@ -171,6 +175,9 @@ class FlightLog:
         self._latest_pos: dict[int, list[float]] = {}
         self._latest_yaw: dict[int, float] = {}
         self._tick_ns: int | None = None
+        self._rows_of: tuple[Any, ...] | None = None
+        self._rows: list[Any] = []
+        self._rows_multi = True
 
         self._snap_key: tuple[int, int] | None = None
         self._snap: tuple[Any, ...] = ()
@@ -445,22 +452,28 @@ class FlightLog:
             self._error = exc
 
     def _write_truth(self, t_ns: int, k: int, snap: tuple[Any, ...]) -> None:
-        pos, vel, rpy, rates, motor, power, ground, geo = snap
-        multi = pos.ndim == 2
-        row = (lambda a: a[k]) if multi else (lambda a: a)
-        p = row(pos)
-        g = row(geo) if geo is not None else ned_to_geodetic(self.flown_mission.home, p)
+        if snap is not self._rows_of:
+            # Python lists of the whole tick once, shared by the n_vehicles messages of it.
+            pos, vel, rpy, rates, motor, power, ground, geo = snap
+            if geo is None:
+                geo = ned_to_geodetic(self.flown_mission.home, pos)
+            cols = [pos, vel, rpy, rates, motor, power, ground.astype(bool), geo]
+            self._rows = [c.tolist() for c in cols] if pos.ndim == 2 else [[c.tolist()] for c in cols]
+            self._rows_multi = pos.ndim == 2
+            self._rows_of = snap
+        r = k if self._rows_multi else 0
+        pos_l, vel_l, rpy_l, rates_l, motor_l, power_l, ground_l, geo_l = (c[r] for c in self._rows)
         msg = {
-            "pos_ned_m": p.tolist(),
-            "vel_ned_mps": row(vel).tolist(),
-            "rpy_rad": row(rpy).tolist(),
-            "rates_frd_radps": row(rates).tolist(),
-            "motor_cmd": row(motor).tolist(),
-            "propulsion_power_w": float(row(power)),
-            "on_ground": bool(row(ground)),
-            "lat_deg": float(g[0]),
-            "lon_deg": float(g[1]),
-            "alt_m": float(g[2]),
+            "pos_ned_m": pos_l,
+            "vel_ned_mps": vel_l,
+            "rpy_rad": rpy_l,
+            "rates_frd_radps": rates_l,
+            "motor_cmd": motor_l,
+            "propulsion_power_w": power_l,
+            "on_ground": ground_l,
+            "lat_deg": geo_l[0],
+            "lon_deg": geo_l[1],
+            "alt_m": geo_l[2],
         }
         # A new tick means the previous one is complete: time for the formation scene?
         if self._tick_ns is not None and t_ns > self._tick_ns and self._tick_ns >= self._next_scene_ns:
