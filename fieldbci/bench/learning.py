@@ -46,6 +46,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=200_000, help="env-step budget of every algorithm")
     p.add_argument("--runs", type=int, default=20, help="JSBSim runs per algorithm and mission")
     p.add_argument("--demo-episodes", type=int, default=50)
+    p.add_argument("--demo-noise", type=float, default=0.0, help="DART noise (m/s) when recording demos")
     p.add_argument("--envs", type=int, default=EnvConfig.n_envs, help="training envs")
     p.add_argument("--horizon", type=int, default=EnvConfig.horizon_steps)
     p.add_argument("--config", default="{}", help='JSON {"algo": {overrides}} per algorithm')
@@ -252,14 +253,16 @@ def compare(missions: list[Mission], args: argparse.Namespace, per_algo: dict[st
     seeds = [int(s) for s in args.seeds.split(",")]
     runs_per_seed = max(1, math.ceil(args.runs / len(seeds)))
     root = Path(args.out_dir)
-    result: dict[str, Any] = {"algos": algos, "seeds": seeds, "steps": args.steps, "runs_per_seed": runs_per_seed}
+    result: dict[str, Any] = {"algos": algos, "seeds": seeds, "steps": args.steps, "runs_per_seed": runs_per_seed,
+                              "demo_episodes": args.demo_episodes, "demo_noise_mps": args.demo_noise,
+                              "config": per_algo}
     for mission in missions:
         mdir = root / mission.name
         mdir.mkdir(parents=True, exist_ok=True)
         train_jobs = []
         for seed in seeds:
             demos_path = mdir / f"demos-seed{seed}.npz"
-            generate_demos(mission, args.demo_episodes, seed=seed,
+            generate_demos(mission, args.demo_episodes, seed=seed, noise_std_mps=args.demo_noise,
                            env_config=EnvConfig(horizon_steps=args.horizon)).save(demos_path)
             for algo in algos:
                 train_jobs.append({

@@ -26,6 +26,8 @@ def register(subparsers: Any) -> None:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--demos", metavar="PATH", help="demonstrations .npz (from `fieldbci demos`)")
     src.add_argument("--demo-episodes", type=int, default=50, help="record this many expert episodes (default 50)")
+    p.add_argument("--demo-noise", type=float, default=0.0,
+                   help="std (m/s) of noise on the expert's executed action when recording demos (labels clean)")
     p.add_argument("--envs", type=int, default=EnvConfig.n_envs, help="parallel training environments")
     p.add_argument("--horizon", type=int, default=EnvConfig.horizon_steps, help="control steps per episode")
     p.add_argument("--extra-loss", type=float, default=0.0, help="extra broadcast loss probability")
@@ -53,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     opts = TrainOptions(
         algo=args.algo, total_env_steps=args.steps, seed=args.seed,
         env=EnvConfig(n_envs=args.envs, horizon_steps=args.horizon, extra_loss_prob=args.extra_loss),
-        demo_episodes=args.demo_episodes, algo_config=algo_config, eval_every_iters=args.eval_every,
+        demo_episodes=args.demo_episodes, demo_noise_mps=args.demo_noise, algo_config=algo_config, eval_every_iters=args.eval_every,
         threads=args.threads,
     )
     bar = ProgressBar(args.steps)

@@ -46,6 +46,9 @@ class TrainOptions:
     """Training environment (its seed is replaced by `seed`)."""
     demo_episodes: int = 50
     """Expert episodes to record when no demonstrations are given."""
+    demo_noise_mps: float = 0.0
+    """Std of noise on the expert's executed action while recording (labels stay clean,
+    DART-style); 0.5-1.0 m/s halves BC's slot error on spiral_5 in the env."""
     algo_config: dict[str, Any] = field(default_factory=dict)
     """Overrides of the algorithm's config dataclass."""
     eval_every_iters: int = 5
@@ -86,7 +89,7 @@ def train_policy(
     env_cfg = EnvConfig(**{**asdict(opts.env), "seed": opts.seed})
     if demos is None:
         demos = generate_demos(
-            mission, opts.demo_episodes, seed=opts.seed + 7,
+            mission, opts.demo_episodes, seed=opts.seed + 7, noise_std_mps=opts.demo_noise_mps,
             env_config=EnvConfig(**{**asdict(env_cfg), "n_envs": 1}),
         )
     if demos.mission_sha256 != mission.sha256:
