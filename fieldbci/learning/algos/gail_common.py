@@ -698,7 +698,7 @@ def evaluate_actor(actor: Any, env: Any, n_steps: int | None = None) -> dict[str
     b = e * n
     obs = env.reset()
     recurrent = bool(getattr(actor, "recurrent", False))
-    h = actor.initial_state(b) if recurrent else None
+    h: torch.Tensor | None = actor.initial_state(b) if recurrent else None
     hits = 0.0
     err = 0.0
     for _ in range(t_len):
@@ -709,7 +709,7 @@ def evaluate_actor(actor: Any, env: Any, n_steps: int | None = None) -> dict[str
         else:
             mean = actor(o)
         res = env.step(mean.reshape(e, n, 3).numpy())
-        if recurrent:
+        if h is not None:
             done_cols = torch.from_numpy(res.done).repeat_interleave(n)
             h = torch.where(done_cols[:, None], torch.zeros_like(h), h)
         hits += float(res.imitation_hit.mean())

@@ -1,0 +1,58 @@
+"""ILPO: latent policy from expert observations only, then action remapping; beats untrained."""
+
+from __future__ import annotations
+
+import torch
+
+from fieldbci.learning.algos import TRAINERS
+from fieldbci.learning.algos.gail_common import evaluate_actor
+from fieldbci.learning.algos.ilpo import IlpoActor, IlpoTrainer
+from fieldbci.learning.demos import generate_demos
+from fieldbci.learning.env import EnvConfig, FormationEnv
+from fieldbci.learning.nets import build_actor
+from fieldbci.mission import load_mission
+
+HORIZON = 200
+
+
+def test_ilpo_trains_end_to_end_and_improves() -> None:
+    mission = load_mission("missions/tiny.yaml")
+    demos = generate_demos(
+        mission, 16, env_config=EnvConfig(n_envs=16, horizon_steps=HORIZON, seed=1), seed=1
+    )
+    # Stage 1 must not read the expert's actions: poison them.
+    demos.act[:] = float("nan")
+    assert TRAINERS["ilpo"] is IlpoTrainer
+    env = FormationEnv(mission, EnvConfig(n_envs=8, horizon_steps=HORIZON, seed=2))
+    tr = IlpoTrainer(env=env, demos=demos, config={"latent_steps": 500}, seed=0)
+
+    def evaluate() -> dict[str, float]:
+        ev = FormationEnv(mission, EnvConfig(n_envs=16, horizon_steps=HORIZON, seed=99))
+        return evaluate_actor(tr.actor, ev)
+
+    untrained = evaluate()
+    hist = tr.train(8000)
+    trained = evaluate()
+    stage1 = hist[0]
+    assert stage1["latent_min_loss"] < 0.5 * stage1["latent_min_loss_first"], stage1
+    assert stage1["latent_exp_loss"] < stage1["latent_exp_loss_first"], stage1
+    assert hist[-1]["env_steps"] >= 8000
+    assert trained["normalized_reward"] > untrained["normalized_reward"] + 0.05, (untrained, trained)
+    assert trained["slot_error_m"] < untrained["slot_error_m"] - 0.5, (untrained, trained)
+
+
+def test_ilpo_actor_round_trips_through_its_spec() -> None:
+    torch.manual_seed(0)
+    actor = IlpoActor(25, n_latent=5, hidden=16, delta_mps=1.5)
+    with torch.no_grad():
+        actor.delta_scale.fill_(0.3)
+    clone = build_actor(actor.spec())
+    assert isinstance(clone, IlpoActor)
+    clone.load_state_dict(actor.state_dict())
+    obs = torch.randn(7, 25)
+    out = actor(obs)
+    assert torch.equal(out, clone(obs))
+    # Every action is the broadcast master command plus one primitive.
+    rel = out - obs[:, 6:9]
+    dist = torch.cdist(rel, actor.primitives)
+    assert float(dist.min(dim=1).values.max()) < 1e-5
