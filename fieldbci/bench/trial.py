@@ -2,9 +2,9 @@
 
 For each asked speed a whole mission is flown through the real stack (shim vehicles, MAVSDK
 over UDP, controllers, radio, MCAP log). The clock is kept when the sim/wall ratio over the
-trial is within `--tolerance` of the asked speed. CPU: the vehicles' physics thread (the
-shim's own `time.thread_time` account) versus everything else in the process
-(controllers, MAVSDK's threads, the log writer). Policy latency: each follower's `act()` call.
+trial is within `--tolerance` of the asked speed. CPU: the vehicles' loop thread in its child
+process (the shim's own `time.thread_time` account) and the trial process (controllers,
+MAVSDK's threads, the radio, the log writer), each as a share of one core over the trial. Policy latency: each follower's `act()` call.
 Figures taken while other jobs share the machine are noisy: say so when reporting them.
 """
 
@@ -40,7 +40,9 @@ async def _fly_once(mission: Any, policy: str, speed: float, base_port: int, log
     async with trial:
         result = await trial.run()
     shim_cpu = result.vehicles_cpu_s
-    rest_cpu = max(result.cpu_s - shim_cpu, 0.0)
+    # The vehicles run in a child process (the trial's default): this process's CPU time is
+    # the controllers' (event loop, MAVSDK's threads, the radio, the log writer).
+    rest_cpu = result.cpu_s
     score = result.score or {}
     return {
         "speed_asked": speed,
@@ -51,7 +53,7 @@ async def _fly_once(mission: Any, policy: str, speed: float, base_port: int, log
         "failures": [f.k for f in result.failures],
         "cpu_process_s": result.cpu_s,
         "cpu_vehicles_thread_s": shim_cpu,
-        "cpu_controllers_and_rest_s": rest_cpu,
+        "cpu_controllers_process_s": rest_cpu,
         "controllers_cpu_share_of_one_core": rest_cpu / result.wall_s if result.wall_s > 0 else None,
         "vehicles_cpu_share_of_one_core": shim_cpu / result.wall_s if result.wall_s > 0 else None,
         "policy_latency_ms": result.latency_summary_ms(),
@@ -104,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
             if not args.json:
                 print(f"speed {speed:5.1f}x: actual {r['speed_actual']:5.2f}x  sim {r['sim_s']:6.1f} s  "
                       f"wall {r['wall_s']:6.1f} s  keeps clock {r['keeps_clock']}  "
-                      f"CPU vehicles {r['vehicles_cpu_share_of_one_core']:.0%} / controllers+rest "
+                      f"CPU vehicles {r['vehicles_cpu_share_of_one_core']:.0%} / controllers "
                       f"{r['controllers_cpu_share_of_one_core']:.0%} of a core  "
                       f"reward {r['normalized_reward']}  completed {r['completed']}", flush=True)
             if args.stop_on_miss and not r["keeps_clock"]:

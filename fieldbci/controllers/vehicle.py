@@ -14,6 +14,7 @@ import logging
 import math
 from collections import deque
 from collections.abc import AsyncIterator, Awaitable, Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -133,6 +134,7 @@ class VehicleLink:
         self.telemetry: TelemetryAsync | None = None
         self._mode_listeners: list[Callable[[int, int], None]] = []
         self._updated = asyncio.Event()  # set on every telemetry update, for wait_for
+        self._setpoints = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"uav{k}-setpoints")
 
     async def connect(self, timeout_s: float) -> None:
         """Open the connection and wait for the vehicle's autopilot heartbeat."""
@@ -222,20 +224,23 @@ class VehicleLink:
 
     # Commands: thin wrappers so controllers speak SI units and radians.
 
-    # Setpoints: MAVSDK's C++ set_* stores the setpoint and queues one message; it does not
-    # wait for the vehicle. The asyncio wrapper sends each call through the thread pool,
-    # which at 20 Hz x speed x vehicles costs more than the call itself, so the controllers'
-    # per-step setpoints call the plugin directly (`_plugin` is the wrapped sync plugin).
+    # Setpoints: MAVSDK's C++ set_velocity_ned takes about a millisecond (measured: 0.9 ms,
+    # set_position_ned 0.13 ms); at 20 Hz x speed x vehicles that would stall the event loop
+    # if called on it, and the asyncio wrapper's shared thread pool is sized for occasional
+    # requests. Each vehicle sends its setpoints from its own single worker thread, in order
+    # (`_plugin` is the sync plugin the asyncio wrapper holds).
 
     async def set_velocity_ned(self, vel_ned_mps: tuple[float, float, float], yaw_rad: float) -> None:
         assert self.offboard is not None
         n, e, d = vel_ned_mps
-        self.offboard._plugin.set_velocity_ned(VelocityNedYaw(n, e, d, math.degrees(yaw_rad)))
+        sp = VelocityNedYaw(n, e, d, math.degrees(yaw_rad))
+        await asyncio.get_running_loop().run_in_executor(self._setpoints, self.offboard._plugin.set_velocity_ned, sp)
 
     async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
         assert self.offboard is not None
         n, e, d = pos_ned_m
-        self.offboard._plugin.set_position_ned(PositionNedYaw(n, e, d, math.degrees(yaw_rad)))
+        sp = PositionNedYaw(n, e, d, math.degrees(yaw_rad))
+        await asyncio.get_running_loop().run_in_executor(self._setpoints, self.offboard._plugin.set_position_ned, sp)
 
     async def wait_for(self, predicate: Callable[[TelemetrySnapshot], bool], timeout_s: float,
                        what: str) -> None:
@@ -258,6 +263,7 @@ class VehicleLink:
 
     def close(self) -> None:
         """Destroy the MAVSDK instance (cancel `run_streams` first)."""
+        self._setpoints.shutdown(wait=True, cancel_futures=True)
         if self._mavsdk is not None:
             self._mavsdk.destroy()
             self._mavsdk = None
