@@ -85,7 +85,7 @@ async def _fly_and_measure(urls: list[str], reader: _StatusReader, window_s: flo
         for url in urls:
             await sdk.add_any_connection(url)
         systems: dict[int, Any] = {}
-        async with asyncio.timeout(15.0):
+        async with asyncio.timeout(30.0):
             while len(systems) < len(urls):
                 for s in await sdk.get_systems():
                     if await s.has_autopilot():
@@ -96,12 +96,12 @@ async def _fly_and_measure(urls: list[str], reader: _StatusReader, window_s: flo
         async def up(s: Any) -> None:
             await ParamAsync(s).set_param_float("MIS_TAKEOFF_ALT", 5.0)
             tel = TelemetryAsync(s)
-            async with asyncio.timeout(15.0):
+            async with asyncio.timeout(30.0):
                 while not (await tel.health()).is_armable:  # noqa: ASYNC110 - MAVSDK getter, no event
                     await asyncio.sleep(0.1)
             await ActionAsync(s).arm()
             await ActionAsync(s).takeoff()
-            async with asyncio.timeout(10.0 + 20.0 / speed):
+            async with asyncio.timeout(20.0 + 20.0 / speed):
                 while (await tel.position()).relative_altitude_m < 4.5:  # noqa: ASYNC110
                     await asyncio.sleep(0.1)
             off = OffboardAsync(s)
@@ -153,7 +153,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"{'speed':>6} {'sim/wall':>9} {'cpu share':>10} {'physics':>8} {'shim':>6} {'slips':>6}  clock")
     best = 0.0
     for i, speed in enumerate(speeds):
-        r = _one_speed(args.mission, speed, args.base_port + 100 * i, args.window)
+        try:
+            r = _one_speed(args.mission, speed, args.base_port + 100 * i, args.window)
+        except (TimeoutError, AssertionError, OSError) as exc:
+            print(f"{speed:6g}  run failed: {type(exc).__name__} {exc}", flush=True)
+            break
         ok = r.keeps_clock
         print(f"{r.speed:6g} {r.ratio:9.2f} {r.cpu_share:10.1%} {r.physics_share:8.1%} "
               f"{r.cpu_share - r.physics_share:6.1%} {r.slips:6d}  {'kept' if ok else 'LOST'}", flush=True)

@@ -28,7 +28,8 @@ M = mavlink2
 CAPTURE_RADIUS_M = 1.5  # inside this the leg switches from velocity to position control
 ALT_ACCEPT_M = 0.8  # PX4's NAV_MC_ALT_RAD
 KP_APPROACH_PER_S = 1.0
-RTL_LAND_DIRECT_M = 5.0  # closer than this to home, RTL lands straight away
+RTL_LAND_DIRECT_M = 5.0
+LAND_ACCEPT_M = 0.4  # over the landing point to this before descending  # closer than this to home, RTL lands straight away
 
 
 def enter(v: Vehicle, mode: FlightMode) -> None:
@@ -155,7 +156,7 @@ def _tick_rtl(v: Vehicle) -> None:
     elif phase == "return":
         target = v.home_ned_m.copy()
         target[2] = v.nav["rtl_down_m"]
-        if fly_toward(v, target, _speed(v)) and _reached(v, target, 1.0):
+        if fly_toward(v, target, _speed(v)) and _reached(v, target, LAND_ACCEPT_M):
             _land(v)
 
 
@@ -199,7 +200,8 @@ def _advance(v: Vehicle, reached_seq: int | None) -> None:
     if v.mission_current + 1 >= len(v.mission_items):
         v.mission_complete = True
         v.event("mission", "mission complete")
-        _hold_here(v)
+        if not v.on_ground:  # after a LAND item it stays down and PX4 disarms it
+            _hold_here(v)
         v.nav["phase"] = "complete"
     else:
         v.mission_current += 1
@@ -257,7 +259,7 @@ def _tick_mission(v: Vehicle) -> None:
             v.nav["item_phase"] = "approach" if item.has_position else "descend"
             phase = v.nav["item_phase"]
         if phase == "approach":
-            if fly_toward(v, v.nav["item_target"], _speed(v)) and _reached(v, v.nav["item_target"], 1.0):
+            if fly_toward(v, v.nav["item_target"], _speed(v)) and _reached(v, v.nav["item_target"], LAND_ACCEPT_M):
                 v.nav["item_phase"] = "descend"
         elif phase == "descend":
             v.ctrl.land(v.k)
