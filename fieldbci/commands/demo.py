@@ -65,6 +65,6 @@ def run(args: argparse.Namespace) -> int:
         if series is not None and data.mission is not None:
             written = plot_trial(series, data.mission, scores, plot_dir)
             print(f"plots: {plot_dir}/ ({len(written)} PNG files)")
-        print(f"log:   {log_path} (open it in Foxglove, or `fieldbci log info {log_path}`)")
+        print(f"open the log in Foxglove, or: fieldbci log info {log_path}")
     sys.stdout.flush()
     return rc

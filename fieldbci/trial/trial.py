@@ -189,13 +189,16 @@ class Trial:
         if self._closed:
             return
         self._closed = True
-        for link in self._links:
-            with contextlib.suppress(Exception):
-                link.close()
+        self._close_links()
         if self._vehicles is not None:
             await asyncio.to_thread(self._vehicles.stop)
         if self._flight_log is not None:
             self._flight_log.close()
+
+    def _close_links(self) -> None:
+        for link in self._links:
+            with contextlib.suppress(Exception):
+                link.close()
 
     # ---- hooks -------------------------------------------------------------------------
     def _on_shim_event(self, k: int, kind: str, message: str) -> None:
@@ -248,6 +251,8 @@ class Trial:
         sim_s = (self.truth.now_ns() - t_sim0) / 1e9
         wall = wall_s() - self._t_wall0
         cpu = time.process_time() - self._cpu0
+        # Links first: MAVSDK keeps sending heartbeats and would log every refused datagram.
+        self._close_links()
         if self._vehicles is not None:
             await asyncio.to_thread(self._vehicles.stop)
         score = None

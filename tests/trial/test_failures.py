@@ -1,5 +1,7 @@
-"""Followers that fail mid-flight are reported and the trial finishes with the others:
-vehicle 2 stops answering MAVLink (`silence`), vehicle 3's policy raises. Real stack."""
+"""Followers that fail mid-flight are reported and the trial finishes with the others, on a
+short five-follower spiral through the real stack: vehicle 1's policy climbs out of the
+geofence (the vehicle fails safe into HOLD), vehicle 3 stops answering MAVLink (`silence`),
+vehicle 4's policy raises. Vehicles 2 and 5 fly the whole mission in formation."""
 
 from __future__ import annotations
 
@@ -8,21 +10,35 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
+import yaml
 from numpy.typing import NDArray
 
-from fieldbci.api import Trial, TrialResult, load_mission
+from fieldbci.api import Trial, TrialResult
 from fieldbci.core.records import FollowerView
+from fieldbci.mission import Mission, parse_mission
 from fieldbci.mission.formation import expert_follower_velocity
 from fieldbci.telemetry import read_log
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 BASE_PORT = 17400
 FAIL_AFTER_STEPS = 60
+CLIMB_AFTER_STEPS = 20
+CLIMBER, SILENT, CRASHER = 1, 3, 4  # vehicle indices (follower index + 1)
+
+
+def _short_spiral5() -> Mission:
+    spec = yaml.safe_load((MISSIONS / "spiral_5.yaml").read_text())
+    spec["name"] = "spiral-5-short"
+    spec["path"]["spiral"].update(turns=0.3, end_radius_m=32.0, end_alt_m=22.0)
+    spec["path"]["hover_points"] = [{"at": 0.5, "hover_s": 3.0}, {"at": 1.0, "hover_s": 2.0}]
+    spec["path"]["settle_timeout_s"] = 10.0
+    spec["geofence"]["max_alt_m"] = 36.0  # above every transit layer, below a runaway climb
+    return parse_mission(yaml.safe_dump(spec), source="spiral_5 (short)")
 
 
 class BroadcastFollower:
     """A non-privileged follower: the expert law on the newest delivered broadcast,
-    extrapolated by its age. The copy flying follower index 2 raises after a while."""
+    extrapolated by its age. The CRASHER's copy raises after a while; the CLIMBER's climbs."""
 
     algo = "test-broadcast"
     sha256 = ""
@@ -37,8 +53,11 @@ class BroadcastFollower:
         self.calls += 1
         out = np.zeros((len(views), 3))
         for i, v in enumerate(views):
-            if v.follower_index == 2 and self.calls > FAIL_AFTER_STEPS:
+            if v.follower_index == CRASHER - 1 and self.calls > FAIL_AFTER_STEPS:
                 raise RuntimeError("simulated policy crash")
+            if v.follower_index == CLIMBER - 1 and self.calls > CLIMB_AFTER_STEPS:
+                out[i] = (0.0, 0.0, -4.0)  # straight up, through the fence
+                continue
             b = v.last_broadcast
             if b is None:
                 continue
@@ -50,11 +69,11 @@ class BroadcastFollower:
         return out
 
 
-def test_silenced_vehicle_and_crashed_policy_are_reported_and_the_rest_finish(tmp_path: Path) -> None:
+def test_failsafe_silence_and_crashed_policy_are_reported_and_the_rest_finish(tmp_path: Path) -> None:
     log_path = tmp_path / "failures.mcap"
 
     async def main() -> TrialResult:
-        mission = load_mission(MISSIONS / "tiny.yaml")
+        mission = _short_spiral5()
         async with Trial(mission, policy=BroadcastFollower(), speed=5.0, log_path=log_path,
                          base_port=BASE_PORT) as trial:
             fleet = trial.fleet
@@ -64,7 +83,7 @@ def test_silenced_vehicle_and_crashed_policy_are_reported_and_the_rest_finish(tm
                 async with asyncio.timeout(60.0):
                     await fleet.cruise_started.wait()
                 await asyncio.sleep(0.6)  # ~3 s of sim time into the spiral
-                trial.silence(2)
+                trial.silence(SILENT)
 
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(saboteur())
@@ -74,25 +93,32 @@ def test_silenced_vehicle_and_crashed_policy_are_reported_and_the_rest_finish(tm
     result = asyncio.run(main())
     assert result.completed, result.summary()
     kinds = {f.k: f.kind for f in result.failures}
-    assert kinds == {2: "vehicle_lost", 3: "policy_failed"}, result.summary()
-    assert "simulated policy crash" in next(f.message for f in result.failures if f.k == 3)
-    # The silent vehicle cannot be landed from here; everyone else is on the ground,
-    # including vehicle 3, which held position after its policy failed and then came home.
-    assert result.landed == {0: True, 1: True, 2: False, 3: True}
+    assert kinds == {CLIMBER: "failsafe", SILENT: "vehicle_lost", CRASHER: "policy_failed"}, result.summary()
+    assert "simulated policy crash" in next(f.message for f in result.failures if f.k == CRASHER)
+    # The silent vehicle cannot be landed from here; everyone else is on the ground, including
+    # the failsafed and the crashed followers, which held position and then came home.
+    assert result.landed == {0: True, 1: True, 2: True, 3: False, 4: True, 5: True}, result.summary()
 
     data = read_log(log_path)
     assert not data.truncated
     events = data.topic("/events").messages
-    assert any(e["vehicle"] == 2 and e["kind"] == "vehicle_lost" for e in events)
-    assert any(e["vehicle"] == 3 and e["kind"] == "policy_failed" for e in events)
-    assert any(e["vehicle"] == 2 and e["kind"] == "vehicle:radio" for e in events)  # the shim's own record
-    for k in (0, 1, 3):
+    assert any(e["vehicle"] == SILENT and e["kind"] == "vehicle_lost" for e in events)
+    assert any(e["vehicle"] == CRASHER and e["kind"] == "policy_failed" for e in events)
+    assert any(e["vehicle"] == CLIMBER and e["kind"] == "failsafe" for e in events)
+    # The shim's own records of what happened to the vehicles.
+    assert any(e["vehicle"] == SILENT and e["kind"] == "vehicle:radio" for e in events)
+    assert any(e["vehicle"] == CLIMBER and "geofence" in e["kind"] + e["message"] for e in events)
+    climber_alt = max(-m["pos_ned_m"][2] for m in data.vehicle(CLIMBER, "truth").messages)
+    assert 36.0 <= climber_alt < 45.0, climber_alt  # it crossed the fence and was stopped
+    for k in (0, 1, 2, 4, 5):
         assert data.vehicle(k, "truth").messages[-1]["on_ground"], k
-    # The master stopped waiting for the lost followers at the hover points: the mission did not
-    # run into the settle timeouts (tiny: 10 s each), and follower 1 stayed in formation.
+    # The master stopped waiting for the failed followers at the hover points (no settle
+    # timeout of 10 s), and the healthy followers stayed in formation.
     score = result.score
     assert score is not None
     hovers = score["phases_s"]["hovers"]
-    assert all(b - a < 3.0 + 2.0 + 5.0 for a, b in hovers), hovers
-    f1 = score["per_vehicle"][1]
-    assert f1["mean_position_error_cruise_m"] < 1.0 and f1["normalized_reward"] > 0.8, f1
+    assert all(b - a < 3.0 + 5.0 for a, b in hovers), hovers
+    for k in (2, 5):
+        row = score["per_vehicle"][k]
+        # Within half a slot spacing (3 m) of its slot: a non-privileged follower on noisy GPS.
+        assert row["mean_position_error_cruise_m"] < 1.5 and row["normalized_reward"] > 0.8, row
