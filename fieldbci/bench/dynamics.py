@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from fieldbci.dynamics.parallel import ParallelJSBSimSwarm
 from fieldbci.dynamics.surrogate import Surrogate
 from fieldbci.dynamics.swarm import JSBSimSwarm
 from fieldbci.mission import load_mission
@@ -31,6 +32,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sim-s", type=float, default=30.0, help="sim seconds of JSBSim flight to time (default 30)")
     p.add_argument("--sizes", default="256,4096", help="surrogate batch sizes, comma separated (default 256,4096)")
     p.add_argument("--surrogate-steps", type=int, default=800, help="400 Hz steps per surrogate size (default 800)")
+    p.add_argument("--workers", type=int, default=2,
+                   help="also time the swarm split over this many processes (default 2; 1: serial only)")
     p.add_argument("--json", action="store_true", help="print the figures as one JSON object")
 
 
@@ -40,18 +43,15 @@ def _velocity_pattern(t_s: float, k: int) -> list[float]:
     return [8.0 * np.cos(a), 8.0 * np.sin(a), 0.5 * np.sin(0.5 * t_s)]
 
 
-def bench_jsbsim(mission_path: str, sim_s: float) -> dict[str, Any]:
-    mission = load_mission(mission_path)
-    t_build = time.perf_counter()
-    swarm = JSBSimSwarm(mission, seed=0)
-    build_s = time.perf_counter() - t_build
+def _fly_timed(swarm: JSBSimSwarm | ParallelJSBSimSwarm, sim_s: float) -> tuple[float, float, float, bool]:
+    """Take off (untimed), then fly the velocity pattern for `sim_s`: (sim, wall, CPU, ok)."""
     ctl = swarm.controller
     n = swarm.n_vehicles
     start = swarm.state().pos_ned_m
     for k in range(n):
         ctl.arm(k)
         ctl.set_position(k, [start[k, 0], start[k, 1], -10.0])
-    swarm.step(400 * 6)  # takeoff, not timed
+    swarm.step(400 * 6)
     control_periods = int(round(sim_s * 20))
     wall0, cpu0 = time.perf_counter(), time.process_time()
     for i in range(control_periods):
@@ -61,7 +61,27 @@ def bench_jsbsim(mission_path: str, sim_s: float) -> dict[str, Any]:
         swarm.step(20)
     wall = time.perf_counter() - wall0
     cpu = time.process_time() - cpu0
-    final = swarm.state()
+    return control_periods * 0.05, wall, cpu, bool(np.all(swarm.state().pos_ned_m[:, 2] < -2.0))
+
+
+def bench_parallel(mission_path: str, sim_s: float, workers: int) -> dict[str, Any]:
+    mission = load_mission(mission_path)
+    t_build = time.perf_counter()
+    with ParallelJSBSimSwarm(mission, seed=0, workers=workers) as swarm:
+        build_s = time.perf_counter() - t_build
+        sim, wall, cpu, ok = _fly_timed(swarm, sim_s)
+    return {"workers": workers, "sim_s": sim, "wall_s": wall, "parent_cpu_s": cpu,
+            "real_time_factor": sim / wall, "build_s": build_s, "still_flying": ok}
+
+
+def bench_jsbsim(mission_path: str, sim_s: float) -> dict[str, Any]:
+    mission = load_mission(mission_path)
+    t_build = time.perf_counter()
+    swarm = JSBSimSwarm(mission, seed=0)
+    build_s = time.perf_counter() - t_build
+    ctl = swarm.controller
+    n = swarm.n_vehicles
+    sim, wall, cpu, ok = _fly_timed(swarm, sim_s)
     # The split, measured in isolation on the same swarm, in CPU time (steadier when shared).
     reps = 2000
     t0 = time.process_time()
@@ -80,19 +100,19 @@ def bench_jsbsim(mission_path: str, sim_s: float) -> dict[str, Any]:
     every = swarm.control_every
     return {
         "vehicles": n,
-        "sim_s": control_periods * 0.05,
+        "sim_s": sim,
         "wall_s": wall,
         "cpu_s": cpu,
-        "real_time_factor": control_periods * 0.05 / wall,
-        "real_time_factor_cpu": control_periods * 0.05 / cpu,
-        "step_us": wall / (control_periods * 20) * 1e6,
-        "step_cpu_us": cpu / (control_periods * 20) * 1e6,
+        "real_time_factor": sim / wall,
+        "real_time_factor_cpu": sim / cpu,
+        "step_us": wall / (sim * 400) * 1e6,
+        "step_cpu_us": cpu / (sim * 400) * 1e6,
         "jsbsim_run_cpu_us_per_step": run_us,
         "read_state_cpu_us_per_call": read_us,
         "controller_cpu_us_per_call": ctl_us,
         "controller_every_steps": every,
         "build_s": build_s,
-        "still_flying": bool(np.all(final.pos_ned_m[:, 2] < -2.0)),
+        "still_flying": ok,
     }
 
 
@@ -116,9 +136,10 @@ def bench_surrogate(n: int, steps: int) -> dict[str, Any]:
 def run(args: argparse.Namespace) -> int:
     sizes = [int(s) for s in str(args.sizes).split(",") if s.strip()]
     js = bench_jsbsim(args.mission, float(args.sim_s))
+    par = bench_parallel(args.mission, float(args.sim_s), int(args.workers)) if args.workers > 1 else None
     sur = [bench_surrogate(n, int(args.surrogate_steps)) for n in sizes]
     if args.json:
-        print(json.dumps({"jsbsim": js, "surrogate": sur}, indent=2))
+        print(json.dumps({"jsbsim": js, "parallel": par, "surrogate": sur}, indent=2))
         return 0
     print(f"JSBSim swarm, {js['vehicles']} vehicles at 400 Hz with the flight controller:")
     print(f"  {js['sim_s']:.0f} s sim in {js['wall_s']:.2f} s wall ({js['cpu_s']:.2f} s CPU): "
@@ -128,6 +149,9 @@ def run(args: argparse.Namespace) -> int:
           f"{js['jsbsim_run_cpu_us_per_step']:.0f} us; every {e} steps: state read "
           f"{js['read_state_cpu_us_per_call']:.0f} us, controller {js['controller_cpu_us_per_call']:.0f} us (CPU)")
     print(f"  (building the {js['vehicles']} FDMs took {js['build_s']:.2f} s; still flying: {js['still_flying']})")
+    if par is not None:
+        print(f"  split over {par['workers']} worker processes: {par['sim_s']:.0f} s sim in {par['wall_s']:.2f} s wall: "
+              f"{par['real_time_factor']:.1f}x real time (needs {par['workers']} free cores to pay off)")
     print("Surrogate (numpy), 400 Hz with the same controller:")
     for s in sur:
         print(f"  {s['vehicles']:>6} vehicles: {s['vehicle_steps_per_s'] / 1e6:.2f} M vehicle-steps/s "

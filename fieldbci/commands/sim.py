@@ -28,6 +28,8 @@ def register(subparsers: Any) -> None:
     where.add_argument("--log", metavar="PATH", help="write the MCAP flight log here")
     where.add_argument("--log-dir", metavar="DIR", help="write a timestamped MCAP log in DIR (default flightlogs/)")
     where.add_argument("--no-log", action="store_true", help="do not write a flight log")
+    p.add_argument("--workers", type=int, default=1, metavar="N",
+                   help="split the JSBSim vehicles over N processes (same flight; faster with N free cores)")
     p.add_argument("--max-sim-s", type=float, default=None, metavar="S", help="stop after S seconds of sim time")
     p.set_defaults(func=run)
 
@@ -45,6 +47,8 @@ def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
     if args.max_sim_s is not None and not args.max_sim_s > 0:
         raise FieldbciError(f"--max-sim-s must be > 0, got {args.max_sim_s}")
+    if not 1 <= args.workers <= mission.n_vehicles:
+        raise FieldbciError(f"--workers must be 1..{mission.n_vehicles} (the mission's vehicles), got {args.workers}")
     path = _log_path(args, mission.name)
     if path is not None and path.exists() and path.is_dir():
         raise FieldbciError(f"--log {path}: is a directory; give a file name (or use --log-dir)")
@@ -58,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
                                 policy_algo=args.followers, policy_sha256="")
     try:
         result = run_headless(mission, follower_policy=args.followers, seed=args.seed, log=flog,
-                              max_sim_s=args.max_sim_s)
+                              max_sim_s=args.max_sim_s, workers=args.workers)
     finally:
         if flog is not None:
             flog.close()

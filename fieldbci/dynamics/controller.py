@@ -48,7 +48,7 @@ class ControllerLimits:
     max_descent_mps: float = 2.0
     land_speed_mps: float = 0.5
     """Descent speed in LAND below `land_slow_alt_m` above the ground."""
-    land_slow_alt_m: float = 3.0
+    land_slow_alt_m: float = 2.0
     max_yaw_rate_radps: float = 1.5
     max_tilt_rate_radps: float = 4.0
     max_accel_up_mps2: float = 6.0
@@ -77,6 +77,10 @@ class ControllerGains:
 # Plain ints for the hot path: comparing numpy arrays with IntEnum members goes through
 # the enum machinery on every call.
 _DISARMED, _IDLE, _VELOCITY, _POSITION, _LAND = (int(m) for m in Mode)
+
+# What ParallelJSBSimSwarm copies between its mirror controller and the workers' ones.
+_TRANSFER_FIELDS = ("modes", "pos_sp", "vel_sp", "vel_ff", "yaw_sp", "yaw_hold", "vel_int", "touchdown_s",
+                    "motor_cmd", "_last_yaw", "att_sp", "up_accel", "_idle", "_off")
 
 # Touchdown: weight on wheels and barely moving vertically for this long ends a landing.
 TOUCHDOWN_HOLD_S = 0.3
@@ -235,6 +239,20 @@ class FlightController:
         out = err_ned_m * gain[:, (0, 0, 1)]
         return out
 
+    # --- state transfer (ParallelJSBSimSwarm keeps a mirror of its workers' controllers) --
+    def export_rows(self, rows: slice) -> dict[str, NDArray[np.float64]]:
+        """Copies of the per-vehicle state of `rows` (commands and internal loop state)."""
+        return {name: np.array(getattr(self, name)[rows]) for name in _TRANSFER_FIELDS}
+
+    def import_rows(self, rows: slice, data: dict[str, NDArray[np.float64]], *, dirty: bool) -> None:
+        """Overwrite `rows` with `export_rows` output; `dirty`: a command changed, so the
+        position loop must run at the next `compute`."""
+        for name in _TRANSFER_FIELDS:
+            getattr(self, name)[rows] = data[name]
+        self._any_ground_mode = bool(self._idle.any() or self._off.any())
+        if dirty:
+            self._dirty = True
+
     # --- the hot path -------------------------------------------------------------------
     def compute(self, pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64],
                 rpy_rad: NDArray[np.float64], rates_frd_radps: NDArray[np.float64],
@@ -245,7 +263,7 @@ class FlightController:
         and at once after any new command; the attitude/rate loops and the mixer run on
         every call.
         """
-        self._last_yaw = rpy_rad[:, 2]
+        self._last_yaw = rpy_rad[:, 2].copy()
         if self._dirty or self._count % self.outer_every == 0:
             self._outer(pos_ned_m, vel_ned_mps, rpy_rad, on_ground)
             self._dirty = False
@@ -273,6 +291,9 @@ class FlightController:
             agl = self.ground_down_m - pos_ned_m[:, 2]
             v_land = np.where(agl > lim.land_slow_alt_m, lim.max_descent_mps, lim.land_speed_mps)
             lv = g.kp_pos_per_s * (self.pos_sp[:, :2] - pos_ned_m[:, :2])
+            # Once the gear touches, ask for more descent: the collective drops, the gear
+            # takes the weight and contact stays made (wind and gusts would lift it again).
+            v_land = np.where(on_ground, 2.0 * lim.land_speed_mps, v_land)
             vel_des[land_mode, :2] = lv[land_mode]
             vel_des[land_mode, 2] = v_land[land_mode]
         sxy = np.hypot(vel_des[:, 0], vel_des[:, 1])
@@ -311,7 +332,8 @@ class FlightController:
         # Touchdown ends LAND: weight on wheels and barely moving vertically for a while.
         if any_land:
             down = land_mode & on_ground & (np.abs(vel_ned_mps[:, 2]) < TOUCHDOWN_MAX_VZ_MPS)
-            self.touchdown_s = np.where(down, self.touchdown_s + dt, 0.0)
+            # A leaky count: a gust lifting a wheel for a frame does not restart it.
+            self.touchdown_s = np.where(down, self.touchdown_s + dt, np.maximum(self.touchdown_s - dt, 0.0))
             landed = self.touchdown_s >= TOUCHDOWN_HOLD_S
             if landed.any():
                 modes[landed] = _IDLE

@@ -13,6 +13,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
+from fieldbci.core.frames import Geodetic
 from fieldbci.core.rates import PHYSICS_DT_NS, PHYSICS_HZ
 from fieldbci.dynamics.controller import RATE_LOOP_HZ, FlightController
 from fieldbci.dynamics.gusts import GaussMarkovGusts
@@ -25,61 +26,79 @@ _WGS84_A_M = 6378137.0
 _WGS84_E2 = 6.69437999014e-3
 
 
+def geodetic_linearisation(home: Geodetic) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Origin and per-axis scale turning [lat_deg, lon_deg, alt_m] into local NED metres;
+    linear (exact to well under a centimetre) over a mission's extent, see core.frames."""
+    s = math.sin(math.radians(home.lat_deg))
+    w = math.sqrt(1.0 - _WGS84_E2 * s * s)
+    r_n = _WGS84_A_M * (1.0 - _WGS84_E2) / w**3
+    r_e = _WGS84_A_M / w * math.cos(math.radians(home.lat_deg))
+    return (np.array([home.lat_deg, home.lon_deg, home.alt_m]),
+            np.array([math.radians(1.0) * r_n, math.radians(1.0) * r_e, -1.0]))
+
+
+def raw_to_si(raw: NDArray[np.float64], geo0: NDArray[np.float64], geo_scale: NDArray[np.float64]
+              ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                         NDArray[np.bool_]]:
+    """The (n, 16) STATE_PROPS matrix -> pos NED m, vel NED m/s, rpy rad (yaw in [-pi, pi)),
+    body rates rad/s, weight on wheels."""
+    pos = (raw[:, 0:3] - geo0) * geo_scale
+    vel = raw[:, 3:6] * FT_M
+    rpy = raw[:, 6:9].copy()
+    rpy[:, 2] = (rpy[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+    return pos, vel, rpy, raw[:, 9:12], raw[:, 15] > 0.5
+
+
 class JSBSimSwarm:
     """All vehicles of a mission on JSBSim, started on the ground at home + offsets."""
 
     def __init__(self, mission: Mission, *, seed: int = 0,
-                 ground_offsets_ned_m: NDArray[np.float64] | None = None) -> None:
+                 ground_offsets_ned_m: NDArray[np.float64] | None = None,
+                 _rows: tuple[int, int] | None = None) -> None:
+        """`_rows` = (a, b): fly only vehicles a..b-1 (a worker of `ParallelJSBSimSwarm`);
+        their gusts are rows of the whole swarm's seeded process, so a split swarm flies
+        the same world as a whole one."""
         self.mission = mission
-        self.n_vehicles = mission.n_vehicles
+        n_all = mission.n_vehicles
+        a, b = (0, n_all) if _rows is None else _rows
+        self._rows = slice(a, b)
+        self.n_vehicles = b - a
         self.dt_ns = PHYSICS_DT_NS
         self.dt_s = self.dt_ns * 1e-9
         self.t_ns = 0
         home = mission.home
         self.home = home
-        offsets = (default_ground_offsets(self.n_vehicles, mission.swarm.slot_spacing_m)
+        offsets = (default_ground_offsets(n_all, mission.swarm.slot_spacing_m)
                    if ground_offsets_ned_m is None else np.asarray(ground_offsets_ned_m, dtype=np.float64))
-        if offsets.shape != (self.n_vehicles, 3):
-            raise ValueError(f"ground_offsets_ned_m must be ({self.n_vehicles}, 3), got {offsets.shape}")
+        if offsets.shape != (n_all, 3):
+            raise ValueError(f"ground_offsets_ned_m must be ({n_all}, 3), got {offsets.shape}")
+        offsets = offsets[self._rows]
         self.ground_offsets_ned_m = offsets
         self.vehicles = [JSBSimVehicle(home, offsets[k], dt_s=self.dt_s) for k in range(self.n_vehicles)]
         wind = np.asarray(mission.environment.wind_ned_mps, dtype=np.float64)
         for v in self.vehicles:
             v.set_wind_ned(wind)
-        self.gusts = GaussMarkovGusts(self.n_vehicles, mission.environment.gust_std_mps, seed=seed)
+        self.gusts = GaussMarkovGusts(n_all, mission.environment.gust_std_mps, seed=seed)
         self._gusty = mission.environment.gust_std_mps > 0.0
         self._write_gusts()
         self.control_every = PHYSICS_HZ // RATE_LOOP_HZ  # physics frames per controller call
         self.controller = FlightController(self.n_vehicles, dt_s=self.dt_s * self.control_every,
                                            ground_down_m=offsets[:, 2])
         self._frame = 0
-        # Geodetic -> local NED is linear over a mission's extent (see core.frames).
-        s = math.sin(math.radians(home.lat_deg))
-        w = math.sqrt(1.0 - _WGS84_E2 * s * s)
-        r_n = _WGS84_A_M * (1.0 - _WGS84_E2) / w**3
-        r_e = _WGS84_A_M / w * math.cos(math.radians(home.lat_deg))
-        self._geo0 = np.array([home.lat_deg, home.lon_deg, home.alt_m])
-        self._geo_scale = np.array([math.radians(1.0) * r_n, math.radians(1.0) * r_e, -1.0])
+        self._geo0, self._geo_scale = geodetic_linearisation(home)
         self._raw = np.empty((self.n_vehicles, N_STATE))
         self._read()
         self._stale = False
 
     # --- internals ---------------------------------------------------------------------
     def _write_gusts(self) -> None:
-        g = self.gusts.gust_ned_mps
+        g = self.gusts.gust_ned_mps[self._rows]
         for k, v in enumerate(self.vehicles):
             v.set_gust_ned(float(g[k, 0]), float(g[k, 1]), float(g[k, 2]))
 
     def _read(self) -> None:
         self._raw = np.array([v.read_raw() for v in self.vehicles])
-        r = self._raw
-        self._pos = (r[:, 0:3] - self._geo0) * self._geo_scale
-        self._vel = r[:, 3:6] * FT_M
-        rpy = r[:, 6:9].copy()
-        rpy[:, 2] = (rpy[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
-        self._rpy = rpy
-        self._rates = r[:, 9:12]
-        self._wow = r[:, 15] > 0.5
+        self._pos, self._vel, self._rpy, self._rates, self._wow = raw_to_si(self._raw, self._geo0, self._geo_scale)
 
     # --- API ---------------------------------------------------------------------------
     def step(self, n_steps: int = 1) -> None:

@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 from fieldbci.core.rates import CONTROL_DT_NS, PHYSICS_DT_NS
 from fieldbci.core.records import FollowerView, MasterBroadcast
 from fieldbci.dynamics.controller import Mode
+from fieldbci.dynamics.parallel import ParallelJSBSimSwarm
 from fieldbci.dynamics.state import SwarmState
 from fieldbci.dynamics.swarm import JSBSimSwarm
 from fieldbci.headless.broadcast import BroadcastChannel
@@ -50,7 +51,6 @@ log = logging.getLogger(__name__)
 LAYER_SPACING_M = 2.5
 MIN_LAYER_ALT_M = 5.0
 TRUTH_EVERY_STEPS = 8  # 50 Hz truth samples at 400 Hz physics
-CHUNK_STEPS = 4  # physics steps per inner chunk: divides both 8 (truth) and 20 (control)
 TAKEOFF_TIMEOUT_S = 40.0
 TRANSIT_TIMEOUT_S = 60.0
 LAND_TIMEOUT_S = 90.0
@@ -89,7 +89,8 @@ def _t3(v: NDArray[np.float64]) -> tuple[float, float, float]:
 
 
 class _Trial:
-    def __init__(self, mission: Mission, policy: Any, seed: int, flog: Any, max_sim_s: float | None) -> None:
+    def __init__(self, mission: Mission, policy: Any, seed: int, flog: Any, max_sim_s: float | None,
+                 workers: int = 1) -> None:
         self.mission = mission
         self.kind = _policy_kind(policy)
         self.policy = policy
@@ -99,7 +100,10 @@ class _Trial:
         self.max_sim_ns = None if max_sim_s is None else int(max_sim_s * 1e9)
         ss = np.random.SeedSequence(seed)
         radio_seed, sensor_seed, world_seed = ss.spawn(3)
-        self.swarm = JSBSimSwarm(mission, seed=int(world_seed.generate_state(1)[0]))
+        world = int(world_seed.generate_state(1)[0])
+        self.swarm: JSBSimSwarm | ParallelJSBSimSwarm = (
+            JSBSimSwarm(mission, seed=world) if workers <= 1 else ParallelJSBSimSwarm(mission, seed=world, workers=workers)
+        )
         self.ctl = self.swarm.controller
         self.n = mission.n_vehicles
         self.nf = mission.n_followers
@@ -115,9 +119,13 @@ class _Trial:
     # --- stepping ------------------------------------------------------------------------
     def advance_control_period(self) -> None:
         """One 50 ms control period of physics, sampling truth at 50 Hz."""
-        for _ in range(CONTROL_DT_NS // PHYSICS_DT_NS // CHUNK_STEPS):
-            self.swarm.step(CHUNK_STEPS)
-            self._steps += CHUNK_STEPS
+        end = self._steps + CONTROL_DT_NS // PHYSICS_DT_NS
+        while self._steps < end:
+            # Step to the next 50 Hz truth sample or the end of the period, whichever first:
+            # as few step() calls as possible (each is a round trip for a parallel swarm).
+            n = min((self._steps // TRUTH_EVERY_STEPS + 1) * TRUTH_EVERY_STEPS, end) - self._steps
+            self.swarm.step(n)
+            self._steps += n
             if self._steps % TRUTH_EVERY_STEPS == 0:
                 self.state = self.swarm.state()
                 self.metrics.sample(self.state, self.phase)
@@ -354,19 +362,25 @@ class _Trial:
 
 
 def run_headless(mission: Mission, *, follower_policy: str | FollowerPolicyLike = "expert", seed: int = 0,
-                 log: Any = None, max_sim_s: float | None = None) -> HeadlessResult:
+                 log: Any = None, max_sim_s: float | None = None, workers: int = 1) -> HeadlessResult:
     """Fly one whole trial of `mission` on JSBSim in this process; see the module docstring.
 
     `log`: a `fieldbci.telemetry.FlightLog` (or None); the caller closes it.
     `max_sim_s`: stop the trial at this sim time (the result says it did not complete).
+    `workers`: > 1 splits the JSBSim vehicles over that many worker processes (the same
+    flight, bit for bit; faster only with a free core per worker). CPU time then counts
+    this process only.
     """
-    trial = _Trial(mission, follower_policy, seed, log, max_sim_s)
+    trial = _Trial(mission, follower_policy, seed, log, max_sim_s, workers)
     t0, c0 = time.perf_counter(), time.process_time()
     try:
         completed = trial.run()
     except _SimTimeUp:
         trial.event(None, "timeout", f"max_sim_s={max_sim_s} reached", "warning")
         completed = False
+    finally:
+        if isinstance(trial.swarm, ParallelJSBSimSwarm):
+            trial.swarm.close()
     return trial.metrics.result(
         policy=trial.policy_name, seed=seed, completed=completed, sim_s=trial.swarm.t_ns * 1e-9,
         wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0, channel=trial.channel,
