@@ -1,7 +1,8 @@
 """Flight-log write overhead per message and the time to read and score 9-vehicle logs.
 
-Writing: the producer-side cost of each `FlightLog` call (what the 400 Hz world and the
-controllers pay) and the writer thread's throughput. Scoring: synthetic 9-vehicle logs
+Writing: the producer-side CPU cost of each `FlightLog` call (what the 400 Hz world and the
+controllers pay, thread CPU time so waits for the GIL do not count) and the writer thread's
+CPU per message. Scoring: synthetic 9-vehicle logs
 (spiral_8) at the default rates (truth 50 Hz, setpoints and policy 20 Hz, radio 10 Hz x 8
 links, location 5 Hz, scene 2 Hz) of 2.5, 5 and 10 minutes, read and scored; the goal is
 under 2 s for 10 minutes, linear in log size. Wall and CPU time are both reported: on a
@@ -58,29 +59,29 @@ def bench_write(mission_path: str, ticks: int, out_dir: Path) -> dict[str, Any]:
     for i in range(ticks):
         t = i * 20_000_000
         st = states[i % len(states)]
-        c0 = time.perf_counter()
+        c0 = time.thread_time()
         for k in range(n):
             log.truth(t, k, st)
-        c1 = time.perf_counter()
+        c1 = time.thread_time()
         truth_s += c1 - c0
         n_truth += n
         if i % 5 in (0, 2):  # 20 Hz
-            c0 = time.perf_counter()
+            c0 = time.thread_time()
             for k in range(n):
                 log.setpoint(t, k, vel, yaw_rad=0.1)
-            c1 = time.perf_counter()
+            c1 = time.thread_time()
             for k in range(n):
                 log.policy(t, k, vel, obs_age_s=0.05, belief_norm=1.0, compute_cycles=4.096e6)
-            c2 = time.perf_counter()
+            c2 = time.thread_time()
             setpoint_s += c1 - c0
             policy_s += c2 - c1
             n_sp += n
             n_pol += n
         if i % 5 == 0:  # 10 Hz
-            c0 = time.perf_counter()
+            c0 = time.thread_time()
             for r in range(1, n):
                 log.radio(t, 0, r, distance_m=3.0, sinr_db=12.0, delivered=True, delay_s=6e-4, bits=2048, energy_j=5e-5)
-            radio_s += time.perf_counter() - c0
+            radio_s += time.thread_time() - c0
             n_radio += n - 1
     t_produced = time.perf_counter()
     log.close()
@@ -94,6 +95,7 @@ def bench_write(mission_path: str, ticks: int, out_dir: Path) -> dict[str, Any]:
         "messages_written": written,
         "sim_s": ticks / 50,
         "writer_us_per_message": 1e6 * (t_closed - t_open) / written,
+        "writer_cpu_us_per_message": 1e6 * log.writer_cpu_s / written,
         "drain_after_producer_s": t_closed - t_produced,
         "bytes": path.stat().st_size,
     }
@@ -133,8 +135,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     pu = write["producer_us_per_message"]
     print(f"write ({write['messages_written']} messages, {write['sim_s']:.0f} s sim, 9 vehicles):")
-    print("  producer cost per call: " + ", ".join(f"{k} {v:.1f} us" for k, v in pu.items()))
-    print(f"  writer thread: {write['writer_us_per_message']:.1f} us per message (JSON + zstd + MCAP), "
+    print("  producer CPU per call: " + ", ".join(f"{k} {v:.1f} us" for k, v in pu.items()))
+    print(f"  writer thread: {write['writer_cpu_us_per_message']:.1f} us CPU per message (JSON + zstd + MCAP); "
+          f"wall {write['writer_us_per_message']:.1f} us per message from open to close, "
           f"{write['drain_after_producer_s']:.2f} s to drain after the producer stopped, {write['bytes'] / 1e6:.1f} MB")
     print("score (read + score, synthetic 9-vehicle logs at default rates):")
     for r in score:

@@ -187,6 +187,7 @@ class FlightLog:
         self._warned_closed = False
         self._lock = threading.Lock()
         self.messages_written = 0
+        self.writer_cpu_s = 0.0  # CPU time of the writer thread, set when it ends
         self._thread = threading.Thread(target=self._run, name=f"flightlog:{path.name}", daemon=True)
         self._thread.start()
         _OPEN_LOGS.add(self)
@@ -426,6 +427,7 @@ class FlightLog:
         last_flush_wall = time.monotonic()
         last_flush_sim = 0
         max_t = 0
+        cpu0 = time.thread_time()
         try:
             while True:
                 try:
@@ -450,6 +452,8 @@ class FlightLog:
         except BaseException as exc:  # surfaced to the producer on its next call
             log.exception("flight log writer thread failed")
             self._error = exc
+        finally:
+            self.writer_cpu_s = time.thread_time() - cpu0
 
     def _write_truth(self, t_ns: int, k: int, snap: tuple[Any, ...]) -> None:
         if snap is not self._rows_of:
