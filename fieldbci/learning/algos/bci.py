@@ -449,32 +449,23 @@ class BciTrainer(AdversarialTrainer):
             figures["mi_bound"] = figures["mi_logq"] + self.expert_action_entropy
         return figures
 
-    def _bc_warm_start(self) -> float:
-        """BC on expert windows: MSE of the policy mean through the belief (all but log-std)."""
+    def _bc_loss(self) -> torch.Tensor:
+        """MSE of the policy mean through the belief on a batch of expert windows."""
         cfg = self.config
-        params = [p for name, p in self.actor.named_parameters() if name != "log_std"]
-        opt = torch.optim.Adam(params, lr=cfg.bc_lr)
         m, t_len = self.demo_obs.shape[:2]
         w = min(cfg.bc_window, t_len)
-        loss_value = float("nan")
-        for _ in range(cfg.bc_warmstart_steps):
-            rows = torch.randint(0, m, (cfg.bc_batch,), generator=self.gen)
-            start = torch.randint(0, t_len - w + 1, (cfg.bc_batch,), generator=self.gen)
-            t_idx = start[:, None] + torch.arange(w)[None, :]
-            obs = self.demo_obs[rows[:, None], t_idx]
-            act = self.demo_act[rows[:, None], t_idx]
-            prev = torch.cat([torch.zeros_like(act[:, :1]), act[:, :-1]], dim=1)
-            # A window that starts mid-episode has a true previous action; use it.
-            has_prev = start > 0
-            prev[:, 0] = torch.where(
-                has_prev[:, None], self.demo_act[rows, (start - 1).clamp_min(0)], prev[:, 0]
-            )
-            means, _ = self.actor.unroll(
-                obs.transpose(0, 1), prev.transpose(0, 1), self.actor.initial_state(cfg.bc_batch)
-            )
-            loss = (means - act.transpose(0, 1)).pow(2).sum(-1).mean()
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            loss_value = float(loss.detach())
-        return loss_value
+        rows = torch.randint(0, m, (cfg.bc_batch,), generator=self.gen)
+        start = torch.randint(0, t_len - w + 1, (cfg.bc_batch,), generator=self.gen)
+        t_idx = start[:, None] + torch.arange(w)[None, :]
+        obs = self.demo_obs[rows[:, None], t_idx]
+        act = self.demo_act[rows[:, None], t_idx]
+        # The previous action of a window's first step is the expert's (0 at an episode start).
+        prev_first = torch.where(
+            (start > 0)[:, None], self.demo_act[rows, (start - 1).clamp_min(0)],
+            torch.zeros(cfg.bc_batch, 3),
+        )
+        prev = torch.cat([prev_first[:, None], act[:, :-1]], dim=1)
+        means, _ = self.actor.unroll(
+            obs.transpose(0, 1), prev.transpose(0, 1), self.actor.initial_state(cfg.bc_batch)
+        )
+        return (means - act.transpose(0, 1)).pow(2).sum(-1).mean()

@@ -154,6 +154,12 @@ class GailConfig:
     """Entropy bonus in the TRPO surrogate."""
     reward_clip: float = 10.0
     """Rewards -log D are clipped to [0, reward_clip]."""
+    bc_reg_steps: int = 0
+    """BC Adam steps on the demonstrations after every policy step (a GAIL+BC hybrid that
+    anchors the policy to the expert while the discriminator is uninformative); 0 = off,
+    the pure adversarial objective of the paper."""
+    bc_reg_lr: float = 1e-4
+    """Learning rate of those BC steps."""
     policy_warmup_iters: int = 1
     """First iterations train only the discriminators and the value function (no TRPO step),
     so that a warm-started policy is not pushed around by an untrained critic."""
@@ -455,8 +461,27 @@ class AdversarialTrainer:
         """Closure recomputing ``(means, log_std)`` of the rollout (``cols``: subset)."""
         raise NotImplementedError
 
-    def _bc_warm_start(self) -> float:
+    def _bc_loss(self) -> torch.Tensor:
+        """One minibatch of the behaviour-cloning loss on the demonstrations."""
         raise NotImplementedError
+
+    def _bc_params(self) -> list[nn.Parameter]:
+        """What behaviour cloning trains: every actor parameter but the log-std."""
+        return [p for name, p in self.actor.named_parameters() if name != "log_std"]
+
+    def _bc_warm_start(self) -> float:
+        opt = torch.optim.Adam(self._bc_params(), lr=self.config.bc_lr)
+        return self._bc_run(opt, self.config.bc_warmstart_steps)
+
+    def _bc_run(self, opt: torch.optim.Optimizer, steps: int) -> float:
+        loss_value = float("nan")
+        for _ in range(steps):
+            loss = self._bc_loss()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            loss_value = float(loss.detach())
+        return loss_value
 
     def policy_params(self) -> list[nn.Parameter]:
         """Parameters the TRPO step moves (default: the whole actor)."""
@@ -629,6 +654,10 @@ class AdversarialTrainer:
         warm = self.iteration < self.config.policy_warmup_iters
         stats, v_loss = self.policy_step(ro, r, update_policy=not warm)
         extra = self._after_policy_step(ro)
+        if self.config.bc_reg_steps > 0:
+            if not hasattr(self, "_bc_reg_opt"):
+                self._bc_reg_opt = torch.optim.Adam(self._bc_params(), lr=self.config.bc_reg_lr)
+            extra["bc_reg_loss"] = self._bc_run(self._bc_reg_opt, self.config.bc_reg_steps)
         self.iteration += 1
         it = IterationStats(
             iteration=self.iteration,

@@ -94,29 +94,11 @@ class MagailTrainer(AdversarialTrainer):
 
         return dist
 
-    def _bc_warm_start(self) -> float:
-        return bc_feedforward(self.actor, self.demo_obs, self.demo_act, self.config, self.gen)
-
-
-def bc_feedforward(
-    actor: torch.nn.Module,
-    demo_obs: torch.Tensor,
-    demo_act: torch.Tensor,
-    cfg: GailConfig,
-    gen: torch.Generator,
-) -> float:
-    """BC warm start of a feed-forward actor: MSE of its mean on expert (o, a) pairs."""
-    obs = demo_obs.reshape(-1, demo_obs.shape[-1])
-    act = demo_act.reshape(-1, 3)
-    params = [p for name, p in actor.named_parameters() if name != "log_std"]
-    opt = torch.optim.Adam(params, lr=cfg.bc_lr)
-    loss_value = float("nan")
-    batch = cfg.bc_batch * 64
-    for _ in range(cfg.bc_warmstart_steps):
-        idx = torch.randint(0, obs.shape[0], (batch,), generator=gen)
-        loss = (actor(obs[idx]) - act[idx]).pow(2).sum(-1).mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        loss_value = float(loss.detach())
-    return loss_value
+    def _bc_loss(self) -> torch.Tensor:
+        """MSE of the mean on a minibatch of expert (o, a) pairs."""
+        batch = self.config.bc_batch * 64
+        m, t = self.demo_obs.shape[:2]
+        rows = torch.randint(0, m, (batch,), generator=self.gen)
+        steps = torch.randint(0, t, (batch,), generator=self.gen)
+        obs, act = self.demo_obs[rows, steps], self.demo_act[rows, steps]
+        return (self.actor(obs) - act).pow(2).sum(-1).mean()
