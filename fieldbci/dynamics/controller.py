@@ -298,12 +298,13 @@ class FlightController:
             vel_des[land_mode, 2] = v_land[land_mode]
         sxy = np.hypot(vel_des[:, 0], vel_des[:, 1])
         vel_des[:, :2] *= np.minimum(1.0, lim.max_speed_xy_mps / np.maximum(sxy, 1e-9))[:, None]
-        vel_des[:, 2] = np.clip(vel_des[:, 2], -lim.max_climb_mps, lim.max_descent_mps)
+        # (np.minimum/np.maximum: np.clip's Python wrapper costs more than the work here)
+        vel_des[:, 2] = np.minimum(np.maximum(vel_des[:, 2], -lim.max_climb_mps), lim.max_descent_mps)
 
         # Velocity -> acceleration (PI).
         err_v = vel_des - vel_ned_mps
         acc = g.kp_vel_per_s * err_v + self.vel_int
-        acc[:, 2] = np.clip(acc[:, 2], -lim.max_accel_up_mps2, lim.max_accel_down_mps2)
+        acc[:, 2] = np.minimum(np.maximum(acc[:, 2], -lim.max_accel_up_mps2), lim.max_accel_down_mps2)
 
         # Acceleration -> thrust direction with the tilt limit: the horizontal part may be at
         # most tan(max_tilt) of the vertical part (which always points up: g - a_z > 0).
@@ -316,7 +317,8 @@ class FlightController:
         # saturated acceleration would wind up an overshoot).
         integrate = (flying & ~on_ground & (scale >= 1.0))[:, None]
         self.vel_int += np.where(integrate, g.ki_vel_per_s2 * err_v * dt, 0.0)
-        np.clip(self.vel_int, -g.vel_int_limit_mps2, g.vel_int_limit_mps2, out=self.vel_int)
+        np.maximum(self.vel_int, -g.vel_int_limit_mps2, out=self.vel_int)
+        np.minimum(self.vel_int, g.vel_int_limit_mps2, out=self.vel_int)
         # Split in the heading frame of the *actual* yaw: while the vehicle still yaws toward
         # its setpoint, roll and pitch must act along the axes it has now.
         # ZYX Euler: the body z axis in the heading frame is (s th c ph, -s ph, c th c ph).
@@ -324,7 +326,7 @@ class FlightController:
         f_fwd = cyy * ax + syy * ay
         f_right = -syy * ax + cyy * ay
         fnorm = np.sqrt(f_fwd**2 + f_right**2 + up**2)
-        self.att_sp[:, 0] = np.arcsin(np.clip(f_right / fnorm, -1.0, 1.0))
+        self.att_sp[:, 0] = np.arcsin(f_right / fnorm)  # |f_right| <= fnorm by construction
         self.att_sp[:, 1] = np.arctan2(-f_fwd, up)
         self.att_sp[:, 2] = self.yaw_sp
         self.up_accel = up

@@ -49,7 +49,7 @@ def euler_from_quat(q: NDArray[np.float64]) -> NDArray[np.float64]:
     """(B, 4) -> (B, 3) roll, pitch, yaw (yaw in [-pi, pi))."""
     w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
     roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2.0 * (w * y - z * x), -1.0, 1.0))
+    pitch = np.arcsin(np.minimum(np.maximum(2.0 * (w * y - z * x), -1.0), 1.0))
     yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     yaw = (yaw + np.pi) % (2.0 * np.pi) - np.pi
     return np.stack([roll, pitch, yaw], axis=1)
