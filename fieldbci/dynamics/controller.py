@@ -64,6 +64,8 @@ class ControllerLimits:
 
 @dataclass(frozen=True)
 class ControllerGains:
+    """Loop gains (1/s, or 1/s^2 for the integrator), tuned on the JSBSim F450."""
+
     kp_pos_per_s: float = 1.2
     kp_vel_per_s: float = 4.0
     ki_vel_per_s2: float = 1.5
@@ -109,7 +111,8 @@ class FlightController:
         self.limits = limits or ControllerLimits()
         self.gains = gains or ControllerGains()
         n = n_vehicles
-        # Height of the CG above which LAND slows down, per vehicle (NED down of the ground).
+        # NED down of each vehicle's ground (0: flat terrain at home); LAND slows down
+        # `land_slow_alt_m` above it.
         self.ground_down_m = np.zeros(n) if ground_down_m is None else np.asarray(ground_down_m, float).copy()
         self.modes = np.zeros(n, dtype=np.int64)
         self.pos_sp = np.zeros((n, 3))
