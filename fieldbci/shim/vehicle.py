@@ -191,7 +191,8 @@ class Vehicle:
             self.landed_since_ns = None
 
     def alt_above_ground_m(self) -> float:
-        return float(self.ground_ned_m[2] - self.pos_ned_m[2]) - 0.15
+        """Height of the CG above where it rests on the ground (the start position)."""
+        return float(self.ground_ned_m[2] - self.pos_ned_m[2])
 
     def alt_above_home_m(self) -> float:
         return float(self.home_ned_m[2] - self.pos_ned_m[2])
@@ -241,7 +242,7 @@ class Vehicle:
             p[1] = self.home_ned_m[1] + d[1] * scale
         if z_max > 0:
             p[2] = max(p[2], self.home_ned_m[2] - (z_max - margin_m))
-        p[2] = min(p[2], self.ground_ned_m[2] - 0.15)
+        p[2] = min(p[2], float(self.ground_ned_m[2]))
         return p
 
     def global_to_ned(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> NDArray[np.float64]:

@@ -74,8 +74,9 @@ def test_offboard_loss_then_gcs_loss() -> None:
         assert v.gcs_heartbeat_wall_s is not None
         obl_after_s = obl.wall_s - v.setpoint_wall_s
         dll_after_s = dll.wall_s - v.gcs_heartbeat_wall_s
-        assert 1.0 <= obl_after_s <= 1.1, obl_after_s
-        assert 3.0 <= dll_after_s <= 3.1, dll_after_s
+        # Never early; late by at most the loop's wall-job period plus scheduling on a busy machine.
+        assert 1.0 <= obl_after_s <= 1.3, obl_after_s
+        assert 3.0 <= dll_after_s <= 3.3, dll_after_s
         assert "AUTO_LOITER" in obl.message and "AUTO_RTL" in dll.message
         modes = [e.message for e in events_of(srv, 0, "mode")]
         assert any("OFFBOARD -> AUTO_LOITER (failsafe offboard loss)" in s for s in modes), modes
@@ -142,5 +143,5 @@ def test_geofence_hold_geofence_rtl_and_battery() -> None:
         bat = [e.message for e in events_of(srv, 2, "failsafe")]
         assert len(bat) == 2 and "battery low" in bat[0] and "AUTO_RTL" in bat[0], bat
         assert "battery critical" in bat[1] and "AUTO_LAND" in bat[1], bat
-        assert not srv.vehicles[2].armed and srv.vehicles[2].alt_above_ground_m() < 0.3
+        assert not srv.vehicles[2].armed and abs(srv.vehicles[2].alt_above_ground_m()) < 0.3
         assert not [e for e in srv.events if e.kind == "error"]

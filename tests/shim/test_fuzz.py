@@ -192,7 +192,7 @@ def test_fuzz_100k_frames_then_fly() -> None:
                 await first(tel.subscribe_armed(), lambda a: not a, 15.0)
 
         asyncio.run(fly())
-        assert v.alt_above_ground_m() < 0.1
+        assert abs(v.alt_above_ground_m()) < 0.1
     gf = m.geofence
     assert worst["nonfinite"] == 0
     assert worst["alt_m"] <= gf.max_alt_m + 2.0 and worst["dist_m"] <= gf.max_radius_m + 3.0, worst
