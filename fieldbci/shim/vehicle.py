@@ -104,7 +104,7 @@ class Vehicle:
         self.propulsion_power_w = 0.0
         self.est_pos_ned_m = self.pos_ned_m.copy()
         self.est_vel_ned_mps = np.zeros(3)
-        self.est_geodetic = ned_to_geodetic(mission.home, self.est_pos_ned_m)
+        self._est_geodetic: NDArray[np.float64] | None = None
         self.home_ned_m = self.pos_ned_m.copy()
         self.home_geodetic = ned_to_geodetic(mission.home, self.home_ned_m)
         # Protocol state.
@@ -180,7 +180,7 @@ class Vehicle:
         self.est.step(dt_s)
         self.est_pos_ned_m = self.est.position(pos)
         self.est_vel_ned_mps = self.est.velocity(vel)
-        self.est_geodetic = ned_to_geodetic(self.mission.home, self.est_pos_ned_m)
+        self._est_geodetic = None  # computed when a message needs it
         self.battery.step(dt_s, power_w, self.armed)
         if self.armed and self.alt_above_ground_m() > 1.0:
             self.has_taken_off = True
@@ -189,6 +189,13 @@ class Vehicle:
                 self.landed_since_ns = t_ns
         else:
             self.landed_since_ns = None
+
+    @property
+    def est_geodetic(self) -> NDArray[np.float64]:
+        """[lat_deg, lon_deg, alt_m] of the position estimate."""
+        if self._est_geodetic is None:
+            self._est_geodetic = ned_to_geodetic(self.mission.home, self.est_pos_ned_m)
+        return self._est_geodetic
 
     def alt_above_ground_m(self) -> float:
         """Height of the CG above where it rests on the ground (the start position)."""
