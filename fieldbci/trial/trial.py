@@ -291,10 +291,12 @@ class Trial:
         try:
             await flight
             return
-        except VehicleFailure as exc:
-            fleet.fail(k, exc.kind, exc.message)
         except Exception as exc:  # MAVSDK errors, timeouts, bugs: report, keep the others flying
-            fleet.fail(k, "controller_failed", _describe(exc))
+            vf = _vehicle_failure(exc)
+            if vf is not None:
+                fleet.fail(k, vf.kind, vf.message)
+            else:
+                fleet.fail(k, "controller_failed", _describe(exc))
         if k == 0:
             self.abort(f"master failed: {fleet.failures[0].message}")
             return
@@ -350,6 +352,18 @@ class Trial:
             n_hover=len(self.mission.path.hover_points), sim_s=sim_s, wall_s=wall, speed_asked=self.speed,
             speed_actual=sim_s / wall if wall > 0 else 0.0, failed=tuple(sorted(fleet.failures)),
         )
+
+
+def _vehicle_failure(exc: BaseException) -> VehicleFailure | None:
+    """The VehicleFailure in `exc`, also from inside a controller's own TaskGroup."""
+    if isinstance(exc, VehicleFailure):
+        return exc
+    if isinstance(exc, BaseExceptionGroup):
+        for e in exc.exceptions:
+            found = _vehicle_failure(e)
+            if found is not None:
+                return found
+    return None
 
 
 def _describe(exc: BaseException) -> str:

@@ -122,3 +122,37 @@ def test_failsafe_silence_and_crashed_policy_are_reported_and_the_rest_finish(tm
         row = score["per_vehicle"][k]
         # Within half a slot spacing (3 m) of its slot: a non-privileged follower on noisy GPS.
         assert row["mean_position_error_cruise_m"] < 1.5 and row["normalized_reward"] > 0.8, row
+
+
+def test_master_lost_mid_cruise_lands_every_follower(tmp_path: Path) -> None:
+    """Without the master there is no mission: the trial aborts and the followers come home."""
+    log_path = tmp_path / "master_lost.mcap"
+
+    async def main() -> TrialResult:
+        async with Trial(MISSIONS / "tiny.yaml", policy="expert", speed=5.0, log_path=log_path,
+                         base_port=BASE_PORT + 100) as trial:
+            fleet = trial.fleet
+            assert fleet is not None
+
+            async def saboteur() -> None:
+                async with asyncio.timeout(60.0):
+                    await fleet.cruise_started.wait()
+                await asyncio.sleep(0.4)
+                trial.silence(0)
+
+            async with asyncio.TaskGroup() as tg:
+                tg.create_task(saboteur())
+                result = await trial.run()
+            return result
+
+    result = asyncio.run(main())
+    assert not result.completed and result.aborted
+    assert "master failed" in result.abort_reason
+    assert [(f.k, f.kind) for f in result.failures] == [(0, "vehicle_lost")]
+    assert result.landed == {0: False, 1: True, 2: True, 3: True}
+    data = read_log(log_path)
+    assert not data.truncated
+    phases = [m["phase"] for m in data.topic("/mission").messages]
+    assert "cruise_end" not in phases and phases[-2:] == ["land", "landed"]
+    for k in (1, 2, 3):
+        assert data.vehicle(k, "truth").messages[-1]["on_ground"], k
