@@ -141,7 +141,10 @@ class VehicleLink:
         route_mavsdk_logs()
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
         self._mavsdk = Mavsdk(cfg)
-        await self._mavsdk.add_any_connection(self.url)
+        try:
+            await self._mavsdk.add_any_connection(self.url)
+        except Exception as exc:  # MavsdkConnectionError: BIND_ERROR when the port is taken
+            raise ConnectionError(f"vehicle {self.k}: cannot listen on {self.url}: {exc} (port in use?)") from None
         system = await self._mavsdk.first_autopilot(timeout_s=timeout_s)
         if system is None:
             raise TimeoutError(f"vehicle {self.k}: no autopilot heartbeat on {self.url} within {timeout_s:g} s")

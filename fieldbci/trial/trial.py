@@ -176,9 +176,13 @@ class Trial:
                               seed=self.seed, on_step=self.truth.on_step, on_event=self._on_shim_event)
         await asyncio.to_thread(self._vehicles.start)
         self._links = [VehicleLink(k, url, m.home) for k, url in enumerate(self._vehicles.urls())]
-        async with asyncio.TaskGroup() as tg:
-            for link in self._links:
-                tg.create_task(link.connect(self.timeouts.connect_s))
+        try:
+            async with asyncio.TaskGroup() as tg:
+                for link in self._links:
+                    tg.create_task(link.connect(self.timeouts.connect_s))
+        except* (ConnectionError, TimeoutError) as group:
+            raise FieldbciError("cannot connect to the vehicles",
+                                details=[str(e) for e in group.exceptions]) from None
         radio = RadioWorld(m, self.truth, self._flight_log, self.seed)
         flight_log: TrialLog = self._flight_log if self._flight_log is not None else NullLog()
         self.fleet = Fleet(m, self._links, self.truth, flight_log, radio, self.timeouts, truth=self.truth)

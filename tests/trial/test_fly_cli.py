@@ -101,3 +101,11 @@ def test_fly_bad_input_is_a_clear_error(tmp_path: Path) -> None:
     r = subprocess.run([*FIELDBCI, "fly", "missions/tiny.yaml", "--policy", str(tmp_path / "none.pt")],
                        cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "none.pt" in r.stderr and "Traceback" not in r.stderr
+    # A port already taken (another trial, another GCS): named, exit 2, no traceback.
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", BASE_PORT + 101))
+        r = subprocess.run([*FIELDBCI, "fly", "missions/tiny.yaml", "--base-port", str(BASE_PORT + 100),
+                            "--log", str(tmp_path / "taken.mcap")], cwd=ROOT, capture_output=True, text=True,
+                           timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert f"127.0.0.1:{BASE_PORT + 101}" in r.stderr and "Traceback" not in r.stderr
