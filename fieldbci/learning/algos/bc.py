@@ -1,8 +1,8 @@
 """Behaviour cloning: supervised regression of the expert's actions from the followers' observations.
 
 "bc" trains the feed-forward `MlpActor` on (observation, action) pairs; "bc_rnn" trains the
-recurrent `BeliefActor` on whole demonstration sequences with truncated backpropagation
-through time, the previous action being the expert's previous action (noised in training so
+recurrent `BeliefActor` on random windows of the demonstration sequences (with a burn-in of
+the belief) and truncated backpropagation through time, the previous action being the expert's previous action (noised in training so
 the belief cannot just copy it: the "copycat" shortcut of recurrent BC). BC never learns
 from interaction; its env steps are spent only on the per-iteration evaluation rollout,
 which is what `total_env_steps` budgets.
@@ -47,6 +47,11 @@ class BCConfig:
     """Truncation length of backpropagation through time (bc_rnn)."""
     rnn_batch_sequences: int = 32
     """Sequences per update (bc_rnn)."""
+    rnn_window_steps: int = 100
+    """Length of the random demonstration windows trained on (bc_rnn); 0: whole sequences."""
+    rnn_burn_in_steps: int = 20
+    """Steps unrolled without loss before a window that does not start an episode, so the
+    belief is warm where the loss starts (R2D2's burn-in; bc_rnn)."""
     prev_action_noise_mps: float = 0.5
     """Std of noise on the previous action fed to the belief in training (bc_rnn)."""
     eval_steps: int = 0
@@ -147,20 +152,31 @@ class BCRNNTrainer(_BCBase):
 
     def _update(self) -> float:
         c = self.cfg
-        m, t = self.obs.shape[:2]
-        idx = torch.randint(0, m, (min(c.rnn_batch_sequences, m),), generator=self.gen)
-        obs = self.obs[idx].transpose(0, 1)  # (T, B, D)
-        act = self.act[idx].transpose(0, 1)
-        prev = torch.cat([torch.zeros_like(act[:1]), act[:-1]], dim=0)
+        m, t_all = self.obs.shape[:2]
+        b = min(c.rnn_batch_sequences, m)
+        idx = torch.randint(0, m, (b,), generator=self.gen)
+        win = t_all if c.rnn_window_steps <= 0 else min(c.rnn_window_steps, t_all)
+        start = int(torch.randint(0, t_all - win + 1, (1,), generator=self.gen))
+        burn = min(c.rnn_burn_in_steps, start)
+        sl = slice(start - burn, start + win)
+        act_full = self.act[idx].transpose(0, 1)  # (T, B, 3)
+        prev_full = torch.cat([torch.zeros_like(act_full[:1]), act_full[:-1]], dim=0)
+        obs = self.obs[idx].transpose(0, 1)[sl]  # (burn + win, B, D)
+        act, prev = act_full[sl], prev_full[sl]
         if c.prev_action_noise_mps > 0:
             prev = prev + c.prev_action_noise_mps * torch.randn(prev.shape, generator=self.gen)
-        h = self.actor.initial_state(obs.shape[1])
+        h = self.actor.initial_state(b)
+        if burn:
+            with torch.no_grad():
+                _, bel = self.actor.unroll(obs[:burn], prev[:burn], h)
+            h = bel[-1]
         total = 0.0
+        t = burn + win
         self.opt.zero_grad()
-        for s in range(0, t, c.tbptt_steps):
+        for s in range(burn, t, c.tbptt_steps):
             e = min(t, s + c.tbptt_steps)
             means, beliefs = self.actor.unroll(obs[s:e], prev[s:e], h)
-            loss = (means - act[s:e]).pow(2).sum(-1).mean() * (e - s) / t
+            loss = (means - act[s:e]).pow(2).sum(-1).mean() * (e - s) / win
             loss.backward()
             total += float(loss.detach())
             h = beliefs[-1].detach()
