@@ -9,9 +9,9 @@ import torch
 from fieldbci.errors import FieldbciError
 from fieldbci.learning.algos import TRAINERS
 from fieldbci.learning.algos.bci import BciTrainer, chunked_unroll
-from fieldbci.learning.algos.gail_common import evaluate_actor
 from fieldbci.learning.demos import Demos, generate_demos
 from fieldbci.learning.env import EnvConfig, FormationEnv
+from fieldbci.learning.policy import evaluate_actor
 from fieldbci.mission import load_mission
 from fieldbci.mission.loader import Mission
 
@@ -73,7 +73,7 @@ def test_memory_belief_beats_feedforward_under_heavy_loss(mission: Mission) -> N
             config={"bc_warmstart_steps": 300, "bc_window": 100}, seed=0,
         )
         tr.train(2 * HORIZON * 8)
-        scores[algo] = evaluate_actor(tr.actor, _env(mission, 99, n_envs=16, loss=loss))
+        scores[algo] = evaluate_actor(tr.actor, _env(mission, 99, n_envs=16, loss=loss), HORIZON)
     assert scores["bci"]["normalized_reward"] > scores["magail"]["normalized_reward"] + 0.1, scores
     assert scores["bci"]["slot_error_m"] < scores["magail"]["slot_error_m"], scores
 

@@ -5,11 +5,11 @@ from __future__ import annotations
 import torch
 
 from fieldbci.learning.algos import TRAINERS
-from fieldbci.learning.algos.gail_common import evaluate_actor
 from fieldbci.learning.algos.ilpo import IlpoActor, IlpoTrainer
 from fieldbci.learning.demos import generate_demos
 from fieldbci.learning.env import EnvConfig, FormationEnv
 from fieldbci.learning.nets import build_actor
+from fieldbci.learning.policy import evaluate_actor
 from fieldbci.mission import load_mission
 
 HORIZON = 200
@@ -28,7 +28,7 @@ def test_ilpo_trains_end_to_end_and_improves() -> None:
 
     def evaluate() -> dict[str, float]:
         ev = FormationEnv(mission, EnvConfig(n_envs=16, horizon_steps=HORIZON, seed=99))
-        return evaluate_actor(tr.actor, ev)
+        return evaluate_actor(tr.actor, ev, HORIZON)
 
     untrained = evaluate()
     hist = tr.train(8000)

@@ -10,12 +10,12 @@ from fieldbci.learning.algos import TRAINERS
 from fieldbci.learning.algos.gail_common import (
     Discriminators,
     columns_to_followers,
-    evaluate_actor,
     followers_to_columns,
 )
 from fieldbci.learning.algos.magail import MagailTrainer
 from fieldbci.learning.demos import generate_demos
 from fieldbci.learning.env import EnvConfig, FormationEnv
+from fieldbci.learning.policy import evaluate_actor
 from fieldbci.mission import load_mission
 
 HORIZON = 200
@@ -29,11 +29,11 @@ def test_magail_trains_end_to_end_and_improves() -> None:
     eval_env = FormationEnv(mission, EnvConfig(n_envs=16, horizon_steps=HORIZON, seed=99))
     env = FormationEnv(mission, EnvConfig(n_envs=8, horizon_steps=HORIZON, seed=2))
     assert TRAINERS["magail"] is MagailTrainer
-    tr = MagailTrainer(env=env, demos=demos, config={"bc_warmstart_steps": 200}, seed=0)
-    untrained = evaluate_actor(tr.actor, eval_env)
+    tr = MagailTrainer(env=env, demos=demos, config={"bc_warmstart_steps": 200, "bc_batch": 8}, seed=0)
+    untrained = evaluate_actor(tr.actor, eval_env, HORIZON)
     seen: list[dict[str, float]] = []
     tr.train(3 * HORIZON * 8, seen.append)
-    trained = evaluate_actor(tr.actor, eval_env)
+    trained = evaluate_actor(tr.actor, eval_env, HORIZON)
     assert len(seen) == 3 and seen[-1]["env_steps"] == 3 * HORIZON * 8
     assert {"normalized_reward", "disc_acc", "disc_loss", "kl"} <= set(seen[-1])
     assert all(f["kl"] <= tr.config.max_kl + 1e-6 for f in seen)

@@ -29,6 +29,13 @@ Per follower i (decentralised where the paper has an index i):
   are shared by the followers like the belief they read;
 * TRPO policy step (eq. 22, line 9): `fieldbci.learning.trpo.trpo_step`.
 
+Departures from the paper, each switchable: the belief update (lines 6-8) is an Adam step
+outside TRPO, so it is held to its own trust region (``aux_max_kl``: the step is halved
+until the policy's mean KL on the rollout stays within it, else undone), because
+unconstrained Adam steps on the regularisers undid a warm-started policy in a few
+iterations; a BC warm start (``bc_warmstart_steps``) and optional BC anchor steps during
+adversarial training (``bc_reg_steps``, off by default) come from `gail_common`.
+
 Every term is switchable for ablations: a weight of 0 (``zeta_forward``, ``zeta_backward``,
 ``zeta_mi``, ``adv_belief_weight``, ``gp_weight``), ``policy_grad_into_belief``,
 ``soft_labels`` and ``bc_warmstart_steps`` (0 = no behaviour-cloning warm start).

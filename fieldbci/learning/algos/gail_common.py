@@ -425,6 +425,7 @@ class AdversarialTrainer:
         self.disc_opt = torch.optim.Adam(self.disc.parameters(), lr=self.config.disc_lr)
         self.env_steps = 0
         self.iteration = 0
+        self.config_dict = lambda: dataclasses.asdict(self.config)
         self.history: list[dict[str, float]] = []
         self._obs: np.ndarray | None = None
         self._h: torch.Tensor | None = None
@@ -717,31 +718,3 @@ def act_clip(action: torch.Tensor, env: Any) -> torch.Tensor:
     speed = action.norm(dim=-1, keepdim=True).clamp_min(1e-9)
     return action * torch.clamp(env.config.max_speed_mps / speed, max=1.0)
 
-
-@torch.no_grad()
-def evaluate_actor(actor: Any, env: Any, n_steps: int | None = None) -> dict[str, float]:
-    """Fly the actor's mean (deterministic) in ``env`` from a reset for ``n_steps`` (default:
-    one horizon). Returns ``normalized_reward`` (mean imitation hit) and ``slot_error_m``."""
-    t_len = int(env.config.horizon_steps if n_steps is None else n_steps)
-    e, n = env.n_envs, env.n_followers
-    b = e * n
-    obs = env.reset()
-    recurrent = bool(getattr(actor, "recurrent", False))
-    h: torch.Tensor | None = actor.initial_state(b) if recurrent else None
-    hits = 0.0
-    err = 0.0
-    for _ in range(t_len):
-        o = torch.from_numpy(np.ascontiguousarray(obs)).reshape(b, -1)
-        if recurrent:
-            prev = torch.from_numpy(np.ascontiguousarray(env.last_action)).reshape(b, 3)
-            mean, h = actor.step(o, prev, h)
-        else:
-            mean = actor(o)
-        res = env.step(mean.reshape(e, n, 3).numpy())
-        if h is not None:
-            done_cols = torch.from_numpy(res.done).repeat_interleave(n)
-            h = torch.where(done_cols[:, None], torch.zeros_like(h), h)
-        hits += float(res.imitation_hit.mean())
-        err += float(res.slot_error_m.mean())
-        obs = res.obs
-    return {"normalized_reward": hits / t_len, "slot_error_m": err / t_len}
