@@ -425,11 +425,14 @@ class AdversarialTrainer:
         self.disc_opt = torch.optim.Adam(self.disc.parameters(), lr=self.config.disc_lr)
         self.env_steps = 0
         self.iteration = 0
-        self.config_dict = lambda: dataclasses.asdict(self.config)
         self.history: list[dict[str, float]] = []
         self._obs: np.ndarray | None = None
         self._h: torch.Tensor | None = None
         self._warm_started = False
+
+    def config_dict(self) -> dict[str, Any]:
+        """The effective configuration (for the checkpoint header)."""
+        return dataclasses.asdict(self.config)
 
     # ---------------------------------------------------------------- subclass hooks
     def _make_actor(self) -> Any:

@@ -22,6 +22,7 @@ The actor (`IlpoActor`, kind ``"ilpo"``) is shared by every follower like the ot
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from collections.abc import Callable, Mapping
@@ -205,6 +206,10 @@ class IlpoTrainer:
         self.buffer_k: list[torch.Tensor] = []
         self.buffer_z: list[torch.Tensor] = []
         self._stage1_done = False
+
+    def config_dict(self) -> dict[str, Any]:
+        """The effective configuration (for the checkpoint header)."""
+        return dataclasses.asdict(self.config)
 
     def train_latent(self) -> dict[str, float]:
         """Stage 1: generator on min_z error, latent policy on the expected prediction."""
