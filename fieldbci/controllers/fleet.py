@@ -86,6 +86,15 @@ class MasterCommand:
     cruising: bool = False
 
 
+@dataclass
+class FleetProgress:
+    """Where the trial is, for the live progress line."""
+
+    stage: str = "preflight"  # preflight, takeoff, assemble, cruise, land, done
+    phase: str = "-"  # guidance phase during the cruise: cruise, hover, done
+    hover_index: int = 0  # the current or next hover point
+
+
 @dataclass(frozen=True)
 class Failure:
     k: int
@@ -128,7 +137,7 @@ class Fleet:
         self.cruise_done = asyncio.Event()
         self._stage_done: dict[str, set[int]] = {}
         self._stage_changed = asyncio.Event()
-        self.progress: dict[str, Any] = {"stage": "preflight"}
+        self.progress = FleetProgress()
         self._tickers: list[Ticker] = []
 
     def ticker(self, period_ns: int) -> Ticker:

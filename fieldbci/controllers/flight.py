@@ -60,7 +60,7 @@ async def preflight_and_takeoff(fleet: Fleet, link: VehicleLink, plan: AssemblyP
     await link.call("takeoff", link.action.takeoff(), to.command_s)
     if k == 0:
         fleet.log.mission(fleet.now_ns(), "takeoff")
-        fleet.progress["stage"] = "takeoff"
+        fleet.progress.stage = "takeoff"
     fleet.log.event(fleet.now_ns(), k, "takeoff", f"takeoff to {alt_m:.1f} m")
     target_down = float(plan.layer_down_m[k])
     await link.wait_for(
@@ -107,7 +107,7 @@ async def assemble(fleet: Fleet, link: VehicleLink, plan: AssemblyPlan) -> None:
     await start_offboard(fleet, link, plan.transit_ned_m(k), yaw0)
     if k == 0:
         fleet.log.mission(fleet.now_ns(), "assemble", detail="layered transit to the formation slots")
-        fleet.progress["stage"] = "assemble"
+        fleet.progress.stage = "assemble"
     if not await fly_to(fleet, link, plan.transit_ned_m(k), yaw0, to.stage_sim_s):
         fleet.log.event(fleet.now_ns(), k, "warning", "transit layer not reached in time", "warning")
     await fleet.stage("transit", k, wall_bound_s(fleet, to.stage_sim_s))

@@ -96,7 +96,9 @@ class FollowerController:
         if out.shape != (1, 3) or not np.all(np.isfinite(out)):
             raise VehicleFailure("policy_failed", f"policy returned {out.shape} / non-finite action")
         yaw = view.last_broadcast.yaw_rad if view.last_broadcast is not None else view.yaw_rad
-        belief = float(getattr(self.policy, "last_belief_norm", 0.0) or 0.0)
+        # A recurrent LearnedPolicy keeps the norm of each follower's belief (one here).
+        norms = np.asarray(getattr(self.policy, "last_belief_norm", 0.0), dtype=np.float64).ravel()
+        belief = float(norms[0]) if norms.size else 0.0
         return out[0], yaw, belief
 
     def _act_expert(self, expert: ExpertPolicy, view: FollowerView) -> tuple[np.ndarray, float, float]:

@@ -94,7 +94,6 @@ class MasterController:
     async def _cruise(self) -> None:
         fleet, link = self.fleet, self.link
         guidance = MasterGuidance(fleet.mission, 1)
-        n_hover = len(fleet.mission.path.hover_points)
         ticker = fleet.ticker(CONTROL_DT_NS)
         t0 = fleet.now_ns()
         fleet.log.mission(t0, "cruise_start")
@@ -140,8 +139,9 @@ class MasterController:
                     fleet.log.mission(t, "hover_settled", hover_index=hi)
                 if out.hover_ended[0]:
                     fleet.log.mission(t, "hover_end", hover_index=hi - 1)
-                fleet.progress.update(stage="cruise", phase=Phase(int(out.phase[0])).name.lower(),
-                                      hover_index=hi, n_hover=n_hover)
+                fleet.progress.stage = "cruise"
+                fleet.progress.phase = Phase(int(out.phase[0])).name.lower()
+                fleet.progress.hover_index = hi
                 if out.finished[0]:
                     break
         fleet.log.mission(fleet.now_ns(), "cruise_end")

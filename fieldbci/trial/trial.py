@@ -246,9 +246,9 @@ class Trial:
                 with contextlib.suppress(asyncio.CancelledError):
                     await flight
             abort_wait.cancel()
-            fleet.progress["stage"] = "land"
+            fleet.progress.stage = "land"
             landed = await self._land_all(fleet)
-            fleet.progress["stage"] = "done"
+            fleet.progress.stage = "done"
             progress.cancel()
             for s in streams:
                 s.cancel()
@@ -351,8 +351,7 @@ class Trial:
         sim_s = (self.truth.now_ns() - t0_ns) / 1e9
         wall = wall_s() - self._t_wall0
         return TrialProgress(
-            stage=str(p.get("stage", "preflight")), phase=str(p.get("phase", "-")),
-            hover_index=int(p.get("hover_index", 0)),
+            stage=p.stage, phase=p.phase, hover_index=p.hover_index,
             n_hover=len(self.mission.path.hover_points), sim_s=sim_s, wall_s=wall, speed_asked=self.speed,
             speed_actual=sim_s / wall if wall > 0 else 0.0, failed=tuple(sorted(fleet.failures)),
         )

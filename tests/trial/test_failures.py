@@ -112,12 +112,13 @@ def test_failsafe_silence_and_crashed_policy_are_reported_and_the_rest_finish(tm
     assert 36.0 <= climber_alt < 45.0, climber_alt  # it crossed the fence and was stopped
     for k in (0, 1, 2, 4, 5):
         assert data.vehicle(k, "truth").messages[-1]["on_ground"], k
-    # The master stopped waiting for the failed followers at the hover points (no settle
-    # timeout of 10 s), and the healthy followers stayed in formation.
+    # The master stopped waiting for the failed followers at the hover points: no hover ran
+    # into its settle timeout (hover_s + 10 s; the climber alone would never settle), and
+    # the healthy followers stayed in formation.
     score = result.score
     assert score is not None
     hovers = score["phases_s"]["hovers"]
-    assert all(b - a < 3.0 + 5.0 for a, b in hovers), hovers
+    assert all(b - a < hover_s + 10.0 - 0.5 for (a, b), hover_s in zip(hovers, (3.0, 2.0), strict=True)), hovers
     for k in (2, 5):
         row = score["per_vehicle"][k]
         # Within half a slot spacing (3 m) of its slot: a non-privileged follower on noisy GPS.
