@@ -89,6 +89,38 @@ def test_sigint_mid_trial_lands_and_closes_the_log(tmp_path: Path) -> None:
             s.bind(("127.0.0.1", port))
 
 
+def test_sigkilled_trial_leaves_no_vehicle_process(tmp_path: Path) -> None:
+    """Even a trial killed outright (no landing possible) takes its vehicles' process with it:
+    the child stops when its stdin closes. The log is readable up to the cut."""
+    log_path = tmp_path / "killed.mcap"
+    port = BASE_PORT + 200
+    proc = subprocess.Popen(
+        [*FIELDBCI, "fly", "missions/tiny.yaml", "--speed", "5", "--log", str(log_path), "--base-port", str(port)],
+        cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True,
+    )
+    try:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            if line.startswith("assemble"):
+                break
+        else:
+            raise AssertionError("the trial never reached the assembly")
+        assert len(_processes_mentioning(f"--base-port {port}")) == 2  # the trial and its vehicles
+        proc.kill()
+        proc.wait(10)
+        deadline = time.monotonic() + 20.0
+        while _processes_mentioning(f"--base-port {port}") and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert _processes_mentioning(f"--base-port {port}") == []
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    data = read_log(log_path)
+    assert data.truncated
+    assert len(data.vehicle(0, "truth")) > 0
+
+
 def test_fly_bad_input_is_a_clear_error(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\nswarm: {followers: 0}\n")
