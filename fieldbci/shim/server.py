@@ -29,6 +29,7 @@ import numpy as np
 from fieldbci.errors import FieldbciError
 from fieldbci.mission import Mission
 from fieldbci.shim import failsafe, mission_transfer, navigator
+from fieldbci.shim.sensors import NavEstimate
 from fieldbci.shim.transport import LOCAL_PORT_OFFSET, UdpEndpoint
 from fieldbci.shim.vehicle import Vehicle
 
@@ -146,10 +147,14 @@ class SitlServer:
                 ep.close()
             self.endpoints = []
             raise FieldbciError(f"cannot bind {self.bind}:{self.vehicle_port(len(self.endpoints))}: {exc}") from exc
+        sensors = self.mission.sensors
+        self.nav_estimate = NavEstimate(self.mission.n_vehicles, sensors.gps_noise_m, sensors.vel_noise_mps,
+                                        np.random.default_rng([self.seed, 1000]))
         for k in range(self.mission.n_vehicles):
             ep = self.endpoints[k]
             v = Vehicle(self.mission, k, self.swarm.controller, st.pos_ned_m[k].copy(),
-                        send=ep.send, emit=self._emitter(k), rng=np.random.default_rng([self.seed, k]))
+                        send=ep.send, emit=self._emitter(k), rng=np.random.default_rng([self.seed, k]),
+                        est=self.nav_estimate)
             self.vehicles.append(v)
             self._refresh(v, st, k, 0.0)
         self._started = True
@@ -283,6 +288,7 @@ class SitlServer:
         self.stats.physics_s += time.thread_time() - t0
         st = self.swarm.state()
         dt_s = self.chunk_steps * self.swarm.dt_ns * 1e-9
+        self.nav_estimate.step(dt_s)
         for k, v in enumerate(self.vehicles):
             v.now_wall_s = now
             self._refresh(v, st, k, dt_s)

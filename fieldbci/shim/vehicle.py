@@ -78,7 +78,8 @@ class Vehicle:
 
     def __init__(self, mission: Mission, k: int, controller: FlightControllerLike,
                  ground_ned_m: NDArray[np.float64], *, send: Sender, emit: EventSink,
-                 rng: np.random.Generator) -> None:
+                 rng: np.random.Generator, est: NavEstimate | None = None) -> None:
+        """`est`: the swarm's shared estimate errors (row k is this vehicle's); the server steps it."""
         self.mission = mission
         self.k = k
         self.sysid = k + 1
@@ -90,7 +91,8 @@ class Vehicle:
         self.params = ParamStore(param_specs(mission, self.sysid))
         self.battery = BatteryModel()
         self._sync_battery_params()
-        self.est = NavEstimate(mission.sensors.gps_noise_m, mission.sensors.vel_noise_mps, rng)
+        self.est = est if est is not None else NavEstimate(
+            k + 1, mission.sensors.gps_noise_m, mission.sensors.vel_noise_mps, rng)
         self.streams = telemetry.StreamTable()
         self.ground_ned_m = np.asarray(ground_ned_m, dtype=np.float64).copy()
         # Truth, refreshed by `update_state` every tick.
@@ -105,6 +107,8 @@ class Vehicle:
         self.est_pos_ned_m = self.pos_ned_m.copy()
         self.est_vel_ned_mps = np.zeros(3)
         self._est_geodetic: NDArray[np.float64] | None = None
+        self._geo0 = ned_to_geodetic(mission.home, np.zeros(3))
+        self._geo_per_m = ned_to_geodetic(mission.home, np.ones(3)) - self._geo0
         self.home_ned_m = self.pos_ned_m.copy()
         self.home_geodetic = ned_to_geodetic(mission.home, self.home_ned_m)
         # Protocol state.
@@ -177,9 +181,8 @@ class Vehicle:
         self.rates_frd_radps, self.accel_frd_mps2 = rates, accel
         self.on_ground = on_ground
         self.propulsion_power_w = power_w
-        self.est.step(dt_s)
-        self.est_pos_ned_m = self.est.position(pos)
-        self.est_vel_ned_mps = self.est.velocity(vel)
+        self.est_pos_ned_m = pos + self.est.pos_err_m[self.k]
+        self.est_vel_ned_mps = vel + self.est.vel_err_mps[self.k]
         self._est_geodetic = None  # computed when a message needs it
         self.battery.step(dt_s, power_w, self.armed)
         if self.armed and self.alt_above_ground_m() > 1.0:
@@ -194,8 +197,12 @@ class Vehicle:
     def est_geodetic(self) -> NDArray[np.float64]:
         """[lat_deg, lon_deg, alt_m] of the position estimate."""
         if self._est_geodetic is None:
-            self._est_geodetic = ned_to_geodetic(self.mission.home, self.est_pos_ned_m)
+            self._est_geodetic = self.to_geodetic(self.est_pos_ned_m)
         return self._est_geodetic
+
+    def to_geodetic(self, pos_ned_m: NDArray[np.float64]) -> NDArray[np.float64]:
+        """`core.frames.ned_to_geodetic` about the mission home, which is linear: one multiply-add."""
+        return self._geo0 + pos_ned_m * self._geo_per_m
 
     def alt_above_ground_m(self) -> float:
         """Height of the CG above where it rests on the ground (the start position)."""
@@ -205,7 +212,7 @@ class Vehicle:
         return float(self.home_ned_m[2] - self.pos_ned_m[2])
 
     def gps_geodetic(self) -> NDArray[np.float64]:
-        return ned_to_geodetic(self.mission.home, self.est.gps_fix(self.pos_ned_m))
+        return self.to_geodetic(self.est.gps_fix(self.pos_ned_m))
 
     def mission_progress(self) -> tuple[int, int, int]:
         total = len(self.mission_items)

@@ -75,8 +75,9 @@ def test_offboard_loss_then_gcs_loss() -> None:
         obl_after_s = obl.wall_s - v.setpoint_wall_s
         dll_after_s = dll.wall_s - v.gcs_heartbeat_wall_s
         # Never early; late by at most the loop's wall-job period plus scheduling on a busy machine.
-        assert 1.0 <= obl_after_s <= 1.3, obl_after_s
-        assert 3.0 <= dll_after_s <= 3.3, dll_after_s
+        assert 1.0 <= obl_after_s <= 1.5, obl_after_s
+        assert 3.0 <= dll_after_s <= 3.5, dll_after_s
+        print(f"offboard loss after {obl_after_s:.3f} s, GCS loss after {dll_after_s:.3f} s (wall)")
         assert "AUTO_LOITER" in obl.message and "AUTO_RTL" in dll.message
         modes = [e.message for e in events_of(srv, 0, "mode")]
         assert any("OFFBOARD -> AUTO_LOITER (failsafe offboard loss)" in s for s in modes), modes

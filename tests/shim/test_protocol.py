@@ -203,3 +203,9 @@ def test_mission_upload_download_and_checks() -> None:
     assert ack.type == M.MAV_MISSION_UNSUPPORTED
     r = b.send(b.gcs.mav.mission_clear_all_encode(1, 1, 0))
     assert [m.type for m in r if m.get_type() == "MISSION_ACK"] == [M.MAV_MISSION_ACCEPTED] and not b.v.mission_items
+
+
+def test_fast_geodetic_matches_core_frames() -> None:
+    b = Bench()
+    for p in ([0.0, 0.0, 0.0], [150.0, -150.0, -80.0], [-3.0, 27.0, 0.2]):
+        assert np.allclose(b.v.to_geodetic(np.array(p)), ned_to_geodetic(b.mission.home, p), rtol=0, atol=1e-9)
