@@ -59,10 +59,10 @@ def test_offboard_loss_then_gcs_loss() -> None:
             await par.set_param_int("COM_DL_LOSS_T", 3)
             await par.set_param_float("RTL_RETURN_ALT", 6.0)
             await _up(system)
-            await off.set_velocity_ned(VelocityNedYaw(1.0, 0.0, 0.0, 0.0))
+            await off.set_velocity_ned(VelocityNedYaw(3.0, 0.0, 0.0, 0.0))
             await off.start()
             await wait_mode(tel, FlightMode.OFFBOARD, 3.0)
-            await asyncio.sleep(0.5)
+            await asyncio.sleep(1.0)  # >= 15 m from home: RTL flies back (under 5 m it lands in place)
             sdk.destroy()  # setpoints and heartbeats stop at once
 
         asyncio.run(fly())
@@ -84,7 +84,7 @@ def test_offboard_loss_then_gcs_loss() -> None:
         assert any("AUTO_LOITER -> AUTO_RTL (failsafe GCS link loss)" in s for s in modes), modes
 
         poll_until(lambda: not v.armed, 30.0)  # RTL flies home, lands and disarms with nobody connected
-        assert math.dist(v.pos_ned_m[:2], v.home_ned_m[:2]) < 1.5
+        assert math.dist(v.pos_ned_m[:2], v.home_ned_m[:2]) < 1.0, v.pos_ned_m
 
 
 def test_geofence_hold_geofence_rtl_and_battery() -> None:
