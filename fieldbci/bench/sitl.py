@@ -150,8 +150,10 @@ def _one_speed(mission: str, speed: float, base_port: int, window_s: float) -> R
 def run(args: argparse.Namespace) -> int:
     speeds = [float(s) for s in args.speeds.split(",")]
     print(f"bench sitl: {args.mission}, MAVSDK flying every vehicle offboard, {args.window:g} s window per speed")
-    print(f"{'speed':>6} {'sim/wall':>9} {'cpu share':>10} {'physics':>8} {'shim':>6} {'slips':>6}  clock")
+    print(f"{'speed':>6} {'sim/wall':>9} {'cpu share':>10} {'physics':>8} {'shim':>6} {'cpu/sim s':>10} "
+          f"{'slips':>6}  clock")
     best = 0.0
+    cpu_per_sim: list[float] = []
     for i, speed in enumerate(speeds):
         try:
             r = _one_speed(args.mission, speed, args.base_port + 100 * i, args.window)
@@ -159,12 +161,20 @@ def run(args: argparse.Namespace) -> int:
             print(f"{speed:6g}  run failed: {type(exc).__name__} {exc}", flush=True)
             break
         ok = r.keeps_clock
+        per_sim = r.cpu_share / r.ratio if r.ratio > 0 else float("nan")
+        cpu_per_sim.append(per_sim)
         print(f"{r.speed:6g} {r.ratio:9.2f} {r.cpu_share:10.1%} {r.physics_share:8.1%} "
-              f"{r.cpu_share - r.physics_share:6.1%} {r.slips:6d}  {'kept' if ok else 'LOST'}", flush=True)
+              f"{r.cpu_share - r.physics_share:6.1%} {per_sim:10.3f} {r.slips:6d}  {'kept' if ok else 'LOST'}",
+              flush=True)
         if ok:
             best = speed
         elif best > 0:
             break
     print(f"highest speed keeping the clock within 5%: {best:g}x "
           "(cpu share = CPU seconds of the sitl process per wall second, of one core)")
+    if cpu_per_sim:
+        # The load-independent figure: one process can run at most 1 / (CPU s per sim s) on a free core.
+        print(f"CPU seconds per simulated second at 1x: {cpu_per_sim[0]:.3f} -> at most "
+              f"{1.0 / cpu_per_sim[0]:.1f}x on one otherwise idle core (other processes share these cores: "
+              "figures are noisy)")
     return 0
