@@ -168,7 +168,7 @@ def _reposition(v: Vehicle, p: list[float]):  # type: ignore[no-untyped-def]
         target[2] = float(v.global_to_ned(v.mission.home.lat_deg, v.mission.home.lon_deg, alt)[2])
     if not v.inside_geofence(target, margin_m=1.0):
         return _deny(v, "reposition", "target outside the geofence", DENIED)
-    yaw = math.radians(p[3]) if math.isfinite(p[3]) else None
+    yaw = p[3] if math.isfinite(p[3]) else None  # DO_REPOSITION param4 is in radians
     if math.isfinite(p[0]) and p[0] > 0:
         v.nav["speed_mps"] = min(p[0], v.params["MPC_XY_VEL_MAX"])
     why = v.set_mode(FlightMode.AUTO_LOITER, "reposition")

@@ -183,7 +183,7 @@ def test_fuzz_100k_frames_then_fly() -> None:
                     await act.land()
                     await first(tel.subscribe_armed(), lambda a: not a, 60.0)
                 await act.hold()  # the fuzz may have left it in LAND or RTL, where PX4 will not arm
-                await act.set_takeoff_altitude(3.0)
+                await par.set_param_float("MIS_TAKEOFF_ALT", 3.0)  # MAVSDK keeps set_takeoff_altitude local until it knows PX4
                 await wait_armable(tel, 10.0)
                 await act.arm()
                 await act.takeoff()

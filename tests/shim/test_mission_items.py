@@ -110,3 +110,43 @@ def test_silence_stops_a_vehicle_answering() -> None:
             poll_until(lambda: srv.vehicles[1].t_ns > 1e9, 5.0)  # its world went on meanwhile
         finally:
             conn.close()
+
+
+def test_goto_location_and_its_geofence_check() -> None:
+    """MAVSDK's goto_location (DO_REPOSITION): flown in hold; a target beyond the fence is denied."""
+    from mavsdk.plugins.action.action import ActionError, ActionResult
+
+    m = mission("tiny.yaml")
+    with served(m, speed=SPEED, base_port=17100) as srv:
+        v = srv.vehicles[0]
+
+        async def main() -> None:
+            async with mavsdk_systems(srv.urls()[:1]) as (systems, _):
+                act, tel = ActionAsync(systems[1]), TelemetryAsync(systems[1])
+                await ParamAsync(systems[1]).set_param_float("MIS_TAKEOFF_ALT", 4.0)
+                await wait_armable(tel, 5.0)
+                await act.arm()
+                await act.takeoff()
+                await first(tel.subscribe_position(), lambda p: p.relative_altitude_m > 3.6, 10.0)
+                lat, lon, _ = ned_to_geodetic(m.home, (8.0, 2.0, 0.0))
+                await act.goto_location(float(lat), float(lon), m.home.alt_m + 6.0, 90.0)
+                await wait_for(lambda: _near(v.pos_ned_m, (8.0, 2.0, -6.0), 0.3), 10.0)
+                far_lat, far_lon, _ = ned_to_geodetic(m.home, (400.0, 0.0, 0.0))
+                try:
+                    await act.goto_location(float(far_lat), float(far_lon), m.home.alt_m + 6.0, 0.0)
+                except ActionError as exc:
+                    assert exc.result == ActionResult.COMMAND_DENIED
+                else:
+                    raise AssertionError("a goto beyond the geofence was accepted")
+
+        asyncio.run(main())
+        assert abs(math.degrees(float(v.rpy_rad[2])) - 90.0) < 5.0  # the yaw it was given
+        assert math.dist(v.pos_ned_m, (8.0, 2.0, -6.0)) < 0.3  # and it stayed there
+
+
+async def _near_async(p: np.ndarray, q: tuple[float, float, float], tol: float) -> bool:
+    return math.dist(p, q) < tol
+
+
+def _near(p: np.ndarray, q: tuple[float, float, float], tol: float):  # type: ignore[no-untyped-def]
+    return _near_async(p, q, tol)
