@@ -29,7 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mission", default=str(REPO / "missions" / "spiral_8.yaml"), help="mission YAML (default spiral_8)")
     p.add_argument("--speeds", default="1,2,3,4,5,6,8,10", help="comma-separated speeds to try, ascending")
     p.add_argument("--window", type=float, default=8.0, help="wall seconds of offboard flight measured per speed")
-    p.add_argument("--base-port", type=int, default=16000, help="first base port (each speed uses its own)")
+    p.add_argument("--base-port", type=int, default=19000, help="first base port (each speed uses its own)")
 
 
 @dataclass
