@@ -2,18 +2,19 @@
 
 `VehicleLink` owns one `mavsdk.asyncio.Mavsdk` instance with one `udpin://` connection
 (one instance per vehicle: discovery, heartbeats and offboard streams stay independent, and
-a vehicle that stops answering takes nothing else down). Telemetry arrives as MAVSDK async
-generators; `run_streams()` keeps the newest value of each in a `TelemetrySnapshot`, which
+a vehicle that stops answering takes nothing else down). Telemetry arrives as MAVSDK
+callbacks on its own thread; `start_streams()` keeps the newest value of each in a `TelemetrySnapshot`, which
 the controllers read at their control rate (what a GCS would show).
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import math
 from collections import deque
-from collections.abc import AsyncIterator, Awaitable, Callable
+from collections.abc import Awaitable, Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
@@ -35,6 +36,7 @@ MODE_RTL = 5
 MODE_LAND = 6
 MODE_OFFBOARD = 7
 LANDED_ON_GROUND = 1
+WAIT_POLL_S = 0.01
 GPS_AVG_FIXES = 5  # raw GPS fixes averaged by the GCS (1 s of sim time at the shim's 5 Hz)
 
 
@@ -133,7 +135,7 @@ class VehicleLink:
         self.offboard: OffboardAsync | None = None
         self.telemetry: TelemetryAsync | None = None
         self._mode_listeners: list[Callable[[int, int], None]] = []
-        self._updated = asyncio.Event()  # set on every telemetry update, for wait_for
+        self._subscriptions: list[tuple[Callable[[Any], None], Any]] = []
         self._setpoints = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"uav{k}-setpoints")
 
     async def connect(self, timeout_s: float) -> None:
@@ -158,32 +160,50 @@ class VehicleLink:
         """`callback(k, flight_mode)` on every flight-mode change the telemetry reports."""
         self._mode_listeners.append(callback)
 
-    async def run_streams(self) -> None:
-        """Follow every telemetry stream until cancelled (run it in the trial's TaskGroup)."""
-        tel = self.telemetry
-        assert tel is not None and self.system is not None, "connect() first"
-        async with asyncio.TaskGroup() as tg:
-            tg.create_task(self._follow(tel.subscribe_position_velocity_ned(), self._on_pv))
-            tg.create_task(self._follow(tel.subscribe_attitude_euler(), self._on_att))
-            tg.create_task(self._follow(tel.subscribe_flight_mode(), self._on_mode))
-            tg.create_task(self._follow(tel.subscribe_armed(), self._on_armed))
-            tg.create_task(self._follow(tel.subscribe_in_air(), self._on_in_air))
-            tg.create_task(self._follow(tel.subscribe_landed_state(), self._on_landed))
-            tg.create_task(self._follow(tel.subscribe_health_all_ok(), self._on_health))
-            tg.create_task(self._follow(self.system.is_connected_state(), self._on_connected))
-            if self.home is not None:
-                tg.create_task(self._follow(tel.subscribe_raw_gps(), self._on_raw_gps))
+    def start_streams(self) -> None:
+        """Subscribe to every telemetry stream the controllers read.
 
-    async def _follow(self, gen: AsyncIterator[Any], handler: Callable[[Any], None]) -> None:
-        try:
-            async for item in gen:
-                handler(item)
-                self._updated.set()
-        finally:
-            # Closing the generator unsubscribes the MAVSDK callback before destroy().
-            aclose = getattr(gen, "aclose", None)
-            if aclose is not None:
-                await aclose()
+        The callbacks run on MAVSDK's own thread and only write the snapshot (assignments of
+        whole values, atomic under the interpreter lock). Going through the asyncio wrapper's
+        async generators instead would wake the event loop once per message: about 60 per
+        sim second per vehicle, times the speed, which cost more than all of the control.
+        Controllers read the snapshot at their own rate; `wait_for` polls it.
+        """
+        assert self.telemetry is not None and self.system is not None, "connect() first"
+        tel = self.telemetry._plugin  # the sync plugin the asyncio wrapper holds
+        streams: list[tuple[Callable[..., Any], Callable[[Any], None], Callable[[Any], None]]] = [
+            (tel.subscribe_position_velocity_ned, tel.unsubscribe_position_velocity_ned, self._on_pv),
+            (tel.subscribe_attitude_euler, tel.unsubscribe_attitude_euler, self._on_att),
+            (tel.subscribe_flight_mode, tel.unsubscribe_flight_mode, self._on_mode),
+            (tel.subscribe_armed, tel.unsubscribe_armed, self._on_armed),
+            (tel.subscribe_in_air, tel.unsubscribe_in_air, self._on_in_air),
+            (tel.subscribe_landed_state, tel.unsubscribe_landed_state, self._on_landed),
+            (tel.subscribe_health_all_ok, tel.unsubscribe_health_all_ok, self._on_health),
+        ]
+        if self.home is not None:
+            streams.append((tel.subscribe_raw_gps, tel.unsubscribe_raw_gps, self._on_raw_gps))
+        raw_system = self.system._system
+        streams.append((raw_system.subscribe_is_connected, raw_system.unsubscribe_is_connected,
+                        self._on_connected))
+        for subscribe, unsubscribe, handler in streams:
+            handle = subscribe(self._guarded(handler))
+            self._subscriptions.append((unsubscribe, handle))
+
+    def _guarded(self, handler: Callable[[Any], None]) -> Callable[[Any, Any], None]:
+        def callback(data: Any, _user_data: Any = None) -> None:
+            try:
+                handler(data)
+            except Exception:  # never let a bad message raise into MAVSDK's thread
+                log.exception("vehicle %d: telemetry handler", self.k)
+
+        return callback
+
+    def stop_streams(self) -> None:
+        """Unsubscribe (before `close()`; idempotent)."""
+        while self._subscriptions:
+            unsubscribe, handle = self._subscriptions.pop()
+            with contextlib.suppress(Exception):
+                unsubscribe(handle)
 
     def _on_pv(self, pv: Any) -> None:
         p, v = pv.position, pv.velocity
@@ -246,13 +266,17 @@ class VehicleLink:
         await asyncio.get_running_loop().run_in_executor(self._setpoints, self.offboard._plugin.set_position_ned, sp)
 
     async def wait_for(self, predicate: Callable[[TelemetrySnapshot], bool], timeout_s: float,
-                       what: str) -> None:
-        """Wait on the telemetry until `predicate` holds; TimeoutError naming `what` if not."""
+                       what: str, poll_s: float = WAIT_POLL_S) -> None:
+        """Wait on the telemetry until `predicate` holds; TimeoutError naming `what` if not.
+
+        Polls: the snapshot is written from MAVSDK's thread (see `start_streams`).
+        """
         try:
             async with asyncio.timeout(timeout_s):
-                while not predicate(self.tel):
-                    self._updated.clear()
-                    await self._updated.wait()
+                while True:
+                    if predicate(self.tel):
+                        return
+                    await asyncio.sleep(poll_s)
         except TimeoutError:
             raise TimeoutError(f"vehicle {self.k}: {what} not within {timeout_s:g} s") from None
 
@@ -265,7 +289,8 @@ class VehicleLink:
             raise TimeoutError(f"vehicle {self.k}: {what} not answered within {timeout_s:g} s") from None
 
     def close(self) -> None:
-        """Destroy the MAVSDK instance (cancel `run_streams` first)."""
+        """Unsubscribe, then destroy the MAVSDK instance (idempotent)."""
+        self.stop_streams()
         self._setpoints.shutdown(wait=True, cancel_futures=True)
         if self._mavsdk is not None:
             self._mavsdk.destroy()

@@ -234,7 +234,8 @@ class Trial:
         t_sim0 = self.truth.now_ns()
         aborted = False
         async with asyncio.TaskGroup() as tg:
-            streams = [tg.create_task(link.run_streams()) for link in self._links]
+            for link in self._links:
+                link.start_streams()
             progress = tg.create_task(self._progress_loop())
             flight = tg.create_task(self._fly(fleet))
             abort_wait = tg.create_task(self._abort.wait())
@@ -250,8 +251,8 @@ class Trial:
             landed = await self._land_all(fleet)
             fleet.progress.stage = "done"
             progress.cancel()
-            for s in streams:
-                s.cancel()
+        for link in self._links:
+            link.stop_streams()
         sim_s = (self.truth.now_ns() - t_sim0) / 1e9
         wall = wall_s() - self._t_wall0
         cpu = time.process_time() - self._cpu0
