@@ -1,8 +1,8 @@
 """Behaviour cloning: supervised regression of the expert's actions from the followers' observations.
 
 "bc" trains the feed-forward `MlpActor` on (observation, action) pairs; "bc_rnn" trains the
-recurrent `BeliefActor` on random windows of the demonstration sequences (with a burn-in of
-the belief) and truncated backpropagation through time, the previous action being the expert's previous action (noised in training so
+recurrent `BeliefActor` on whole demonstration sequences (optionally random windows with a
+burn-in of the belief) with truncated backpropagation through time, the previous action being the expert's previous action (noised in training so
 the belief cannot just copy it: the "copycat" shortcut of recurrent BC). BC never learns
 from interaction; its env steps are spent only on the per-iteration evaluation rollout,
 which is what `total_env_steps` budgets.
@@ -47,8 +47,10 @@ class BCConfig:
     """Truncation length of backpropagation through time (bc_rnn)."""
     rnn_batch_sequences: int = 32
     """Sequences per update (bc_rnn)."""
-    rnn_window_steps: int = 100
-    """Length of the random demonstration windows trained on (bc_rnn); 0: whole sequences."""
+    rnn_window_steps: int = 0
+    """Length of random demonstration windows to train on (bc_rnn); 0: whole sequences. On
+    spiral_5, 100-step windows fit the demos as well but drift in closed loop over a 400-step
+    episode (slot error 13 m vs 1.8 m with whole sequences): keep whole sequences."""
     rnn_burn_in_steps: int = 20
     """Steps unrolled without loss before a window that does not start an episode, so the
     belief is warm where the loss starts (R2D2's burn-in; bc_rnn)."""
