@@ -61,6 +61,7 @@ class ServerStats:
     clock_slips: int = 0
     datagrams_in: int = 0
     datagrams_out: int = 0
+    frames_out: int = 0
     bad_frames: int = 0
 
     @property
@@ -236,7 +237,9 @@ class SitlServer:
                         sim0 = int(self.swarm.t_ns)
                         wall0 = now
                     self._step_chunk(now)
+                    self._flush()
                     continue
+                self._flush()
                 timeout = (chunk_ns - behind_ns) / (self.speed * 1e9)
                 for key, _ in sel.select(max(timeout, 0.0)):
                     if key.fileobj is self._wake_r:
@@ -244,6 +247,7 @@ class SitlServer:
                             self._wake_r.recv(64)
                 self.stats.cpu_s = time.thread_time() - cpu0
         finally:
+            self._flush()
             self.stats.wall_s = time.monotonic() - wall_start
             self.stats.sim_s = (int(self.swarm.t_ns) - sim_start) * 1e-9
             self.stats.cpu_s = time.thread_time() - cpu0
@@ -255,6 +259,10 @@ class SitlServer:
             ep.close()
         for s in (self._wake_r, self._wake_w):
             s.close()
+
+    def _flush(self) -> None:
+        for ep in self.endpoints:
+            ep.flush()
 
     def _drain(self, now: float) -> None:
         for v, ep in zip(self.vehicles, self.endpoints, strict=True):
@@ -309,8 +317,10 @@ class SitlServer:
         s = self.stats
         s.datagrams_in = sum(ep.datagrams_in for ep in self.endpoints)
         s.datagrams_out = sum(ep.datagrams_out for ep in self.endpoints)
+        s.frames_out = sum(ep.frames_out for ep in self.endpoints)
         s.bad_frames = sum(v.codec.bad_frames for v in self.vehicles)
         return {"sim_s": s.sim_s, "wall_s": s.wall_s, "sim_wall_ratio": s.sim_wall_ratio, "cpu_s": s.cpu_s,
                 "physics_s": s.physics_s,
                 "clock_slips": s.clock_slips, "datagrams_in": s.datagrams_in, "datagrams_out": s.datagrams_out,
+                "frames_out": s.frames_out,
                 "bad_frames": s.bad_frames}

@@ -18,6 +18,9 @@ LOCAL_PORT_OFFSET = 40
 PEER_TIMEOUT_WALL_S = 30.0  # forget an address that sent nothing for this long
 MAX_DATAGRAMS_PER_DRAIN = 256  # per socket per tick: one flooding client cannot starve the rest
 MAX_DATAGRAM_BYTES = 65535
+# Outgoing frames are packed into datagrams of at most this size, as PX4 does: one sendto per
+# tick instead of one per message (a loopback sendto costs tens of microseconds).
+MTU_BYTES = 1400
 
 
 class UdpEndpoint:
@@ -35,7 +38,10 @@ class UdpEndpoint:
         self.peers: dict[tuple[str, int], float] = {}
         self.datagrams_in = 0
         self.datagrams_out = 0
+        self.frames_out = 0
         self.send_errors = 0
+        self._pending: list[bytes] = []
+        self._pending_bytes = 0
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -62,7 +68,20 @@ class UdpEndpoint:
         for a in stale:
             del self.peers[a]
 
-    def send(self, data: bytes) -> None:
+    def send(self, frame: bytes) -> None:
+        """Queue one MAVLink frame; `flush` sends what is queued."""
+        if self._pending_bytes + len(frame) > MTU_BYTES:
+            self.flush()
+        self._pending.append(frame)
+        self._pending_bytes += len(frame)
+        self.frames_out += 1
+
+    def flush(self) -> None:
+        if not self._pending:
+            return
+        data = b"".join(self._pending)
+        self._pending.clear()
+        self._pending_bytes = 0
         for addr in (self.remote, *self.peers):
             try:
                 self.sock.sendto(data, addr)
