@@ -209,3 +209,37 @@ def test_fast_geodetic_matches_core_frames() -> None:
     b = Bench()
     for p in ([0.0, 0.0, 0.0], [150.0, -150.0, -80.0], [-3.0, 27.0, 0.2]):
         assert np.allclose(b.v.to_geodetic(np.array(p)), ned_to_geodetic(b.mission.home, p), rtol=0, atol=1e-9)
+
+
+def test_battery_discharges_with_power() -> None:
+    from fieldbci.shim.battery import BatteryModel
+
+    b = BatteryModel(capacity_mah=5000.0, n_cells=3)
+    v_full = b.voltage_v
+    for _ in range(600):  # 10 minutes at 150 W, 1 s steps
+        b.step(1.0, 150.0, armed=True)
+    # 155 W at about 11-12 V is about 13 A: 10 minutes take about 2.2 Ah of 5 Ah.
+    assert 0.50 < b.remaining < 0.62 and 2000 < b.consumed_mah < 2500
+    assert b.voltage_v < v_full and 3 * 3.5 < b.voltage_v < 3 * 4.2
+    idle = BatteryModel(drain_s=100.0)
+    idle.step(10.0, 0.0, armed=False)
+    assert idle.remaining == pytest.approx(0.9)  # SIM_BAT_DRAIN: linear, whatever the load
+
+
+def test_global_setpoint_is_converted_to_local_ned() -> None:
+    b = Bench()
+    lat, lon, _ = ned_to_geodetic(b.mission.home, (20.0, -10.0, 0.0))
+    b.send(b.gcs.mav.set_position_target_global_int_encode(
+        0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 2552, lat_e7(float(lat)), lat_e7(float(lon)), 12.0,
+        0, 0, 0, 0, 0, 0, 0.5, 0))
+    sp = b.v.setpoint
+    assert sp is not None and sp.pos_ned_m is not None and sp.yaw_rad == pytest.approx(0.5)
+    assert np.allclose(sp.pos_ned_m, [20.0, -10.0, -0.15 - 12.0], atol=0.02)  # relative to home (on the ground)
+
+
+def test_geofence_action_follows_the_mission() -> None:
+    from fieldbci.mission import parse_mission
+
+    text = (mission("tiny.yaml").yaml_text + "\ngeofence: {max_radius_m: 60.0, max_alt_m: 40.0, action: rtl}\n")
+    specs = {s.name: s.default for s in param_specs(parse_mission(text), 1)}
+    assert (specs["GF_ACTION"], specs["GF_MAX_HOR_DIST"], specs["GF_MAX_VER_DIST"]) == (3, 60.0, 40.0)
