@@ -13,10 +13,9 @@ import asyncio
 import contextlib
 import logging
 import math
-from collections import deque
 from collections.abc import Awaitable, Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from mavsdk import logging as mavsdk_logging
@@ -80,9 +79,10 @@ class TelemetrySnapshot:
     connected: bool = False
     position_wall_s: float = -math.inf
     n_position: int = 0
-    mode_changes: list[tuple[float, int]] = field(default_factory=list)
-    gps_fixes_ned_m: deque[tuple[float, float, float]] = field(
-        default_factory=lambda: deque(maxlen=GPS_AVG_FIXES))
+    mode_changes: tuple[tuple[float, int], ...] = ()
+    # Replaced whole on each fix (never mutated in place): written by MAVSDK's thread, read
+    # by the controllers'.
+    gps_fixes_ned_m: tuple[tuple[float, float, float], ...] = ()
 
     def gps_avg_ned_m(self) -> tuple[float, float, float] | None:
         """Mean of the last raw GPS fixes (NED about home), None before the first.
@@ -90,11 +90,11 @@ class TelemetrySnapshot:
         The autopilot's position estimate carries a slowly varying error; raw fixes carry
         fresh noise each, so their average is what a GCS trusts for a distance check.
         """
-        if not self.gps_fixes_ned_m:
+        fixes = self.gps_fixes_ned_m
+        if not fixes:
             return None
-        n = len(self.gps_fixes_ned_m)
-        return (sum(p[0] for p in self.gps_fixes_ned_m) / n, sum(p[1] for p in self.gps_fixes_ned_m) / n,
-                sum(p[2] for p in self.gps_fixes_ned_m) / n)
+        n = len(fixes)
+        return (sum(p[0] for p in fixes) / n, sum(p[1] for p in fixes) / n, sum(p[2] for p in fixes) / n)
 
     def on_ground(self) -> bool:
         """Landed, as a GCS can tell: disarmed (PX4 disarms a couple of seconds after
@@ -215,7 +215,8 @@ class VehicleLink:
     def _on_raw_gps(self, g: Any) -> None:
         assert self.home is not None
         ned = geodetic_to_ned(self.home, float(g.latitude_deg), float(g.longitude_deg), float(g.absolute_altitude_m))
-        self.tel.gps_fixes_ned_m.append((float(ned[0]), float(ned[1]), float(ned[2])))
+        fix = (float(ned[0]), float(ned[1]), float(ned[2]))
+        self.tel.gps_fixes_ned_m = (*self.tel.gps_fixes_ned_m[-(GPS_AVG_FIXES - 1):], fix)
 
     def _on_att(self, e: Any) -> None:
         self.tel.yaw_rad = math.radians(float(e.yaw_deg))
@@ -225,7 +226,7 @@ class VehicleLink:
         m = int(mode)
         if m != self.tel.flight_mode:
             self.tel.flight_mode = m
-            self.tel.mode_changes.append((wall_s(), m))
+            self.tel.mode_changes = (*self.tel.mode_changes, (wall_s(), m))
             for cb in self._mode_listeners:
                 cb(self.k, m)
 

@@ -39,7 +39,7 @@ def test_slot_errors_come_from_telemetry_in_the_masters_heading_frame() -> None:
     # Averaged raw GPS fixes win over the estimates once every vehicle has them.
     for link, fix in zip(links, [(10.0, 20.0, -10.0), (13.0, 20.0, -10.0), (7.0, 20.0, -10.0),
                                  (10.0, 16.0, -10.0)], strict=True):
-        link.tel.gps_fixes_ned_m.extend([tuple(np.add(fix, (0.2, 0.0, 0.0))), tuple(np.add(fix, (-0.2, 0.0, 0.0)))])
+        link.tel.gps_fixes_ned_m = (tuple(np.add(fix, (0.2, 0.0, 0.0))), tuple(np.add(fix, (-0.2, 0.0, 0.0))))
     _, err = fleet.follower_slot_errors_m()
     assert err == pytest.approx([0.0, 0.0, 1.0], abs=1e-9)
 
