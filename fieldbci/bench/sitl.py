@@ -173,8 +173,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"highest speed keeping the clock within 5%: {best:g}x "
           "(cpu share = CPU seconds of the sitl process per wall second, of one core)")
     if cpu_per_sim:
-        # The load-independent figure: one process can run at most 1 / (CPU s per sim s) on a free core.
-        print(f"CPU seconds per simulated second at 1x: {cpu_per_sim[0]:.3f} -> at most "
-              f"{1.0 / cpu_per_sim[0]:.1f}x on one otherwise idle core (other processes share these cores: "
-              "figures are noisy)")
+        # The load-independent figure: one process can run at most 1 / (CPU s per sim s) on a free
+        # core. Per-wall-second costs (heartbeats, the client's 20 Hz streams) weigh less at speed,
+        # so the figure of the fastest run is the one that bounds the speed.
+        last = cpu_per_sim[-1]
+        print(f"CPU seconds per simulated second: {cpu_per_sim[0]:.3f} at {speeds[0]:g}x, {last:.3f} at "
+              f"{speeds[len(cpu_per_sim) - 1]:g}x -> at most {1.0 / last:.1f}x on one otherwise idle core "
+              "(other processes share these 2 cores: figures are noisy)")
     return 0
