@@ -122,3 +122,22 @@ def test_total_loss_never_shows_the_master(tiny: Mission) -> None:
     for _ in range(40):
         o = env.step(env.expert_action).obs
         assert np.all(o[..., HAS] == 0.0) and np.all(o[..., AGE] == 5.0)
+
+
+def test_partial_auto_reset_leaves_other_envs_alone(tiny: Mission) -> None:
+    cfg = EnvConfig(n_envs=4, horizon_steps=50, seed=7)
+    ref, env = FormationEnv(tiny, cfg), FormationEnv(tiny, cfg)
+    ref.reset()
+    env.reset()
+    for _ in range(10):
+        ref.step(ref.expert_action)
+        env.step(env.expert_action)
+    env.step_count[0] = cfg.horizon_steps - 1  # env 0 finishes one step early
+    r_ref, r = ref.step(ref.expert_action), env.step(env.expert_action)
+    assert r.done.tolist() == [True, False, False, False] and not r_ref.done.any()
+    assert env.step_count.tolist() == [0, 11, 11, 11] and env.t_s[0] == 0.0
+    np.testing.assert_array_equal(env.guidance.s_m[1:], ref.guidance.s_m[1:])
+    np.testing.assert_array_equal(env.m_pos[1:], ref.m_pos[1:])
+    np.testing.assert_array_equal(r.master_cmd[1:], r_ref.master_cmd[1:])
+    np.testing.assert_array_equal(r.final_obs[1:], r_ref.obs[1:])
+    assert np.all(r.obs[0, :, HAS] == 0.0) and np.all(env.last_action[0] == 0.0)
