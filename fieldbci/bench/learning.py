@@ -40,7 +40,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sections", default="env,gap,policy", help=f"comma list of {','.join(SECTIONS)}")
     p.add_argument("--missions", default=f"{REPO_MISSIONS / 'spiral_5.yaml'},{REPO_MISSIONS / 'spiral_8.yaml'}",
                    help="comma list of mission files")
-    p.add_argument("--env-batch", default="64,1024", help="env batch sizes for the env section")
+    p.add_argument("--env-batch", default="64,1024,4096", help="env batch sizes for the env section")
     p.add_argument("--algos", default="bci,magail,ilpo,bc,bc_rnn", help="algorithms to compare")
     p.add_argument("--seeds", default="0,1", help="training seeds")
     p.add_argument("--steps", type=int, default=200_000, help="env-step budget of every algorithm")
