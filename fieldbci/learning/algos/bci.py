@@ -100,6 +100,8 @@ class BciConfig(GailConfig):
     """Expert sequences per follower unrolled through the belief, per use."""
     head_hidden: int = 64
     """Hidden units of the forward/backward prediction heads."""
+    bc_prev_action_noise_mps: float = 1.0
+    """Std of noise on the previous-action input during behaviour cloning (m/s; 0 = none)."""
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -472,6 +474,11 @@ class BciTrainer(AdversarialTrainer):
             torch.zeros(cfg.bc_batch, 3),
         )
         prev = torch.cat([prev_first[:, None], act[:, :-1]], dim=1)
+        if cfg.bc_prev_action_noise_mps > 0:
+            # Against the copycat shortcut: consecutive expert actions at 20 Hz are nearly
+            # equal, so a belief fed the clean previous action learns to copy it, and then
+            # copies its own errors when it flies; noise makes the observation matter.
+            prev = prev + cfg.bc_prev_action_noise_mps * torch.randn(prev.shape, generator=self.gen)
         means, _ = self.actor.unroll(
             obs.transpose(0, 1), prev.transpose(0, 1), self.actor.initial_state(cfg.bc_batch)
         )
