@@ -29,7 +29,8 @@ CAPTURE_RADIUS_M = 1.5  # inside this the leg switches from velocity to position
 ALT_ACCEPT_M = 0.8  # PX4's NAV_MC_ALT_RAD
 KP_APPROACH_PER_S = 1.0
 RTL_LAND_DIRECT_M = 5.0
-LAND_ACCEPT_M = 0.4  # over the landing point to this before descending  # closer than this to home, RTL lands straight away
+LAND_ACCEPT_M = 0.15  # over the landing point to this before descending ...
+LAND_SETTLE_MAX_S = 5.0  # ... or after this long holding over it (gusts may never allow 0.15 m)  # closer than this to home, RTL lands straight away
 
 
 def enter(v: Vehicle, mode: FlightMode) -> None:
@@ -123,6 +124,15 @@ def _reached(v: Vehicle, target: NDArray[np.float64], radius_m: float) -> bool:
     return math.hypot(float(err[0]), float(err[1])) <= radius_m and abs(float(err[2])) <= ALT_ACCEPT_M
 
 
+def _over_landing_point(v: Vehicle, target: NDArray[np.float64]) -> bool:
+    """Fly to `target`; True once close enough over it (or settled long enough) to descend."""
+    if not fly_toward(v, target, _speed(v)):
+        v.nav.pop("captured_ns", None)
+        return False
+    since = v.nav.setdefault("captured_ns", v.t_ns)
+    return _reached(v, target, LAND_ACCEPT_M) or v.t_ns - since >= LAND_SETTLE_MAX_S * 1e9
+
+
 def _start_rtl(v: Vehicle) -> None:
     home = v.home_ned_m
     d = math.hypot(float(v.pos_ned_m[0] - home[0]), float(v.pos_ned_m[1] - home[1]))
@@ -156,7 +166,8 @@ def _tick_rtl(v: Vehicle) -> None:
     elif phase == "return":
         target = v.home_ned_m.copy()
         target[2] = v.nav["rtl_down_m"]
-        if fly_toward(v, target, _speed(v)) and _reached(v, target, LAND_ACCEPT_M):
+        if _over_landing_point(v, target):
+            v.nav.pop("captured_ns", None)
             _land(v)
 
 
@@ -259,7 +270,8 @@ def _tick_mission(v: Vehicle) -> None:
             v.nav["item_phase"] = "approach" if item.has_position else "descend"
             phase = v.nav["item_phase"]
         if phase == "approach":
-            if fly_toward(v, v.nav["item_target"], _speed(v)) and _reached(v, v.nav["item_target"], LAND_ACCEPT_M):
+            if _over_landing_point(v, v.nav["item_target"]):
+                v.nav.pop("captured_ns", None)
                 v.nav["item_phase"] = "descend"
         elif phase == "descend":
             v.ctrl.land(v.k)

@@ -162,6 +162,7 @@ def test_mavsdk_flies_all_six_vehicles(speed: float, port: int) -> None:
             async with mavsdk_systems(srv.urls()) as (systems, found_s):
                 assert sorted(systems) == [1, 2, 3, 4, 5, 6]
                 assert max(found_s.values()) < 2.0, found_s
+                print(f"speed {speed:g}: discovered in " + ", ".join(f"{sid}: {t:.2f} s" for sid, t in sorted(found_s.items())))
                 results = await asyncio.gather(*(
                     _fly(sid - 1, systems[sid], speed, home.lat_deg, home.lon_deg, srv) for sid in sorted(systems)))
             assert not [e for e in srv.events if e.kind == "error"]
@@ -175,8 +176,9 @@ def test_mavsdk_flies_all_six_vehicles(speed: float, port: int) -> None:
 
     results = asyncio.run(main())
     for k, r in enumerate(results):
+        print(f"uav{k}: " + ", ".join(f"{key} {val:.2f}" for key, val in r.items()))
         assert r["takeoff_alt_m"] > 3.6
         assert r["end_alt_m"] < 1.5  # telemetry carries the mission's 0.3 m position noise
         assert abs(r["truth_agl_m"]) < 0.1, (k, r)
         if k % 2 == 0:  # RTL: back where it armed
-            assert r["truth_from_home_m"] < 1.0, (k, r)
+            assert r["truth_from_home_m"] < 0.3, (k, r)

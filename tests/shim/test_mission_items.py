@@ -90,7 +90,7 @@ def test_takeoff_speed_loiter_rtl_and_land_items() -> None:
         assert 2.0 <= loiter_s <= 2.2, loiter_s  # param1 of LOITER_TIME, in sim seconds
         assert max_hspeed[0] < 3.4, max_hspeed  # DO_CHANGE_SPEED to 3 m/s held on every leg
         assert any("AUTO_MISSION -> AUTO_RTL (mission RTL item)" in e.message for e in events_of(srv, 0, "mode"))
-        assert math.dist(v.pos_ned_m[:2], (5.0, 3.0)) < 0.7 and abs(v.alt_above_ground_m()) < 0.1
+        assert math.dist(v.pos_ned_m[:2], (5.0, 3.0)) < 0.3 and abs(v.alt_above_ground_m()) < 0.1
         assert mission_events[-1].message == "mission complete"
 
 
