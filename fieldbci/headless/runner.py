@@ -36,6 +36,7 @@ from fieldbci.core.rates import CONTROL_DT_NS, PHYSICS_DT_NS
 from fieldbci.core.records import FollowerView, MasterBroadcast
 from fieldbci.dynamics.controller import Mode
 from fieldbci.dynamics.parallel import ParallelJSBSimSwarm
+from fieldbci.dynamics.sensors import NavErrorModel
 from fieldbci.dynamics.state import SwarmState
 from fieldbci.dynamics.swarm import JSBSimSwarm
 from fieldbci.headless.broadcast import BroadcastChannel
@@ -109,6 +110,11 @@ class _Trial:
         self.nf = mission.n_followers
         self.offsets = mission.slot_offsets_frd_m()
         self.sensor_rng = np.random.default_rng(sensor_seed)
+        sens = mission.sensors
+        # Every vehicle's own estimate (position error drifting like an EKF's, velocity noise):
+        # the same model the shim serves through MAVSDK and the POMDP trains on.
+        self.nav = NavErrorModel((self.n,), gps_noise_m=sens.gps_noise_m, vel_noise_mps=sens.vel_noise_mps,
+                                 tau_s=sens.pos_error_tau_s, rng=self.sensor_rng)
         self.channel = BroadcastChannel(self.nf, mission.radio, np.random.default_rng(radio_seed))
         self.cycles = float(compute_cycles(mission.compute.sample_bits, mission.compute.workload_cycles_per_bit))
         self.metrics = MetricsRecorder(mission)
@@ -120,6 +126,7 @@ class _Trial:
     def advance_control_period(self) -> None:
         """One 50 ms control period of physics, sampling truth at 50 Hz."""
         end = self._steps + CONTROL_DT_NS // PHYSICS_DT_NS
+        self.nav.step(CONTROL_DT_NS * 1e-9)
         while self._steps < end:
             # Step to the next 50 Hz truth sample or the end of the period, whichever first:
             # as few step() calls as possible (each is a round trip for a parallel swarm).
@@ -311,8 +318,10 @@ class _Trial:
         return None
 
     def broadcast(self, s: SwarmState, vel_cmd: NDArray[np.float64], t_ns: int) -> None:
+        # The master broadcasts what it believes of itself (its estimate), as in SITL.
         msg = MasterBroadcast(
-            t_sent_ns=t_ns, pos_ned_m=_t3(s.pos_ned_m[0]), vel_ned_mps=_t3(s.vel_ned_mps[0]),
+            t_sent_ns=t_ns, pos_ned_m=_t3(self.nav.position(s.pos_ned_m[0:1])[0]),
+            vel_ned_mps=_t3(self.nav.velocity(s.vel_ned_mps[0:1])[0]),
             yaw_rad=float(s.rpy_rad[0, 2]), vel_cmd_ned_mps=_t3(vel_cmd), phase=int(self.phase),
         )
         dist = np.linalg.norm(s.pos_ned_m[1:] - s.pos_ned_m[0], axis=1)
@@ -333,16 +342,14 @@ class _Trial:
         if self.kind in ("expert", "expert-telemetry"):
             mpos, fpos = s.pos_ned_m[0], s.pos_ned_m[1:]
             if self.kind == "expert-telemetry":
-                sd = self.mission.sensors.gps_noise_m
-                mpos = mpos + self.sensor_rng.normal(0.0, sd, 3)
-                fpos = fpos + self.sensor_rng.normal(0.0, sd, fpos.shape)
+                est = self.nav.position(s.pos_ned_m)
+                mpos, fpos = est[0], est[1:]
             w = _yaw_rate(s.rpy_rad[0], s.rates_frd_radps[0])
             act = expert_follower_velocity(mpos[None], np.array([float(s.rpy_rad[0, 2])]), np.array([w]),
                                            vel_cmd[None], fpos[None], self.offsets)[0]
             return act, [yaw_cmd] * nf
-        sens = self.mission.sensors
-        gps = s.pos_ned_m[1:] + self.sensor_rng.normal(0.0, sens.gps_noise_m, (nf, 3))
-        vel = s.vel_ned_mps[1:] + self.sensor_rng.normal(0.0, sens.vel_noise_mps, (nf, 3))
+        gps = self.nav.position(s.pos_ned_m)[1:]
+        vel = self.nav.velocity(s.vel_ned_mps)[1:]
         views = []
         yaws: list[float | None] = []
         for i in range(nf):

@@ -149,8 +149,9 @@ class Compute(Strict):
 
 
 class Sensors(Strict):
-    gps_noise_m: NonNeg = 0.3
-    vel_noise_mps: NonNeg = 0.1
+    gps_noise_m: NonNeg = 0.3  # std of the position estimate's error (per axis)
+    vel_noise_mps: NonNeg = 0.1  # std of the velocity estimate's white noise (per axis)
+    pos_error_tau_s: NonNeg = 2.0  # correlation time of the position error (EKF fed by GPS)
 
 
 class Environment(Strict):

@@ -90,13 +90,14 @@ def test_followers_see_only_noisy_sensors_and_delivered_broadcasts() -> None:
     assert ages.min() >= 0.0 and np.median(ages) < 0.2  # 10 Hz broadcasts, some lost
     assert ages.max() > 0.15  # ...and losses show as older views
     assert all(v.last_broadcast is None and np.isinf(v.broadcast_age_s) for v in views[:3])
-    # Own position comes from GPS with the mission's 0.3 m noise: consecutive views of one
-    # follower disagree with their own velocity by about sqrt(2) * 0.3 m per axis.
+    # Own position is the estimate: truth plus a Gauss-Markov error (std 0.3 m, tau 2 s), so
+    # consecutive views 50 ms apart differ from their own velocity by 0.3 sqrt(2 (1 - e^-0.025))
+    # = 0.067 m per axis: correlated, not white (white 0.3 m noise would give 0.42 m).
     f0 = [v for v in views if v.follower_index == 0]
     pos = np.array([v.pos_ned_m for v in f0])
     vel = np.array([v.vel_ned_mps for v in f0])
     jump = pos[1:] - pos[:-1] - vel[:-1] * 0.05
-    assert 0.3 < float(jump.std(axis=0).mean()) < 0.6
+    assert 0.045 < float(jump.std(axis=0).mean()) < 0.1
     # The bad follower stays where it was: its error grows as the master leaves.
     assert hover.mean_slot_error_cruise_m > 10.0
     assert learned.mean_slot_error_cruise_m < 1.0
