@@ -106,8 +106,8 @@ def test_geofence_hold_geofence_rtl_and_battery() -> None:
                 await par[2].set_param_int("GF_ACTION", 3)
                 await par[2].set_param_float("RTL_RETURN_ALT", 6.0)
                 await par[3].set_param_float("BAT_LOW_THR", 0.5)
-                await par[3].set_param_float("BAT_CRIT_THR", 0.3)
-                await asyncio.gather(*(_up(s) for s in systems.values()))
+                await par[3].set_param_float("BAT_CRIT_THR", 0.4)
+                await asyncio.gather(*(_up(s, 8.0 if sid == 3 else 4.0) for sid, s in systems.items()))
                 await par[3].set_param_float("SIM_BAT_DRAIN", 20.0)  # from now on: 5 %/s of sim time
 
                 async def breach(sid: int, vel: VelocityNedYaw, mode: FlightMode) -> None:
@@ -118,10 +118,10 @@ def test_geofence_hold_geofence_rtl_and_battery() -> None:
                     await wait_mode(tel, mode, 20.0)
 
                 async def drain() -> None:
+                    # 2 s of sim from low (RTL) to critical (land): the modes are checked in the
+                    # vehicle's events below, MAVSDK's 1 Hz view may miss a mode that short.
                     tel = TelemetryAsync(systems[3])
-                    await wait_mode(tel, FlightMode.RETURN_TO_LAUNCH, 30.0)
-                    await wait_mode(tel, FlightMode.LAND, 10.0)
-                    await first(tel.subscribe_armed(), lambda a: not a, 20.0)
+                    await first(tel.subscribe_armed(), lambda a: not a, 40.0)
 
                 await asyncio.gather(
                     breach(1, VelocityNedYaw(4.0, 0.0, 0.0, 0.0), FlightMode.HOLD),
