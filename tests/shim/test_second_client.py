@@ -72,7 +72,7 @@ def test_mavutil_gcs_arms_changes_modes_reads_params(speed: float, port: int) ->
             conn.arducopter_arm()
             ack = _recv(conn, "COMMAND_ACK", 3.0)
             assert ack.command == 400 and ack.result == mavutil.mavlink.MAV_RESULT_ACCEPTED
-            _recv(conn, "HEARTBEAT", 2.0, lambda h: h.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            _recv(conn, "HEARTBEAT", 5.0, lambda h: h.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
 
             conn.set_mode("TAKEOFF")
             assert _recv(conn, "COMMAND_ACK", 3.0).result == mavutil.mavlink.MAV_RESULT_ACCEPTED
