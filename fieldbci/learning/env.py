@@ -16,7 +16,10 @@ One control step is `1 / CONTROL_HZ` = 0.05 s. In each step:
    fading, lost below the SINR threshold, delayed by bits / R), and additionally loses it
    with `extra_loss_prob`. A delivered message becomes visible once its delay has passed;
    each follower keeps the newest visible one, with its age in the observation;
-4. the followers' sensors: GPS position and velocity with the mission's white noise;
+4. navigation estimates (`fieldbci.dynamics.sensors.NavErrorModel`, the world's one model):
+   each vehicle's position error is Gauss-Markov (`gps_noise_m`, `pos_error_tau_s`), its
+   velocity noise white; followers observe their own estimates, and the master broadcasts
+   its estimate of itself, as in the headless runner and SITL;
 5. observation (`fieldbci.learning.obs`), privileged expert action (master TRUE state and
    command), slot errors and the scorer's imitation-hit rule.
 
@@ -34,6 +37,7 @@ from numpy.typing import NDArray
 
 from fieldbci.core.frames import wrap_pi
 from fieldbci.core.rates import CONTROL_HZ
+from fieldbci.dynamics.sensors import NavErrorModel
 from fieldbci.learning.obs import OBS_DIM, obs_from_arrays
 from fieldbci.mission.formation import expert_follower_velocity, formation_settled, slot_errors_m
 from fieldbci.mission.guidance import MasterGuidance
@@ -203,6 +207,13 @@ class FormationEnv:
         self.cmd_hist = np.zeros((e, self.hist_len, 3))
         self.hist_pos = 0
         self.links = _Links.empty(e, n)
+        sens = mission.sensors
+        # Every vehicle's own navigation estimate (master first): the world's one error model,
+        # the same the headless runner and the SITL shim apply.
+        self.nav = NavErrorModel(
+            (e, n + 1), gps_noise_m=sens.gps_noise_m, vel_noise_mps=sens.vel_noise_mps,
+            tau_s=sens.pos_error_tau_s, rng=self.rng,
+        )
         self.last_action = np.zeros((e, n, 3), dtype=np.float32)
         self._obs = np.zeros((e, n, OBS_DIM), dtype=np.float32)
         self._expert = np.zeros((e, n, 3), dtype=np.float32)
@@ -249,6 +260,7 @@ class FormationEnv:
         self.gust_std[mask] = self.gust_std_base + rng.uniform(0.0, c.gust_std_max_mps, size=k)
         self.gust[mask] = rng.normal(size=(k, n + 1, 3)) * self.gust_std[mask][:, None, None]
         self.links.clear(mask)
+        self.nav.reset(np.repeat(mask[:, None], n + 1, axis=1))
         self.last_action[mask] = 0.0
         self._guide(mask, self.dt_s)
         self.cmd_hist[mask] = self.m_cmd[mask][:, None, :]
@@ -268,6 +280,7 @@ class FormationEnv:
 
         hit = self._imitation_hit(a)
         self._physics(a)
+        self.nav.step(self.dt_s)
         self.t_s += self.dt_s
         self.step_count += 1
         every = np.ones(e, dtype=bool)
@@ -378,8 +391,9 @@ class FormationEnv:
         rows, cols = np.nonzero(ok)
         er = idx[rows]
         links.p_has[er, cols] = True
-        links.p_pos[er, cols] = self.m_pos[er]
-        links.p_vel[er, cols] = self.m_vel[er]
+        # The master broadcasts what it believes of itself: its own estimate.
+        links.p_pos[er, cols] = (self.m_pos + self.nav.pos_err_m[:, 0])[er]
+        links.p_vel[er, cols] = (self.m_vel + self.nav.vel_err_mps[:, 0])[er]
         links.p_yaw[er, cols] = self.m_yaw[er]
         links.p_cmd[er, cols] = self.m_cmd[er]
         links.p_phase[er, cols] = self.m_phase[er]
@@ -391,10 +405,9 @@ class FormationEnv:
         """Sensors, observation and expert action; written for the envs in `mask`."""
         links = self.links
         links.promote(self.t_s)
-        sens = self.mission.sensors
-        e, n = self.n_envs, self.n_followers
-        gps = self.f_pos + self.rng.normal(0.0, sens.gps_noise_m, size=(e, n, 3))
-        vel = self.f_vel + self.rng.normal(0.0, sens.vel_noise_mps, size=(e, n, 3))
+        nav = self.nav
+        gps = self.f_pos + nav.pos_err_m[:, 1:]
+        vel = self.f_vel + nav.vel_err_mps[:, 1:]
         age = self.t_s[:, None] - links.t_sent
         obs = obs_from_arrays(
             gps, vel, links.pos, links.vel, links.yaw, links.cmd, links.phase, links.has, age,
