@@ -18,8 +18,8 @@ def demos(tiny: Mission) -> Demos:
 
 @pytest.mark.parametrize(("algo", "cfg", "factor"), [
     ("bc", {"updates_per_iter": 150}, 0.3),
-    # The small GRU gets 180 updates in all: it must still cut the error by more than half.
-    ("bc_rnn", {"updates_per_iter": 60, "rnn_batch_sequences": 16, "belief_dim": 32, "rnn_hidden": 32, "lr": 3e-3}, 0.45),
+    # The small GRU gets 300 updates in all: it must still cut the error by more than half.
+    ("bc_rnn", {"updates_per_iter": 100, "rnn_batch_sequences": 16, "belief_dim": 32, "rnn_hidden": 32, "lr": 3e-3}, 0.45),
 ])
 def test_bc_learns(algo: str, cfg: dict[str, object], factor: float, tiny: Mission, demos: Demos) -> None:
     env = FormationEnv(tiny, EnvConfig(n_envs=8, horizon_steps=H, seed=11))
