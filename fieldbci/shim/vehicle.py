@@ -192,6 +192,17 @@ class Vehicle:
                 self.landed_since_ns = t_ns
         else:
             self.landed_since_ns = None
+        self.landed_state = self._landed_state(on_ground, float(vel[2]))
+
+    def _landed_state(self, on_ground: bool, vel_down_mps: float) -> int:
+        """EXTENDED_SYS_STATE.landed_state as PX4's land detector reports it."""
+        if on_ground and abs(vel_down_mps) < 0.3:
+            return int(M.MAV_LANDED_STATE_ON_GROUND)
+        if self.mode is FlightMode.AUTO_LAND and vel_down_mps > 0.1:
+            return int(M.MAV_LANDED_STATE_LANDING)
+        if self.armed and self.alt_above_ground_m() < 1.0 and vel_down_mps < -0.1:
+            return int(M.MAV_LANDED_STATE_TAKEOFF)
+        return int(M.MAV_LANDED_STATE_IN_AIR)
 
     @property
     def est_geodetic(self) -> NDArray[np.float64]:

@@ -78,6 +78,9 @@ async def _fly(k: int, system: System, speed: float, home_lat: float, home_lon: 
     await act.takeoff()
     up = await first(tel.subscribe_position(), lambda p: p.relative_altitude_m > 3.6, sim_timeout(10))
     out["takeoff_alt_m"] = up.relative_altitude_m
+    # PX4's land detector: in the air now (EXTENDED_SYS_STATE.landed_state = IN_AIR).
+    assert await first(tel.subscribe_in_air(), lambda a: a is True, 3.0) is True
+    assert await first(tel.subscribe_landed_state(), lambda s: s == LandedState.IN_AIR, 3.0) == LandedState.IN_AIR
     await wait_mode(tel, FlightMode.HOLD, sim_timeout(5))
 
     # Offboard velocity: 1.5 m/s north.
