@@ -25,7 +25,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import torch
 
 from fieldbci.errors import FieldbciError
 from fieldbci.learning.env import EnvConfig, FormationEnv, point_mass_step
@@ -56,6 +55,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch  # lazily: the CLI builds its parser without loading torch
+
     sections = [s.strip() for s in args.sections.split(",") if s.strip()]
     bad = [s for s in sections if s not in SECTIONS]
     if bad:
@@ -199,6 +200,8 @@ def policy_latency(n_followers: int = 8, steps: int = 400) -> dict[str, dict[str
 
 # ------------------------------------------------------------------------------ compare
 def _train_job(job: dict[str, Any]) -> dict[str, Any]:
+    import torch  # lazily: the CLI builds its parser without loading torch
+
     from fieldbci.learning.demos import Demos
     from fieldbci.learning.train import TrainOptions, train_and_save
 
@@ -215,6 +218,8 @@ def _train_job(job: dict[str, Any]) -> dict[str, Any]:
 
 
 def _eval_job(job: dict[str, Any]) -> str:
+    import torch  # lazily: the CLI builds its parser without loading torch
+
     from fieldbci.headless.runner import run_headless
     from fieldbci.learning.policy import load_policy
     from fieldbci.telemetry import FlightLog

@@ -10,7 +10,6 @@ from pathlib import Path
 from typing import Any
 
 from fieldbci.errors import FieldbciError
-from fieldbci.learning.policy import load_policy
 from fieldbci.mission import load_mission
 
 
@@ -37,6 +36,8 @@ def evaluate_checkpoint(
     mission = load_mission(mission_path)
     if runs < 1:
         raise FieldbciError(f"--runs must be >= 1, got {runs}")
+    from fieldbci.learning.policy import load_policy
+
     policy = load_policy(policy_path, mission_sha256=None if allow_other_mission else mission.sha256)
     n_trained = policy.header.get("n_followers")
     if n_trained is not None and int(n_trained) != mission.n_followers and not allow_other_mission:

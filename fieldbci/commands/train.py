@@ -9,9 +9,7 @@ import sys
 from typing import Any
 
 from fieldbci.errors import FieldbciError
-from fieldbci.learning.demos import Demos
 from fieldbci.learning.env import EnvConfig
-from fieldbci.learning.train import ProgressBar, TrainOptions, train_and_save
 from fieldbci.mission import load_mission
 
 ALGOS = ("bci", "magail", "ilpo", "bc", "bc_rnn")
@@ -39,6 +37,10 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # torch loads here, not when the CLI's parser is built: every other command starts faster.
+    from fieldbci.learning.demos import Demos
+    from fieldbci.learning.train import ProgressBar, TrainOptions, train_and_save
+
     mission = load_mission(args.mission)
     try:
         algo_config = json.loads(args.config)
