@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from fieldbci.errors import FieldbciError
 from fieldbci.learning.env import EnvConfig, FormationEnv
-from fieldbci.learning.expert import rollout_expert
+from fieldbci.learning.expert import DART_NOISE_TAU_S, rollout_expert
 from fieldbci.learning.obs import OBS_DIM, OBS_LAYOUT, OBS_VERSION
 from fieldbci.mission.loader import Mission
 
@@ -126,9 +126,10 @@ class Demos:
 
 def generate_demos(
     mission: Mission, n_episodes: int, *, env_config: EnvConfig | None = None, seed: int = 0,
-    noise_std_mps: float = 0.0, batch_envs: int = 64,
+    noise_std_mps: float = 0.0, noise_tau_s: float = DART_NOISE_TAU_S, batch_envs: int = 64,
 ) -> Demos:
-    """Fly the privileged expert for `n_episodes` episodes (in batches of `batch_envs`)."""
+    """Fly the privileged expert for `n_episodes` episodes (in batches of `batch_envs`), its
+    executed actions perturbed by correlated noise (`rollout_expert`), the clean ones recorded."""
     if n_episodes < 1:
         raise FieldbciError(f"--episodes must be >= 1, got {n_episodes}")
     base = env_config or EnvConfig()
@@ -138,7 +139,7 @@ def generate_demos(
         e = min(batch_envs, n_episodes - done)
         cfg = EnvConfig(**{**asdict(base), "n_envs": e, "seed": seed * 1_000_003 + batch})
         env = FormationEnv(mission, cfg)
-        ro = rollout_expert(env, noise_std_mps=noise_std_mps)
+        ro = rollout_expert(env, noise_std_mps=noise_std_mps, noise_tau_s=noise_tau_s)
         n = env.n_followers
         # (E, T, N, D) -> (E*N, T, D), episode-major.
         obs_parts.append(ro.obs.transpose(0, 2, 1, 3).reshape(e * n, cfg.horizon_steps, -1))
@@ -151,6 +152,7 @@ def generate_demos(
     meta = {
         "mission_name": mission.name, "n_followers": n, "n_episodes": n_episodes, "seed": seed,
         "obs_layout": list(OBS_LAYOUT), "env_config": asdict(base), "noise_std_mps": noise_std_mps,
+        "noise_tau_s": noise_tau_s,
         "expert_imitation_hit": float(np.mean(hits)), "expert_slot_error_m": float(np.mean(errs)),
     }
     return Demos(
