@@ -19,7 +19,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--extra-loss", type=float, default=0.0, help="extra broadcast loss probability")
     p.add_argument("--noise", type=float, default=0.0,
-                   help="std (m/s) of noise on the executed action; labels stay clean")
+                   help="std (m/s) of DART noise on the executed action, Gauss-Markov with a 1 s correlation time; labels stay clean")
     p.add_argument("--out", required=True, help="output .npz path")
     p.set_defaults(func=run)
 

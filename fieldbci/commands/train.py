@@ -25,7 +25,7 @@ def register(subparsers: Any) -> None:
     src.add_argument("--demos", metavar="PATH", help="demonstrations .npz (from `fieldbci demos`)")
     src.add_argument("--demo-episodes", type=int, default=50, help="record this many expert episodes (default 50)")
     p.add_argument("--demo-noise", type=float, default=0.0,
-                   help="std (m/s) of noise on the expert's executed action when recording demos (labels clean)")
+                   help="std (m/s) of DART noise on the expert's executed action when recording demos: Gauss-Markov, 1 s correlation time (labels clean)")
     p.add_argument("--envs", type=int, default=EnvConfig.n_envs, help="parallel training environments")
     p.add_argument("--horizon", type=int, default=EnvConfig.horizon_steps, help="control steps per episode")
     p.add_argument("--extra-loss", type=float, default=0.0, help="extra broadcast loss probability")
