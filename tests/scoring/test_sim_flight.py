@@ -70,7 +70,9 @@ def test_hovering_followers_score_clearly_worse(expert: tuple[dict[str, Any], st
 
 def test_sigkilled_sim_reads_and_scores_up_to_the_cut(tmp_path: Path) -> None:
     log = tmp_path / "killed.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "fieldbci", "sim", str(REPO / "missions" / "tiny.yaml"), "--log", str(log)],
+    # spiral_5, not tiny: its 86 s of guidance leave many seconds of wall time after the kill
+    # point, so a fast machine cannot finish the mission between our poll and the kill.
+    proc = subprocess.Popen([sys.executable, "-m", "fieldbci", "sim", str(REPO / "missions" / "spiral_5.yaml"), "--log", str(log)],
                             cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     seen_t = 0
     try:
@@ -103,4 +105,4 @@ def test_sigkilled_sim_reads_and_scores_up_to_the_cut(tmp_path: Path) -> None:
     assert scores["completion_time_s"] is None
     assert scores["normalized_reward"] > 0.9
     assert scores["mean_position_error_m"] < 0.3
-    assert len(scores["per_vehicle"]) == 4
+    assert len(scores["per_vehicle"]) == 6  # spiral_5: master and 5 followers
