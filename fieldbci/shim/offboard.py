@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from fieldbci.core.frames import yaw_rotation
 from fieldbci.shim.codec import MAVLinkMessage
 from fieldbci.shim.modes import FlightMode
 from fieldbci.shim.vehicle import POS_BITS, VEL_BITS, YAW_IGNORE, Setpoint
@@ -49,14 +50,13 @@ def _handle_local(v: Vehicle, msg: MAVLinkMessage) -> None:
     ):
         v.event_limited("rejected", "offboard setpoint with NaN, infinite or absurd values ignored")
         return
-    yaw_now = float(v.rpy_rad[2])
+    # Body frames are the heading frame here (forward, right, down): the one rotation of core.frames.
+    heading_to_ned = yaw_rotation(float(v.rpy_rad[2]))
     if frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED):
-        c, s = math.cos(yaw_now), math.sin(yaw_now)
-        vel = np.array([c * vel[0] - s * vel[1], s * vel[0] + c * vel[1], vel[2]])
+        vel = heading_to_ned @ vel
     if frame in (M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME_BODY_OFFSET_NED):
         if frame == M.MAV_FRAME_BODY_OFFSET_NED:
-            c, s = math.cos(yaw_now), math.sin(yaw_now)
-            pos = np.array([c * pos[0] - s * pos[1], s * pos[0] + c * pos[1], pos[2]])
+            pos = heading_to_ned @ pos
         pos = pos + v.pos_ned_m
     _accept(v, msg.type_mask, pos, vel, msg.yaw)
 

@@ -243,3 +243,20 @@ def test_geofence_action_follows_the_mission() -> None:
     text = (mission("tiny.yaml").yaml_text + "\ngeofence: {max_radius_m: 60.0, max_alt_m: 40.0, action: rtl}\n")
     specs = {s.name: s.default for s in param_specs(parse_mission(text), 1)}
     assert (specs["GF_ACTION"], specs["GF_MAX_HOR_DIST"], specs["GF_MAX_VER_DIST"]) == (3, 60.0, 40.0)
+
+
+def test_body_frame_setpoints_turn_with_the_heading() -> None:
+    b = Bench()
+    b.v.rpy_rad = np.array([0.0, 0.0, math.pi / 2])  # facing east
+    b.send(b.gcs.mav.set_position_target_local_ned_encode(0, 1, 1, M.MAV_FRAME_BODY_NED, 2503, 0, 0, 0,
+                                                          2.0, 1.0, 0.0, 0, 0, 0, 0.0, 0.0))
+    sp = b.v.setpoint
+    assert sp is not None and sp.vel_ned_mps is not None
+    # Forward 2 m/s is east, right 1 m/s is south.
+    assert np.allclose(sp.vel_ned_mps, [-1.0, 2.0, 0.0], atol=1e-9)
+    start = np.array(b.v.pos_ned_m, dtype=np.float64)
+    b.send(b.gcs.mav.set_position_target_local_ned_encode(0, 1, 1, M.MAV_FRAME_BODY_OFFSET_NED, 2552, 3.0, 0.0, -2.0,
+                                                          0, 0, 0, 0, 0, 0, 0.0, 0.0))
+    sp = b.v.setpoint
+    assert sp is not None and sp.pos_ned_m is not None
+    assert np.allclose(sp.pos_ned_m, start + [0.0, 3.0, -2.0], atol=0.2)
