@@ -48,6 +48,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--demo-noise", type=float, default=0.0, help="DART noise (m/s) when recording demos")
     p.add_argument("--envs", type=int, default=EnvConfig.n_envs, help="training envs")
     p.add_argument("--horizon", type=int, default=EnvConfig.horizon_steps)
+    p.add_argument("--extra-loss", type=float, default=0.0, help="extra broadcast loss probability in training")
     p.add_argument("--config", default="{}", help='JSON {"algo": {overrides}} per algorithm')
     p.add_argument("--workers", type=int, default=1, help="processes for training and JSBSim runs")
     p.add_argument("--out-dir", default="flightlogs/bench-learning", help="checkpoints and MCAP logs")
@@ -66,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
         per_algo = json.loads(args.config)
     except ValueError as exc:
         raise FieldbciError(f"--config is not JSON: {exc}") from None
+    if not 0.0 <= args.extra_loss <= 1.0:
+        raise FieldbciError(f"--extra-loss must be in [0, 1], got {args.extra_loss}")
     torch.set_num_threads(1)
     out: dict[str, Any] = {"note": "figures measured on shared CPUs are noisy"}
     if "env" in sections:
@@ -210,7 +213,8 @@ def _train_job(job: dict[str, Any]) -> dict[str, Any]:
     demos = Demos.load(job["demos"], mission=mission)
     opts = TrainOptions(
         algo=job["algo"], total_env_steps=job["steps"], seed=job["seed"],
-        env=EnvConfig(n_envs=job["envs"], horizon_steps=job["horizon"]), algo_config=job["config"],
+        env=EnvConfig(n_envs=job["envs"], horizon_steps=job["horizon"], extra_loss_prob=job["extra_loss"]),
+        algo_config=job["config"],
         eval_every_iters=0,
     )
     res = train_and_save(mission, opts, job["ckpt"], demos=demos, command="fieldbci bench learning")
@@ -260,6 +264,7 @@ def compare(missions: list[Mission], args: argparse.Namespace, per_algo: dict[st
     root = Path(args.out_dir)
     result: dict[str, Any] = {"algos": algos, "seeds": seeds, "steps": args.steps, "runs_per_seed": runs_per_seed,
                               "demo_episodes": args.demo_episodes, "demo_noise_mps": args.demo_noise,
+                              "extra_loss_prob": args.extra_loss, "envs": args.envs, "horizon": args.horizon,
                               "config": per_algo}
     for mission in missions:
         mdir = root / mission.name
@@ -267,12 +272,16 @@ def compare(missions: list[Mission], args: argparse.Namespace, per_algo: dict[st
         train_jobs = []
         for seed in seeds:
             demos_path = mdir / f"demos-seed{seed}.npz"
-            generate_demos(mission, args.demo_episodes, seed=seed, noise_std_mps=args.demo_noise,
-                           env_config=EnvConfig(horizon_steps=args.horizon)).save(demos_path)
+            # Exactly the demonstrations `fieldbci train --seed S` records with the same flags,
+            # so a bench checkpoint can be remade with the train command.
+            env_cfg = EnvConfig(n_envs=1, horizon_steps=args.horizon, extra_loss_prob=args.extra_loss, seed=seed)
+            generate_demos(mission, args.demo_episodes, seed=seed + 7, noise_std_mps=args.demo_noise,
+                           env_config=env_cfg).save(demos_path)
             for algo in algos:
                 train_jobs.append({
                     "mission_path": mission.source, "algo": algo, "seed": seed, "steps": args.steps,
-                    "envs": args.envs, "horizon": args.horizon, "config": per_algo.get(algo, {}),
+                    "envs": args.envs, "horizon": args.horizon, "extra_loss": args.extra_loss,
+                    "config": per_algo.get(algo, {}),
                     "demos": str(demos_path), "ckpt": str(mdir / f"{algo}-seed{seed}.pt"),
                 })
         trained = _map(_train_job, train_jobs, args.workers)

@@ -26,6 +26,7 @@ from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
 from fieldbci.controllers.clock import wall_s
 from fieldbci.core.frames import Geodetic, geodetic_to_ned
+from fieldbci.core.rates import GPS_AVG_FIXES  # raw fixes the GCS averages (1 s at the shim's 5 Hz)
 
 log = logging.getLogger(__name__)
 
@@ -36,7 +37,6 @@ MODE_LAND = 6
 MODE_OFFBOARD = 7
 LANDED_ON_GROUND = 1
 WAIT_POLL_S = 0.01
-GPS_AVG_FIXES = 5  # raw GPS fixes averaged by the GCS (1 s of sim time at the shim's 5 Hz)
 
 
 _mavsdk_log = logging.getLogger("mavsdk")

@@ -41,7 +41,8 @@ from fieldbci.dynamics.state import SwarmState
 from fieldbci.dynamics.swarm import JSBSimSwarm
 from fieldbci.headless.broadcast import BroadcastChannel
 from fieldbci.headless.result import HeadlessResult, MetricsRecorder
-from fieldbci.mission.formation import expert_follower_velocity, slot_errors_m
+from fieldbci.headless.settle import GpsSettleJudge
+from fieldbci.mission.formation import expert_follower_velocity
 from fieldbci.mission.guidance import MasterGuidance, Phase
 from fieldbci.mission.loader import Mission
 from fieldbci.mission.slots import slot_positions_ned
@@ -100,7 +101,7 @@ class _Trial:
         self.flog = flog
         self.max_sim_ns = None if max_sim_s is None else int(max_sim_s * 1e9)
         ss = np.random.SeedSequence(seed)
-        radio_seed, sensor_seed, world_seed = ss.spawn(3)
+        radio_seed, sensor_seed, world_seed, fix_seed = ss.spawn(4)
         world = int(world_seed.generate_state(1)[0])
         self.swarm: JSBSimSwarm | ParallelJSBSimSwarm = (
             JSBSimSwarm(mission, seed=world) if workers <= 1 else ParallelJSBSimSwarm(mission, seed=world, workers=workers)
@@ -115,6 +116,8 @@ class _Trial:
         # the same model the shim serves through MAVSDK and the POMDP trains on.
         self.nav = NavErrorModel((self.n,), gps_noise_m=sens.gps_noise_m, vel_noise_mps=sens.vel_noise_mps,
                                  tau_s=sens.pos_error_tau_s, rng=self.sensor_rng)
+        # The master judges "settled" from averaged raw GPS fixes, as in SITL.
+        self.fixes = GpsSettleJudge(self.n, sens.gps_noise_m, np.random.default_rng(fix_seed))
         self.channel = BroadcastChannel(self.nf, mission.radio, np.random.default_rng(radio_seed))
         self.cycles = float(compute_cycles(mission.compute.sample_bits, mission.compute.workload_cycles_per_bit))
         self.metrics = MetricsRecorder(mission)
@@ -259,9 +262,12 @@ class _Trial:
             s = self.state
             t_ns = self.swarm.t_ns
             mpos, myaw = s.pos_ned_m[0], float(s.rpy_rad[0, 2])
-            err = slot_errors_m(mpos[None], np.array([myaw]), s.pos_ned_m[None, 1:], self.offsets)[0]
-            is_settled = bool(err.max() <= tol)
-            out = guidance.step((t_ns - t0_ns) * 1e-9, dt_s, mpos[None], np.array([is_settled]))
+            # What the master knows, as in SITL: its own estimate steers the guidance, and
+            # the followers' averaged GPS fixes say whether the formation has settled.
+            m_est = self.nav.position(s.pos_ned_m[0:1])[0]
+            self.fixes.sample(t_ns, s.pos_ned_m)
+            is_settled = self.fixes.settled(myaw, self.offsets, tol)
+            out = guidance.step((t_ns - t0_ns) * 1e-9, dt_s, m_est[None], np.array([is_settled]))
             vel_cmd, yaw_cmd = out.vel_cmd_ned_mps[0], float(out.yaw_cmd_rad[0])
             self.metrics.track(mpos, out.ref_pos_ned_m[0])
             hi = int(out.hover_index[0])

@@ -18,6 +18,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
 from fieldbci.core.frames import euler_to_quaternion
+from fieldbci.core.rates import GPS_FIX_HZ
 from fieldbci.shim.codec import MAVLinkMessage, cdeg_heading, cms, lat_e7, mm
 
 if TYPE_CHECKING:
@@ -34,7 +35,7 @@ DEFAULT_RATES_HZ: dict[int, float] = {
     M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
     M.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
     M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
-    M.MAVLINK_MSG_ID_GPS_RAW_INT: 5.0,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT: GPS_FIX_HZ,
     M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
     M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
     M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
