@@ -19,6 +19,10 @@ path:
     start_alt_m: 20.0
     end_alt_m: 30.0
   cruise_speed_mps: 9.0
+  # Gentle speed ramps into and out of the hover points: a follower's velocity lags the
+  # master's by ~0.25 s, so at 3 m/s^2 a back slot falls ~1 m further behind during every
+  # ramp, where the radio loses half its packets at 4.2 m and 83% at 6 m (DESIGN radio).
+  accel_mps2: 1.5
   hover_points:
     - {at: 0.25, hover_s: 10.0}
     - {at: 0.50, hover_s: 10.0}

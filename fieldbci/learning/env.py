@@ -356,7 +356,9 @@ class FormationEnv:
         settled = formation_settled(self._slot_errors(), self.mission.path.settle_tolerance_m)
         partial = not bool(mask.all())
         snap = {k: np.copy(getattr(g, k)) for k in _GUIDANCE_STATE} if partial else {}
-        out = g.step(self.t_s, dt_s, self.m_pos, settled)
+        # The master steers by its own navigation estimate, as it does in SITL and in the
+        # headless runner: its true path wobbles with the estimate's error, its command too.
+        out = g.step(self.t_s, dt_s, self.m_pos + self.nav.pos_err_m[:, 0], settled)
         if partial:
             keep = ~mask
             for k, old in snap.items():

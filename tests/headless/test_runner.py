@@ -41,8 +41,8 @@ def test_spiral5_no_pair_closer_than_1_5_m(spiral5: HeadlessResult) -> None:
 
 def test_spiral5_mission_timing_and_link(spiral5: HeadlessResult) -> None:
     r = spiral5
-    # 315 m at 9 m/s with ramps into and out of 4 stops (~48 s) plus 4 hovers of 10 s.
-    assert 80.0 < r.completion_s < 100.0
+    # 315 m at 9 m/s with 1.5 m/s^2 ramps into and out of 4 stops (~59 s) plus 4 hovers of 10 s.
+    assert 92.0 < r.completion_s < 108.0
     assert r.sim_s > r.completion_s + 20.0  # takeoff, assembly and landing come on top
     # About a quarter of the broadcasts to a follower 3 m away are lost (DESIGN.md).
     assert 0.6 < r.delivery_ratio < 0.85

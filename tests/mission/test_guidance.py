@@ -47,15 +47,17 @@ def test_cruise_at_speed_and_four_hovers() -> None:
     # Each hover lasts hover_s (10 s) when the formation is settled at once.
     durations = np.array(r["end"]) - np.array(r["start"])
     assert durations == pytest.approx(np.full(4, 10.0), abs=0.06)
-    # Cruise: 315 m at 9 m/s plus 4 ramps (each costs v / a = 3 s of lost time at 3 m/s^2).
+    # Cruise: 315 m at 9 m/s plus 4 stops (each costs v / a of lost time: 6 s at 1.5 m/s^2).
     m = load_mission(REPO / "missions" / "spiral_5.yaml")
+    accel = m.path.accel_mps2
+    assert accel == 1.5
     cruise_s = r["done"][0] - durations.sum()
-    expected = m.spiral.length_m / 9.0 + 4 * 9.0 / 3.0
+    expected = m.spiral.length_m / 9.0 + 4 * 9.0 / accel
     # (discrete-time braking on the sqrt profile arrives a little early: ~0.3 s per stop)
     assert cruise_s == pytest.approx(expected, abs=1.5)
-    # The speed changes at about accel_mps2 (3 m/s^2), never as a step.
+    # The speed changes at about accel_mps2, never as a step.
     dv = np.abs(np.diff(r["speed"])) / 0.05
-    assert dv.max() <= 3.0 * 1.5 + 0.01
+    assert dv.max() <= accel * 1.5 + 0.01
 
 
 def test_unsettled_formation_prolongs_hover_until_timeout() -> None:

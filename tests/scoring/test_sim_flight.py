@@ -43,8 +43,9 @@ def test_expert_spiral5_scores_from_the_log(expert: tuple[dict[str, Any], str]) 
     assert scores["mean_position_error_cruise_m"] < 0.3
     assert all(row["normalized_reward"] > 0.95 for row in scores["per_vehicle"][1:])
     assert scores["separation_violations"] == 0 and scores["min_separation_m"] > 1.5
-    # 315 m at 9 m/s plus four hovers of 10 s: about 86 s when the formation settles at once.
-    assert 80.0 < scores["completion_time_s"] < 100.0
+    # 315 m at 9 m/s, 4 stops with 1.5 m/s^2 ramps (6 s lost each) and four hovers of 10 s:
+    # about 99 s when the formation settles at once.
+    assert 92.0 < scores["completion_time_s"] < 108.0
     assert 0.6 < scores["link_delivery_ratio"] < 0.85  # about a quarter of broadcasts lost (DESIGN.md)
     assert scores["energy_j"]["computation"] > 0 and scores["energy_j"]["communication"] > 0
     assert scores["energy_j"]["propulsion"] > 1e4
