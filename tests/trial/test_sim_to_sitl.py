@@ -2,14 +2,10 @@
 SITL stack (`fieldbci fly`'s path), scored by the same scorer.
 
 The checkpoint is a BC policy trained here on tiny.yaml with a tiny budget, so the test does
-not depend on which checkpoints a checkout ships. The shipped BCI checkpoint's gap on
-spiral_5 is measured with the same `compare_sim_to_sitl` and reported in the project notes
-(it is not within 10 % yet: position error 0.60 m headless against 1.15 m through SITL). The comparison flies a sensor-noise-free
-copy of the mission (and a settle tolerance that a tiny-budget policy meets; see below):
-the headless runner and the shim model GPS differently (white noise
-per step against an estimator error that drifts over seconds), and that difference is
-reported by `fieldbci.trial.compare`, not hidden in this test; what must match here is what
-the SITL stack itself adds (MAVLink, MAVSDK offboard, PX4 modes, wall-clock timing).
+not depend on which checkpoints a checkout ships (the shipped BCI checkpoint on spiral_5 is
+tested in test_shipped_gap.py). It flies a sensor-noise-free copy of the mission, with a
+settle tolerance that a tiny-budget policy meets (see below), so that what is compared is what
+the SITL stack itself adds: MAVLink, MAVSDK offboard, PX4 modes, wall-clock timing.
 """
 
 from __future__ import annotations
