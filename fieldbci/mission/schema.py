@@ -6,10 +6,12 @@ Unknown keys, wrong types and impossible values are errors; every section but `n
 
 from __future__ import annotations
 
+import math
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+_CORNER = 1.0 / math.sqrt(3.0)
 SLOT_OFFSETS_FRD: dict[str, tuple[float, float, float]] = {
     "up": (0.0, 0.0, -1.0),
     "down": (0.0, 0.0, 1.0),
@@ -22,10 +24,19 @@ SLOT_OFFSETS_FRD: dict[str, tuple[float, float, float]] = {
     "back_down": (-1.0, 0.0, 1.0),
     "front_left": (1.0, -1.0, 0.0),
     "front_right": (1.0, 1.0, 0.0),
+    # Extension of DESIGN.md's names: unit-length cube-corner directions, so a slot behind
+    # and diagonal to the master is as far from it as the axis slots (slot_spacing_m, not
+    # sqrt(2) times it) and at least 0.92 spacing from every axis slot: 8 followers all
+    # within the radio's reach of the master (DESIGN radio: 27 % loss at 3 m, 52 % at 4.2 m).
+    "back_left_down": (-_CORNER, -_CORNER, _CORNER),
+    "back_right_down": (-_CORNER, _CORNER, _CORNER),
+    "back_left_up": (-_CORNER, -_CORNER, -_CORNER),
+    "back_right_up": (-_CORNER, _CORNER, -_CORNER),
 }
 SlotName = Literal[
     "up", "down", "left", "right", "back", "back_left", "back_right",
     "back_up", "back_down", "front_left", "front_right",
+    "back_left_down", "back_right_down", "back_left_up", "back_right_up",
 ]
 
 Pos = Annotated[float, Field(gt=0)]

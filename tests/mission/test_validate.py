@@ -47,6 +47,19 @@ def test_shipped_missions_load() -> None:
         assert len(m.path.hover_points) >= 3
 
 
+def test_cube_corner_slots_are_one_spacing_from_the_master() -> None:
+    # spiral_8's three diagonal followers fly as far from the master as the axis slots (in
+    # the radio's reach), and no closer than 0.92 spacing to any other slot.
+    m8 = load_mission(REPO / "missions" / "spiral_8.yaml")
+    off = m8.slot_offsets_frd_m()
+    np.testing.assert_allclose(np.linalg.norm(off, axis=1), 3.0)
+    corner = dict(zip(m8.swarm.slots, off, strict=True))["back_left_down"]
+    np.testing.assert_allclose(corner, np.array([-1.0, -1.0, 1.0]) * 3.0 / np.sqrt(3.0))
+    pts = np.vstack([np.zeros((1, 3)), off])
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=-1) + np.eye(len(pts)) * 99
+    assert d.min() == pytest.approx(3.0 * np.sqrt(2.0 - 2.0 / np.sqrt(3.0)))  # 2.76 m
+
+
 def test_defaults_fill_every_optional_section() -> None:
     m = parse_mission(BASE)
     assert m.radio.broadcast_hz == 10.0
