@@ -45,9 +45,10 @@ def _text(s: dict[str, Any]) -> str:
         f"{s['separation_violations']} violation(s)",
         f"  link                      delivery {_fmt(s['link_delivery_ratio'])}, mean delay {_fmt(s['link_delay_s'], ' s')}",
     ]
+    width = max([11, *(len(str(row["slot"])) for row in s["per_vehicle"][1:])])
     for row in s["per_vehicle"][1:]:
         lines.append(
-            f"    uav{row['vehicle']} {row['slot']:<11} reward {_fmt(row['normalized_reward'])}  "
+            f"    uav{row['vehicle']} {row['slot']:<{width}} reward {_fmt(row['normalized_reward'])}  "
             f"error {_fmt(row['mean_position_error_m'], ' m')}  delivery {_fmt(row['link']['delivery_ratio'])}"
         )
     lines += [f"  warning: {w}" for w in s["warnings"]]
