@@ -149,8 +149,7 @@ class SitlServer:
             self.endpoints = []
             raise FieldbciError(f"cannot bind {self.bind}:{self.vehicle_port(len(self.endpoints))}: {exc}") from exc
         sensors = self.mission.sensors
-        self.nav_estimate = NavEstimate(self.mission.n_vehicles, sensors.gps_noise_m, sensors.vel_noise_mps,
-                                        np.random.default_rng([self.seed, 1000]))
+        self.nav_estimate = NavEstimate(self.mission.n_vehicles, sensors, np.random.default_rng([self.seed, 1000]))
         for k in range(self.mission.n_vehicles):
             ep = self.endpoints[k]
             v = Vehicle(self.mission, k, self.swarm.controller, st.pos_ned_m[k].copy(),

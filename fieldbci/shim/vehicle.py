@@ -91,8 +91,7 @@ class Vehicle:
         self.params = ParamStore(param_specs(mission, self.sysid))
         self.battery = BatteryModel()
         self._sync_battery_params()
-        self.est = est if est is not None else NavEstimate(
-            k + 1, mission.sensors.gps_noise_m, mission.sensors.vel_noise_mps, rng)
+        self.est = est if est is not None else NavEstimate(k + 1, mission.sensors, rng)
         self.streams = telemetry.StreamTable()
         self.ground_ned_m = np.asarray(ground_ned_m, dtype=np.float64).copy()
         # Truth, refreshed by `update_state` every tick.
