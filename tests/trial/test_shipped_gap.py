@@ -1,0 +1,36 @@
+"""The shipped BCI checkpoint on spiral_5, flown headless and through the full SITL stack.
+
+This is the issue's sim-to-SITL figure on one seed (the note reports five with
+`fieldbci bench gap`, means within 5 %). One flight is one draw of GPS error and radio
+fading: per seed the position errors were measured 0-13 % apart, rewards under 1 % and
+completion times under 3 %, so the bounds here sit above one draw's spread while still
+catching a stack or a checkpoint that flies differently through SITL.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fieldbci.mission import load_mission
+from fieldbci.trial.compare import compare_sim_to_sitl
+
+ROOT = Path(__file__).resolve().parents[2]
+BASE_PORT = 17800
+
+
+def test_shipped_bci_spiral5_scores_alike_headless_and_through_sitl(tmp_path: Path) -> None:
+    mission = load_mission(ROOT / "missions" / "spiral_5.yaml")
+    out = compare_sim_to_sitl(mission, str(ROOT / "missions" / "policies" / "bci_spiral5.pt"), seed=0,
+                              out_dir=tmp_path, speed=5.0, base_port=BASE_PORT)
+    head, sitl, gap = out["headless"], out["sitl"], out["relative_gap"]
+    print("sim-to-SITL:", out)
+    assert out["policy_algo"] == "bci"
+    for side in (head, sitl):
+        assert side["normalized_reward"] > 0.97, out
+        assert side["mean_position_error_m"] < 1.0, out
+        # 315 m at 9 m/s, 1.5 m/s^2 ramps and four 10 s hovers: ~99 s when every hover
+        # settles at once; each settle timeout would add up to 30 s.
+        assert side["completion_time_s"] < 115.0, out
+    assert gap["normalized_reward"] <= 0.03, out
+    assert gap["mean_position_error_m"] <= 0.25, out
+    assert gap["completion_time_s"] <= 0.10, out
