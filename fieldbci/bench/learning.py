@@ -251,7 +251,7 @@ def _map(fn: Any, jobs: list[dict[str, Any]], workers: int) -> list[Any]:
 
 def compare(missions: list[Mission], args: argparse.Namespace, per_algo: dict[str, Any]) -> dict[str, Any]:
     from fieldbci.learning.algos import TRAINERS
-    from fieldbci.learning.demos import generate_demos
+    from fieldbci.learning.train import TrainOptions, record_demos
     from fieldbci.scoring import score_logs
     from fieldbci.scoring.aggregate import comparison_table, mean_ci95
 
@@ -274,9 +274,11 @@ def compare(missions: list[Mission], args: argparse.Namespace, per_algo: dict[st
             demos_path = mdir / f"demos-seed{seed}.npz"
             # Exactly the demonstrations `fieldbci train --seed S` records with the same flags,
             # so a bench checkpoint can be remade with the train command.
-            env_cfg = EnvConfig(n_envs=1, horizon_steps=args.horizon, extra_loss_prob=args.extra_loss, seed=seed)
-            generate_demos(mission, args.demo_episodes, seed=seed + 7, noise_std_mps=args.demo_noise,
-                           env_config=env_cfg).save(demos_path)
+            record_demos(mission, TrainOptions(
+                algo=algos[0], total_env_steps=args.steps, seed=seed, demo_episodes=args.demo_episodes,
+                demo_noise_mps=args.demo_noise,
+                env=EnvConfig(n_envs=args.envs, horizon_steps=args.horizon, extra_loss_prob=args.extra_loss),
+            )).save(demos_path)
             for algo in algos:
                 train_jobs.append({
                     "mission_path": mission.source, "algo": algo, "seed": seed, "steps": args.steps,

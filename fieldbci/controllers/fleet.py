@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import asyncio
 import logging
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -21,6 +20,7 @@ from numpy.typing import NDArray
 from fieldbci.controllers.clock import SimClock, Ticker
 from fieldbci.controllers.vehicle import VehicleLink
 from fieldbci.core.records import MasterBroadcast
+from fieldbci.mission.formation import slot_errors_m
 from fieldbci.mission.loader import Mission
 
 log = logging.getLogger(__name__)
@@ -223,7 +223,5 @@ class Fleet:
         else:
             mp = np.array(master.pos_ned_m)
             pos = np.array([self.links[k].tel.pos_ned_m for k in ks])
-        c, s = math.cos(master.yaw_rad), math.sin(master.yaw_rad)
         off = self.offsets_frd_m[[k - 1 for k in ks]]
-        slots = mp + np.stack([c * off[:, 0] - s * off[:, 1], s * off[:, 0] + c * off[:, 1], off[:, 2]], -1)
-        return ks, np.linalg.norm(pos - slots, axis=1)
+        return ks, slot_errors_m(mp[None], np.array([master.yaw_rad]), pos[None], off)[0]

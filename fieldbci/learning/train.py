@@ -75,6 +75,16 @@ def evaluate(actor: nn.Module, mission: Mission, env_cfg: EnvConfig, seed: int, 
     return evaluate_actor(actor, env, cfg.horizon_steps)
 
 
+def record_demos(mission: Mission, opts: TrainOptions) -> Demos:
+    """The demonstrations `train_policy` records when none are given: `opts.demo_episodes`
+    expert episodes in the training env's configuration (one env per batch, seeded from
+    `opts.seed`). `fieldbci bench learning` records the same, so its checkpoints can be remade
+    with `fieldbci train`."""
+    env_cfg = EnvConfig(**{**asdict(opts.env), "seed": opts.seed, "n_envs": 1})
+    return generate_demos(mission, opts.demo_episodes, seed=opts.seed + 7, noise_std_mps=opts.demo_noise_mps,
+                          env_config=env_cfg)
+
+
 def train_policy(
     mission: Mission, opts: TrainOptions, *, demos: Demos | None = None,
     progress: Callable[[dict[str, float]], None] | None = None, command: str = "",
@@ -88,10 +98,7 @@ def train_policy(
     t0 = time.perf_counter()
     env_cfg = EnvConfig(**{**asdict(opts.env), "seed": opts.seed})
     if demos is None:
-        demos = generate_demos(
-            mission, opts.demo_episodes, seed=opts.seed + 7, noise_std_mps=opts.demo_noise_mps,
-            env_config=EnvConfig(**{**asdict(env_cfg), "n_envs": 1}),
-        )
+        demos = record_demos(mission, opts)
     if demos.mission_sha256 != mission.sha256:
         raise FieldbciError(
             f"demonstrations were recorded on mission {demos.meta.get('mission_name', '?')}, not {mission.name}"

@@ -11,11 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from fieldbci.headless.runner import run_headless
 from fieldbci.learning.policy import load_policy
 from fieldbci.mission import load_mission
-from fieldbci.scoring import score_log
-from fieldbci.telemetry import FlightLog
+from fieldbci.trial.compare import fly_headless
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -25,14 +23,7 @@ def test_shipped_bci_policy_keeps_formation_on_jsbsim(mission_file: str, ckpt: s
     mission = load_mission(ROOT / "missions" / mission_file)
     policy = load_policy(ROOT / "missions" / "policies" / ckpt)
     assert policy.algo == "bci"
-    log_path = tmp_path / "flight.mcap"
-    log = FlightLog.create(log_path, mission=mission, seed=0, speed=0.0, source="eval",
-                           policy_algo=policy.algo, policy_sha256=policy.sha256)
-    try:
-        run_headless(mission, follower_policy=policy, seed=0, log=log)
-    finally:
-        log.close()
-    s = score_log(log_path)
+    s = fly_headless(mission, policy, seed=0, log_path=tmp_path / "flight.mcap")
     summary = {k: s[k] for k in ("normalized_reward", "mean_position_error_cruise_m", "completion_time_s",
                                  "min_separation_m", "separation_violations")}
     print(mission.name, summary)
