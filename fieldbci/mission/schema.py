@@ -133,6 +133,21 @@ class PathSpec(Strict):
         return self
 
 
+class Burst(Strict):
+    """Gilbert-Elliott two-state loss per link, evolving in sim time.
+
+    Each link is in a good or a bad state; it leaves good for bad at `good_to_bad_hz` and bad
+    for good at `bad_to_good_hz` (exponential sojourns), and a packet sent while the link is
+    bad is dropped with probability `bad_loss` (`good_loss` while good), on top of the SINR
+    outage. Stationary bad fraction = g2b / (g2b + b2g); mean bad sojourn = 1 / b2g.
+    """
+
+    good_to_bad_hz: NonNeg = 0.5
+    bad_to_good_hz: Pos = 1.0
+    bad_loss: Annotated[float, Field(ge=0, le=1)] = 1.0
+    good_loss: Annotated[float, Field(ge=0, le=1)] = 0.0
+
+
 class Radio(Strict):
     tx_power_w: Pos = 0.1
     bandwidth_hz: Pos = 1.0e6
@@ -143,6 +158,11 @@ class Radio(Strict):
     rayleigh_fading: bool = True
     message_bits: Annotated[int, Field(gt=0)] = 2048
     broadcast_hz: Annotated[float, Field(gt=0, le=400)] = 10.0
+    # Beyond the paper's i.i.d. SINR outage (all default to off = the paper's link):
+    extra_loss: Annotated[float, Field(ge=0, le=1)] = 0.0  # independent drop probability per packet
+    burst: Burst | None = None  # Gilbert-Elliott bursts of loss (fading, occlusion, interference)
+    latency_s: NonNeg = 0.0  # extra delivery delay on top of eq. 8
+    jitter_s: NonNeg = 0.0  # extra delay varies uniformly in +-jitter_s around latency_s (never below 0), as netem
 
 
 class ComputeProfile(Strict):
