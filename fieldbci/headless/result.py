@@ -14,10 +14,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fieldbci.dynamics.state import SwarmState
-from fieldbci.headless.broadcast import BroadcastChannel
 from fieldbci.mission.formation import slot_errors_m
 from fieldbci.mission.guidance import Phase
 from fieldbci.mission.loader import Mission
+from fieldbci.radio.broadcast import BroadcastLinks
 
 SAMPLE_DT_S = 0.02
 
@@ -138,7 +138,7 @@ class MetricsRecorder:
         return self._sum[key] / c if c else np.full_like(self._sum[key], np.nan)
 
     def result(self, *, policy: str, seed: int, completed: bool, sim_s: float, wall_s: float,
-               cpu_s: float, channel: BroadcastChannel) -> HeadlessResult:
+               cpu_s: float, channel: BroadcastLinks) -> HeadlessResult:
         mk = self.marks
         done = "cruise_start" in mk and "cruise_end" in mk
         completion = (mk["cruise_end"] - mk["cruise_start"]) * 1e-9 if done else float("nan")

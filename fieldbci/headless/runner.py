@@ -39,13 +39,13 @@ from fieldbci.dynamics.parallel import ParallelJSBSimSwarm
 from fieldbci.dynamics.sensors import NavErrorModel
 from fieldbci.dynamics.state import SwarmState
 from fieldbci.dynamics.swarm import JSBSimSwarm
-from fieldbci.headless.broadcast import BroadcastChannel
 from fieldbci.headless.result import HeadlessResult, MetricsRecorder
 from fieldbci.headless.settle import GpsSettleJudge
 from fieldbci.mission.formation import expert_follower_velocity
 from fieldbci.mission.guidance import MasterGuidance, Phase
 from fieldbci.mission.loader import Mission
 from fieldbci.mission.slots import slot_positions_ned
+from fieldbci.radio.broadcast import BroadcastLinks, log_packets
 from fieldbci.radio.compute import compute_cycles
 
 log = logging.getLogger(__name__)
@@ -118,7 +118,7 @@ class _Trial:
                                  tau_s=sens.pos_error_tau_s, rng=self.sensor_rng)
         # The master judges "settled" from averaged raw GPS fixes, as in SITL.
         self.fixes = GpsSettleJudge(self.n, sens.gps_noise_m, np.random.default_rng(fix_seed))
-        self.channel = BroadcastChannel(self.nf, mission.radio, np.random.default_rng(radio_seed))
+        self.channel = BroadcastLinks(self.nf, mission.radio, radio_seed)
         self.cycles = float(compute_cycles(mission.compute.sample_bits, mission.compute.workload_cycles_per_bit))
         self.metrics = MetricsRecorder(mission)
         self.state = self.swarm.state()
@@ -331,13 +331,9 @@ class _Trial:
             yaw_rad=float(s.rpy_rad[0, 2]), vel_cmd_ned_mps=_t3(vel_cmd), phase=int(self.phase),
         )
         dist = np.linalg.norm(s.pos_ned_m[1:] - s.pos_ned_m[0], axis=1)
-        tx = self.channel.send(msg, dist)
+        pk = self.channel.send(msg, dist)
         if self.flog is not None:
-            for i in range(self.nf):
-                ok = bool(tx.delivered[i])
-                self.flog.radio(t_ns, 0, i + 1, distance_m=float(dist[i]), sinr_db=float(tx.sinr_db[i]),
-                                delivered=ok, delay_s=float(tx.delay_s[i]) if ok else float("nan"),
-                                bits=tx.bits, energy_j=float(tx.energy_j[i]))
+            log_packets(self.flog, t_ns, pk)
 
     def follower_actions(self, s: SwarmState, vel_cmd: NDArray[np.float64], yaw_cmd: float,
                          prev_action: NDArray[np.float64], hold_pos: NDArray[np.float64]

@@ -11,11 +11,13 @@ One control step is `1 / CONTROL_HZ` = 0.05 s. In each step:
    needed here, so this model stands in for it; `fieldbci bench learning` reports its gap;
 2. the master's guidance (`MasterGuidance`) advances and yields the next command: the action
    the followers imitate;
-3. at `radio.broadcast_hz` the master broadcasts its state and command; each
-   master->follower link draws its fate from `fieldbci.radio.link.transmit` (Rayleigh
-   fading, lost below the SINR threshold, delayed by bits / R), and additionally loses it
-   with `extra_loss_prob`. A delivered message becomes visible once its delay has passed;
-   each follower keeps the newest visible one, with its age in the observation;
+3. at `radio.broadcast_hz` the master broadcasts its state and command through the world's
+   one radio channel (`fieldbci.radio.channel`, the same as the headless runner's and the
+   SITL trial's, seeded [seed, RADIO_STREAM]): SINR outage (Rayleigh fading, lost below the
+   threshold, delayed by bits / R), the mission's `radio.extra_loss` (composed with
+   `extra_loss_prob`), bursts, latency and jitter. A delivered message becomes visible once
+   its delay has passed; each follower keeps the newest-sent visible one, with its age in
+   the observation;
 4. navigation estimates (`fieldbci.dynamics.sensors.NavErrorModel`, the world's one model):
    each vehicle's position error is Gauss-Markov (`gps_noise_m`, `pos_error_tau_s`), its
    velocity noise white; followers observe their own estimates, and the master broadcasts
@@ -43,7 +45,7 @@ from fieldbci.mission.formation import expert_follower_velocity, formation_settl
 from fieldbci.mission.guidance import MasterGuidance
 from fieldbci.mission.loader import Mission
 from fieldbci.mission.slots import slot_positions_ned
-from fieldbci.radio.link import outage_probability, transmit
+from fieldbci.radio.channel import RADIO_STREAM, Channel
 
 F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
@@ -72,7 +74,10 @@ class EnvConfig:
     gust_coupling_per_s: float = 0.5
     """How strongly a gust velocity accelerates a vehicle the controller flies (1/s)."""
     extra_loss_prob: float = 0.0
-    """Extra probability that a broadcast the radio delivered is lost anyway (memory tests)."""
+    """A further independent drop probability per broadcast, on top of the mission's
+    `radio.extra_loss`: the channel runs with extra_loss = 1 - (1 - mission) (1 - this).
+    To evaluate a policy on JSBSim under the link it trained on, put that figure in the
+    mission's `radio.extra_loss` instead (and leave this at 0)."""
     vel_tau_s: float = 0.2
     """Time constant of the closed-loop velocity response (s). The defaults of this and the
     next three fields are fitted to JSBSim's F450 under `fieldbci.dynamics.FlightController`
@@ -112,54 +117,6 @@ class StepResult:
     done: NDArray[np.bool_]  # (E,) the horizon was reached (and the env was reset)
     imitation_hit: NDArray[np.bool_]  # (E, N) the action just taken scored +1 (scorer's rule)
     final_obs: F32  # (E, N, OBS_DIM) last obs of the finished episode where done, else == obs
-
-
-@dataclass
-class _Links:
-    """Per link (E, N): the newest visible broadcast and one in flight."""
-
-    has: NDArray[np.bool_]
-    pos: F64
-    vel: F64
-    yaw: F64
-    cmd: F64
-    phase: NDArray[np.int64]
-    t_sent: F64
-    # In flight: delivered by the radio, visible at t_arrive.
-    p_has: NDArray[np.bool_]
-    p_pos: F64
-    p_vel: F64
-    p_yaw: F64
-    p_cmd: F64
-    p_phase: NDArray[np.int64]
-    p_t_sent: F64
-    p_t_arrive: F64
-
-    @classmethod
-    def empty(cls, e: int, n: int) -> _Links:
-        z3, z1 = np.zeros((e, n, 3)), np.zeros((e, n))
-        zi, zb = np.zeros((e, n), dtype=np.int64), np.zeros((e, n), dtype=bool)
-        return cls(zb, z3, z3.copy(), z1, z3.copy(), zi, z1.copy(),
-                   zb.copy(), z3.copy(), z3.copy(), z1.copy(), z3.copy(), zi.copy(), z1.copy(), z1.copy())
-
-    def clear(self, mask: NDArray[np.bool_]) -> None:
-        self.has[mask] = False
-        self.p_has[mask] = False
-
-    def promote(self, t_s: F64) -> None:
-        """Make in-flight messages that have arrived by `t_s` (E,) the newest visible ones."""
-        arr = self.p_has & (self.p_t_arrive <= t_s[:, None] + 1e-12)
-        if not arr.any():
-            return
-        self.has |= arr
-        a3 = arr[..., None]
-        self.pos = np.where(a3, self.p_pos, self.pos)
-        self.vel = np.where(a3, self.p_vel, self.vel)
-        self.cmd = np.where(a3, self.p_cmd, self.cmd)
-        self.yaw = np.where(arr, self.p_yaw, self.yaw)
-        self.phase = np.where(arr, self.p_phase, self.phase)
-        self.t_sent = np.where(arr, self.p_t_sent, self.t_sent)
-        self.p_has &= ~arr
 
 
 class FormationEnv:
@@ -206,7 +163,15 @@ class FormationEnv:
         self.gust_std = np.zeros(e)
         self.cmd_hist = np.zeros((e, self.hist_len, 3))
         self.hist_pos = 0
-        self.links = _Links.empty(e, n)
+        # The master's broadcast as each link carries it (the follower's view of the master).
+        self.radio = mission.radio
+        if c.extra_loss_prob > 0.0:
+            both = 1.0 - (1.0 - mission.radio.extra_loss) * (1.0 - c.extra_loss_prob)
+            self.radio = mission.radio.model_copy(update={"extra_loss": both})
+        self.channel = Channel(self.radio, (e, n), [c.seed, RADIO_STREAM], payload={
+            "pos": ((3,), np.float64), "vel": ((3,), np.float64), "yaw": ((), np.float64),
+            "cmd": ((3,), np.float64), "phase": ((), np.int64),
+        })
         sens = mission.sensors
         # Every vehicle's own navigation estimate (master first): the world's one error model,
         # the same the headless runner and the SITL shim apply.
@@ -217,10 +182,6 @@ class FormationEnv:
         self.last_action = np.zeros((e, n, 3), dtype=np.float32)
         self._obs = np.zeros((e, n, OBS_DIM), dtype=np.float32)
         self._expert = np.zeros((e, n, 3), dtype=np.float32)
-        # Counters for tests and figures: broadcasts sent per link, delivered by the radio.
-        self.n_sent = np.zeros((e, n), dtype=np.int64)
-        self.n_delivered = np.zeros((e, n), dtype=np.int64)
-        self.expected_loss_sum = np.zeros((e, n))
         self.obs_age_s = np.full((e, n), np.inf)
         self._err_cache: F64 | None = None
 
@@ -259,7 +220,7 @@ class FormationEnv:
         self._err_cache = None
         self.gust_std[mask] = self.gust_std_base + rng.uniform(0.0, c.gust_std_max_mps, size=k)
         self.gust[mask] = rng.normal(size=(k, n + 1, 3)) * self.gust_std[mask][:, None, None]
-        self.links.clear(mask)
+        self.channel.clear(mask[:, None])
         self.nav.reset(np.repeat(mask[:, None], n + 1, axis=1))
         self.last_action[mask] = 0.0
         self._guide(mask, self.dt_s)
@@ -373,47 +334,52 @@ class FormationEnv:
             self._err_cache = slot_errors_m(self.m_pos, self.m_yaw, self.f_pos, self.offsets_frd_m)
         return self._err_cache
 
+    @property
+    def n_sent(self) -> NDArray[np.int64]:
+        """(E, N) broadcasts sent per link since construction."""
+        return self.channel.sent
+
+    @property
+    def n_delivered(self) -> NDArray[np.int64]:
+        """(E, N) broadcasts the channel delivered per link since construction."""
+        return self.channel.delivered
+
+    def _t_ns(self) -> NDArray[np.int64]:
+        """(E, 1) each env's clock in integer ns, the channel's time."""
+        return np.round(self.t_s * 1e9).astype(np.int64)[:, None]
+
     def _broadcast(self, mask: NDArray[np.bool_]) -> None:
         """Where a broadcast is due, send the master's state to every follower through the radio."""
-        links = self.links
-        links.promote(self.t_s)
+        ch = self.channel
+        ch.release(self._t_ns())
         due = mask & (self.t_s >= self.next_broadcast_s - 1e-9)
         if not due.any():
             return
         n = self.n_followers
         dist = _norm(self.f_pos[due] - self.m_pos[due][:, None, :])  # (k, N)
-        tx = transmit(dist.ravel(), self.mission.radio, self.rng)
-        ok = tx.delivered.reshape(-1, n)
-        if self.config.extra_loss_prob > 0.0:
-            ok = ok & (self.rng.random(ok.shape) >= self.config.extra_loss_prob)
-        self.n_sent[due] += 1
-        self.n_delivered[due] += ok
-        self.expected_loss_sum[due] += outage_probability(dist, self.mission.radio)
-        idx = np.flatnonzero(due)
-        rows, cols = np.nonzero(ok)
-        er = idx[rows]
-        links.p_has[er, cols] = True
+
+        def per_link(x: NDArray[np.generic]) -> NDArray[np.generic]:
+            return np.repeat(x[due], n, axis=0)  # (k N, ...): the due links in C order
+
         # The master broadcasts what it believes of itself: its own estimate.
-        links.p_pos[er, cols] = (self.m_pos + self.nav.pos_err_m[:, 0])[er]
-        links.p_vel[er, cols] = (self.m_vel + self.nav.vel_err_mps[:, 0])[er]
-        links.p_yaw[er, cols] = self.m_yaw[er]
-        links.p_cmd[er, cols] = self.m_cmd[er]
-        links.p_phase[er, cols] = self.m_phase[er]
-        links.p_t_sent[er, cols] = self.t_s[er]
-        links.p_t_arrive[er, cols] = self.t_s[er] + tx.delay_s.reshape(-1, n)[rows, cols]
+        ch.send(self._t_ns(), dist.ravel(), where=due[:, None], payload={
+            "pos": per_link(self.m_pos + self.nav.pos_err_m[:, 0]),
+            "vel": per_link(self.m_vel + self.nav.vel_err_mps[:, 0]),
+            "yaw": per_link(self.m_yaw), "cmd": per_link(self.m_cmd), "phase": per_link(self.m_phase),
+        })
         self.next_broadcast_s[due] += self.broadcast_period_s
 
     def _observe(self, mask: NDArray[np.bool_]) -> None:
         """Sensors, observation and expert action; written for the envs in `mask`."""
-        links = self.links
-        links.promote(self.t_s)
+        ch = self.channel
+        ch.release(self._t_ns())
         nav = self.nav
         gps = self.f_pos + nav.pos_err_m[:, 1:]
         vel = self.f_vel + nav.vel_err_mps[:, 1:]
-        age = self.t_s[:, None] - links.t_sent
+        b, has = ch.newest, ch.has
+        age = self.t_s[:, None] - ch.newest_sent_ns * 1e-9
         obs = obs_from_arrays(
-            gps, vel, links.pos, links.vel, links.yaw, links.cmd, links.phase, links.has, age,
-            self.offsets_frd_m,
+            gps, vel, b["pos"], b["vel"], b["yaw"], b["cmd"], b["phase"], has, age, self.offsets_frd_m,
         )
         expert = expert_follower_velocity(
             self.m_pos, self.m_yaw, self.m_yaw_rate, self.m_cmd, self.f_pos, self.offsets_frd_m,
@@ -424,17 +390,17 @@ class FormationEnv:
         else:
             self._obs[mask] = obs[mask]
             self._expert[mask] = expert[mask]
-        self.obs_age_s = np.where(links.has, age, np.inf)
+        self.obs_age_s = np.where(has, age, np.inf)
 
     def radio_loss_fraction(self) -> float:
         """Measured fraction of broadcasts lost over all links since construction."""
         sent = int(self.n_sent.sum())
-        return 1.0 - float(self.n_delivered.sum()) / sent if sent else float("nan")
+        return 1.0 - self.channel.delivery_ratio if sent else float("nan")
 
     def expected_loss_fraction(self) -> float:
-        """Mean outage probability of the links at the instants broadcasts were sent."""
+        """Mean SINR outage probability (eqs. 6-7) of the links at the instants broadcasts were sent."""
         sent = int(self.n_sent.sum())
-        return float(self.expected_loss_sum.sum()) / sent if sent else float("nan")
+        return float(self.channel.expected_outage_sum.sum()) / sent if sent else float("nan")
 
 
 def point_mass_step(

@@ -87,9 +87,14 @@ RADIO = _obj(
         "distance_m": _NUM,
         "sinr_db": {**_NUM_OR_NULL, "description": "SINR at the receiver (dB); null: -inf"},
         "delivered": {"type": "boolean"},
-        "delay_s": {**_NUM_OR_NULL, "description": "bits / R when delivered; null when lost"},
+        "delay_s": {**_NUM_OR_NULL, "description": "send to arrival (s): bits / R + extra_delay_s; null when lost"},
         "bits": {"type": "integer"},
         "energy_j": {**_NUM, "description": "transmit energy spent (J), lost or not"},
+        "drop": {"enum": ["outage", "extra_loss", "burst", None],
+                 "description": "why the packet was lost (first cause in channel order); null when delivered"},
+        "burst_bad": {"type": ["boolean", "null"],
+                      "description": "the link's Gilbert-Elliott state was bad; null without radio.burst"},
+        "extra_delay_s": {**_NUM_OR_NULL, "description": "latency_s + jitter drawn for the packet (s); null when lost"},
     },
 )
 MISSION_PHASES: tuple[str, ...] = (

@@ -345,11 +345,20 @@ class FlightLog:
         delay_s: float,
         bits: int,
         energy_j: float,
+        drop: str | None = None,
+        burst_bad: bool | None = None,
+        extra_delay_s: float = 0.0,
     ) -> None:
-        """One transmission on one link (a broadcast to N followers is N messages)."""
+        """One transmission on one link (a broadcast to N followers is N messages).
+
+        `delay_s` is send to arrival, `extra_delay_s` its part beyond eq. 8 (latency and jitter);
+        `drop` the cause of a loss (`outage`, `extra_loss`, `burst`; None: the eq. 6-7 outage
+        when not delivered), `burst_bad` the link's burst state (None without a burst model)."""
         if not (self._check(sender) and self._check(receiver)):
             return
         ok = bool(delivered)
+        if not ok and drop is None:
+            drop = "outage"
         msg = {
             "sender": int(sender),
             "receiver": int(receiver),
@@ -359,6 +368,9 @@ class FlightLog:
             "delay_s": _num(delay_s) if ok else None,
             "bits": int(bits),
             "energy_j": float(energy_j),
+            "drop": None if ok else str(drop),
+            "burst_bad": None if burst_bad is None else bool(burst_bad),
+            "extra_delay_s": _num(extra_delay_s) if ok else None,
         }
         self._queue.put((1, int(t_ns), self._radio_ch, msg))
 

@@ -5,17 +5,14 @@ the controllers pace themselves on, and the positions the radio needs) and logs 
 truth on /uav{k}/truth at TRUTH_HZ. It runs on the shim's thread; `FlightLog` is safe to
 feed from several threads.
 
-`RadioWorld` is the master-to-follower link of the paper (fieldbci.radio.link): each
-broadcast is drawn per follower from the true distance, logged on /radio, and, if
-delivered, handed to the follower `delay_s` later in sim time. A follower only ever sees
-what `newest()` returns.
+`RadioWorld` is the master-to-follower radio (`fieldbci.radio.broadcast`, the one channel
+the headless runner and the POMDP env use too): each broadcast is drawn per follower from
+the true distance, logged on /radio, and, if delivered, handed to the follower `delay_s`
+later in sim time. A follower only ever sees what `newest()` returns.
 """
 
 from __future__ import annotations
 
-import heapq
-import itertools
-import threading
 from typing import Any
 
 import numpy as np
@@ -23,7 +20,8 @@ from numpy.typing import NDArray
 
 from fieldbci.core.records import MasterBroadcast
 from fieldbci.mission.loader import Mission
-from fieldbci.radio.link import transmit
+from fieldbci.radio.broadcast import BroadcastLinks, log_packets
+from fieldbci.radio.channel import RADIO_STREAM
 
 TRUTH_HZ = 50
 TRUTH_PERIOD_NS = 1_000_000_000 // TRUTH_HZ
@@ -68,51 +66,36 @@ class TruthRecorder:
 
 
 class RadioWorld:
-    """Broadcasts from the master (vehicle 0) to each follower through the link model."""
+    """Broadcasts from the master (vehicle 0) to each follower through the one radio channel."""
 
     def __init__(self, mission: Mission, truth: TruthRecorder, flight_log: Any | None, seed: int) -> None:
         self.mission = mission
         self.truth = truth
         self.log = flight_log
-        self.rng = np.random.default_rng([seed, 0x7AD10])
-        n = mission.n_followers
-        self._pending: list[list[tuple[int, int, MasterBroadcast]]] = [[] for _ in range(n)]
-        self._order = itertools.count()
-        self._newest: list[MasterBroadcast | None] = [None] * n
-        self._lock = threading.Lock()
-        self.sent = 0
-        self.delivered = 0
+        # The SITL trial's radio stream (the same numbers as before the channel was shared).
+        self.links = BroadcastLinks(mission.n_followers, mission.radio, [seed, RADIO_STREAM])
 
     def broadcast(self, t_ns: int, message: MasterBroadcast) -> None:
         pos = self.truth.true_positions_ned_m()
         if pos is None:
             return
         d = np.linalg.norm(pos[1:] - pos[0], axis=1)
-        tx = transmit(d, self.mission.radio, self.rng)
-        with self._lock:
-            for i in range(len(d)):
-                ok = bool(tx.delivered[i])
-                self.sent += 1
-                if ok:
-                    self.delivered += 1
-                    arrive = t_ns + int(round(float(tx.delay_s[i]) * 1e9))
-                    heapq.heappush(self._pending[i], (arrive, next(self._order), message))
-                if self.log is not None:
-                    self.log.radio(t_ns, 0, i + 1, distance_m=float(d[i]), sinr_db=float(tx.sinr_db[i]),
-                                   delivered=ok, delay_s=float(tx.delay_s[i]) if ok else 0.0,
-                                   bits=int(tx.bits), energy_j=float(tx.energy_j[i]))
+        pk = self.links.send(message, d)
+        if self.log is not None:
+            log_packets(self.log, t_ns, pk)
 
     def newest(self, follower_index: int, t_ns: int) -> MasterBroadcast | None:
         """The newest broadcast delivered to follower `follower_index` by sim time `t_ns`."""
-        with self._lock:
-            q = self._pending[follower_index]
-            while q and q[0][0] <= t_ns:
-                _, _, msg = heapq.heappop(q)
-                cur = self._newest[follower_index]
-                if cur is None or msg.t_sent_ns > cur.t_sent_ns:
-                    self._newest[follower_index] = msg
-            return self._newest[follower_index]
+        return self.links.newest(follower_index, t_ns)
+
+    @property
+    def sent(self) -> int:
+        return self.links.sent
+
+    @property
+    def delivered(self) -> int:
+        return self.links.delivered
 
     @property
     def delivery_ratio(self) -> float:
-        return self.delivered / self.sent if self.sent else float("nan")
+        return self.links.delivery_ratio
