@@ -174,11 +174,14 @@ def computation_energy_j(compute_cycles: NDArray[np.float64], cpu_hz: float, xi:
 def communication_energy_j(sinr_db: NDArray[np.float64], delivered: NDArray[np.bool_], bits: NDArray[np.float64], radio: Radio) -> NDArray[np.float64]:
     """Eqs. (6)-(9) per transmission: E = P_tx * bits / R with R = B log2(1 + SINR).
 
-    A lost packet was still sent, at the rate the link aimed for: the threshold rate
-    R(theta), as in `fieldbci.radio.link.transmit`. `sinr_db` NaN (logged null: -inf dB)
-    only occurs on lost packets."""
+    A packet lost to an outage (SINR below threshold) was still sent, at the rate the link
+    aimed for: the threshold rate R(theta), as in `fieldbci.radio.link.transmit`. One that
+    reached the threshold but was then dropped (`radio.extra_loss`, a burst) was sent at
+    R(SINR), like a delivered one. `sinr_db` NaN (logged null: -inf dB) only occurs on lost
+    packets."""
     theta = float(db_to_linear(radio.sinr_threshold_db))
-    gamma = np.where(delivered, db_to_linear(np.nan_to_num(sinr_db, nan=-1e3)), theta)
+    g = db_to_linear(np.nan_to_num(sinr_db, nan=-1e3))
+    gamma = np.where(delivered | (g >= theta), g, theta)
     return tx_energy_j(bits, rate_bps(gamma, radio), radio.tx_power_w)
 
 
