@@ -48,7 +48,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--demo-noise", type=float, default=0.0, help="DART noise (m/s) when recording demos")
     p.add_argument("--envs", type=int, default=EnvConfig.n_envs, help="training envs")
     p.add_argument("--horizon", type=int, default=EnvConfig.horizon_steps)
-    p.add_argument("--extra-loss", type=float, default=0.0, help="extra broadcast loss probability in training")
+    p.add_argument("--extra-loss", type=float, default=0.0,
+                   help="extra independent broadcast loss probability in training, on top of the mission's radio.extra_loss")
     p.add_argument("--config", default="{}", help='JSON {"algo": {overrides}} per algorithm')
     p.add_argument("--workers", type=int, default=1, help="processes for training and JSBSim runs")
     p.add_argument("--out-dir", default="flightlogs/bench-learning", help="checkpoints and MCAP logs")

@@ -17,7 +17,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--episodes", type=int, default=50, help="episodes to record (default 50)")
     p.add_argument("--horizon", type=int, default=EnvConfig.horizon_steps, help="control steps per episode")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--extra-loss", type=float, default=0.0, help="extra broadcast loss probability")
+    p.add_argument("--extra-loss", type=float, default=0.0,
+                   help="extra independent broadcast loss probability, on top of the mission's radio.extra_loss (docs/radio.md)")
     p.add_argument("--noise", type=float, default=0.0,
                    help="std (m/s) of DART noise on the executed action, Gauss-Markov with a 1 s correlation time; labels stay clean")
     p.add_argument("--out", required=True, help="output .npz path")

@@ -28,7 +28,8 @@ def register(subparsers: Any) -> None:
                    help="std (m/s) of DART noise on the expert's executed action when recording demos: Gauss-Markov, 1 s correlation time (labels clean)")
     p.add_argument("--envs", type=int, default=EnvConfig.n_envs, help="parallel training environments")
     p.add_argument("--horizon", type=int, default=EnvConfig.horizon_steps, help="control steps per episode")
-    p.add_argument("--extra-loss", type=float, default=0.0, help="extra broadcast loss probability")
+    p.add_argument("--extra-loss", type=float, default=0.0,
+                   help="extra independent broadcast loss probability, on top of the mission's radio.extra_loss (docs/radio.md)")
     p.add_argument("--config", metavar="JSON", default="{}", help='algorithm overrides, e.g. \'{"lr": 3e-4}\'')
     p.add_argument("--eval-every", type=int, default=5, help="evaluate every N iterations (0: only at the end)")
     p.add_argument("--threads", type=int, default=1, help="torch threads")

@@ -140,6 +140,7 @@ class Burst(Strict):
     for good at `bad_to_good_hz` (exponential sojourns), and a packet sent while the link is
     bad is dropped with probability `bad_loss` (`good_loss` while good), on top of the SINR
     outage. Stationary bad fraction = g2b / (g2b + b2g); mean bad sojourn = 1 / b2g.
+    `burst: {}` turns it on with these defaults; docs/radio.md has the closed forms.
     """
 
     good_to_bad_hz: NonNeg = 0.5
@@ -158,7 +159,8 @@ class Radio(Strict):
     rayleigh_fading: bool = True
     message_bits: Annotated[int, Field(gt=0)] = 2048
     broadcast_hz: Annotated[float, Field(gt=0, le=400)] = 10.0
-    # Beyond the paper's i.i.d. SINR outage (all default to off = the paper's link):
+    # Beyond the paper's i.i.d. SINR outage (all default to off = the paper's link); applied in
+    # this order by fieldbci.radio.channel, every knob documented in docs/radio.md:
     extra_loss: Annotated[float, Field(ge=0, le=1)] = 0.0  # independent drop probability per packet
     burst: Burst | None = None  # Gilbert-Elliott bursts of loss (fading, occlusion, interference)
     latency_s: NonNeg = 0.0  # extra delivery delay on top of eq. 8

@@ -140,3 +140,22 @@ def test_headless_runner_packets_are_the_channel_seeded_by_the_trial(lossy: Miss
     assert not any("energy" in w for w in score["warnings"]), score["warnings"]
     assert score["link_delay_s"] == pytest.approx(float(delay[ok].mean()), rel=1e-6)
     assert score["link_delay_s"] > 0.025  # the mission's 30 ms latency is in the delay
+
+
+def test_training_extra_loss_is_the_missions_extra_loss(lossy: Mission) -> None:
+    """`EnvConfig.extra_loss_prob` composes with `radio.extra_loss` as a second independent drop,
+    and training with --extra-loss p on a mission is the same link, draw for draw, as training
+    on that mission with `radio.extra_loss: p` written in: what JSBSim and SITL then fly."""
+    tiny = parse_mission((MISSIONS / "tiny.yaml").read_text(), source="tiny")
+    in_file = parse_mission((MISSIONS / "tiny.yaml").read_text() + "radio: {extra_loss: 0.3}\n", source="tiny+0.3")
+    a = FormationEnv(tiny, EnvConfig(n_envs=8, horizon_steps=60, seed=3, extra_loss_prob=0.3))
+    b = FormationEnv(in_file, EnvConfig(n_envs=8, horizon_steps=60, seed=3))
+    oa, ob = a.reset(), b.reset()
+    for _ in range(80):
+        oa, ob = a.step(a.expert_action).obs, b.step(b.expert_action).obs
+    np.testing.assert_array_equal(oa, ob)
+    np.testing.assert_array_equal(a.n_delivered, b.n_delivered)
+    assert 0.4 < 1.0 - a.channel.delivery_ratio < 0.6  # ~27 % outage, then 30 % of the rest
+    both = FormationEnv(in_file, EnvConfig(n_envs=1, seed=0, extra_loss_prob=0.5))
+    assert both.radio.extra_loss == pytest.approx(1.0 - 0.7 * 0.5)
+    assert lossy.radio.extra_loss == 0.1 and FormationEnv(lossy, EnvConfig(n_envs=1)).radio == lossy.radio
