@@ -105,13 +105,17 @@ class Channel:
         # Burst state: when each link last sent (NONE_NS: no state, draw it stationary), and it.
         self._last_ns = np.full(s, NONE_NS, dtype=np.int64)
         self._bad = np.zeros(s, dtype=bool)
-        # In flight: K slots per link (grown on demand), free where arrival == EMPTY_NS.
-        k = 1
-        self._arrive_ns = np.full((*s, k), EMPTY_NS, dtype=np.int64)
-        self._sent_ns = np.full((*s, k), NONE_NS, dtype=np.int64)
-        self._fly = {n: np.zeros((*s, k, *tr), dtype=dt) for n, (tr, dt) in self._spec.items()}
-        self.newest_sent_ns = np.full(s, NONE_NS, dtype=np.int64)
-        self.newest = {n: np.zeros((*s, *tr), dtype=dt) for n, (tr, dt) in self._spec.items()}
+        # In flight: K slots per link (grown on demand), free where arrival == EMPTY_NS. Stored
+        # flat over the L links (row = link in C order): updates touch only the rows involved.
+        n_links, k = int(np.prod(s, dtype=np.int64)), 1
+        self._arrive_ns = np.full((n_links, k), EMPTY_NS, dtype=np.int64)
+        self._sent_ns = np.full((n_links, k), NONE_NS, dtype=np.int64)
+        self._fly = {n: np.zeros((n_links, k, *tr), dtype=dt) for n, (tr, dt) in self._spec.items()}
+        self._newest_sent = np.full(n_links, NONE_NS, dtype=np.int64)
+        self._newest = {n: np.zeros((n_links, *tr), dtype=dt) for n, (tr, dt) in self._spec.items()}
+        # Views of the flat receivers in the batch's shape (updated in place by `release`).
+        self.newest_sent_ns = self._newest_sent.reshape(s)
+        self.newest = {n: a.reshape(*s, *a.shape[1:]) for n, a in self._newest.items()}
         self.sent = np.zeros(s, dtype=np.int64)
         self.delivered = np.zeros(s, dtype=np.int64)
         self.delay_sum_s = np.zeros(s)
@@ -127,6 +131,10 @@ class Channel:
         field are given for the selected links only, (M,) and (M, *trailing) in C order (or
         anything broadcasting to that). Returns the packets' fates, (M,) arrays.
         """
+        payload = payload or {}
+        missing = sorted(set(self._spec) - set(payload))
+        if missing:
+            raise ValueError(f"Channel.send: payload fields missing: {missing}")
         sel = np.ones(self.shape, dtype=bool) if where is None else np.broadcast_to(np.asarray(where, dtype=bool), self.shape)
         m = int(sel.sum())
         t = np.broadcast_to(np.asarray(t_ns, dtype=np.int64), self.shape)[sel]
@@ -158,7 +166,7 @@ class Channel:
         self.delay_sum_s[sel] += np.where(ok, delay, 0.0)
         self.energy_j[sel] += tx.energy_j
         self.expected_outage_sum[sel] += outage_probability(d, r)
-        self._hold(sel, ok, t, delay, payload or {})
+        self._hold(sel, ok, t, delay, payload)
         return Packets(d, tx.sinr_db, outage, extra, burst_drop, bad, ok, tx.delay_s, extra_delay,
                        delay, tx.energy_j, tx.bits)
 
@@ -167,53 +175,54 @@ class Channel:
         """Put the delivered packets in a free in-flight slot of their link."""
         if not ok.any():
             return
-        idx = tuple(ix[ok] for ix in np.nonzero(sel))  # the links of the delivered packets
-        free = self._arrive_ns[idx] == EMPTY_NS
+        rows = np.flatnonzero(sel.ravel())[ok]  # the links of the delivered packets
+        free = self._arrive_ns[rows] == EMPTY_NS
         while not free.any(axis=-1).all():
             self._grow()
-            free = self._arrive_ns[idx] == EMPTY_NS
+            free = self._arrive_ns[rows] == EMPTY_NS
         slot = np.argmax(free, axis=-1)
-        at = (*idx, slot)
-        self._arrive_ns[at] = t[ok] + np.round(delay_s[ok] * 1e9).astype(np.int64)
-        self._sent_ns[at] = t[ok]
+        self._arrive_ns[rows, slot] = t[ok] + np.round(delay_s[ok] * 1e9).astype(np.int64)
+        self._sent_ns[rows, slot] = t[ok]
         m = len(ok)
         for name, (tr, _) in self._spec.items():
-            if name not in payload:
-                raise ValueError(f"Channel.send: payload field {name!r} missing")
             v = np.broadcast_to(np.asarray(payload[name]), (m, *tr))
-            self._fly[name][at] = v[ok]
+            self._fly[name][rows, slot] = v[ok]
 
     def _grow(self) -> None:
         """Double the in-flight slots per link (long latency or jitter at a high rate)."""
-        self._arrive_ns = np.concatenate([self._arrive_ns, np.full_like(self._arrive_ns, EMPTY_NS)], axis=-1)
-        self._sent_ns = np.concatenate([self._sent_ns, np.full_like(self._sent_ns, NONE_NS)], axis=-1)
+        self._arrive_ns = np.concatenate([self._arrive_ns, np.full_like(self._arrive_ns, EMPTY_NS)], axis=1)
+        self._sent_ns = np.concatenate([self._sent_ns, np.full_like(self._sent_ns, NONE_NS)], axis=1)
         for name, arr in self._fly.items():
-            self._fly[name] = np.concatenate([arr, np.zeros_like(arr)], axis=len(self.shape))
+            self._fly[name] = np.concatenate([arr, np.zeros_like(arr)], axis=1)
+
+    @property
+    def slots_per_link(self) -> int:
+        """In-flight capacity per link now (it grows as needed)."""
+        return int(self._arrive_ns.shape[1])
 
     # ------------------------------------------------------------------ receiving
     def release(self, t_ns: ArrayLike) -> NDArray[np.bool_]:
         """Deliver every packet that has arrived by `t_ns` (broadcast to `shape`); each link keeps
         the newest-sent of what it has (older arrivals are discarded). Returns where the newest
         packet changed (shape)."""
-        t = np.broadcast_to(np.asarray(t_ns, dtype=np.int64), self.shape)
-        arrived = self._arrive_ns <= t[..., None]
-        if not arrived.any():
-            return np.zeros(self.shape, dtype=bool)
-        cand = np.where(arrived, self._sent_ns, NONE_NS)
-        best = np.argmax(cand, axis=-1)[..., None]
-        best_sent = np.take_along_axis(cand, best, axis=-1)[..., 0]
-        newer = best_sent > self.newest_sent_ns
-        if newer.any():
-            self.newest_sent_ns = np.where(newer, best_sent, self.newest_sent_ns)
-            nd = len(self.shape)
+        t = np.broadcast_to(np.asarray(t_ns, dtype=np.int64), self.shape).ravel()
+        changed = np.zeros(len(t), dtype=bool)
+        arrived = self._arrive_ns <= t[:, None]
+        rows = np.flatnonzero(arrived.any(axis=1))
+        if len(rows):
+            arr = arrived[rows]
+            cand = np.where(arr, self._sent_ns[rows], NONE_NS)
+            best = np.argmax(cand, axis=1)
+            best_sent = cand[np.arange(len(rows)), best]
+            newer = best_sent > self._newest_sent[rows]
+            up, col = rows[newer], best[newer]
+            self._newest_sent[up] = best_sent[newer]
             for name, fly in self._fly.items():
-                trail = fly.shape[nd + 1:]
-                ix = best.reshape(best.shape + (1,) * len(trail))
-                got = np.take_along_axis(fly, ix, axis=nd)[(slice(None),) * nd + (0,)]
-                self.newest[name] = np.where(newer.reshape(newer.shape + (1,) * len(trail)), got, self.newest[name])
-        self._arrive_ns[arrived] = EMPTY_NS
-        self._sent_ns[arrived] = NONE_NS
-        return newer
+                self._newest[name][up] = fly[up, col]
+            changed[up] = True
+            self._arrive_ns[rows] = np.where(arr, EMPTY_NS, self._arrive_ns[rows])
+            self._sent_ns[rows] = np.where(arr, NONE_NS, self._sent_ns[rows])
+        return changed.reshape(self.shape)
 
     @property
     def has(self) -> NDArray[np.bool_]:
@@ -228,9 +237,10 @@ class Channel:
         """Forget the links in `where` (None: all): in-flight packets, the received newest and
         the burst state (a new episode). The counters keep counting."""
         sel = np.ones(self.shape, dtype=bool) if where is None else np.broadcast_to(np.asarray(where, dtype=bool), self.shape)
-        self._arrive_ns[sel] = EMPTY_NS
-        self._sent_ns[sel] = NONE_NS
-        self.newest_sent_ns[sel] = NONE_NS
+        flat = sel.ravel()
+        self._arrive_ns[flat] = EMPTY_NS
+        self._sent_ns[flat] = NONE_NS
+        self._newest_sent[flat] = NONE_NS
         self._last_ns[sel] = NONE_NS
         self._bad[sel] = False
 

@@ -182,7 +182,7 @@ def test_receiver_keeps_the_newest_sent_under_reordering() -> None:
     arr = np.stack([a for _, a in sent])  # (packets, links) arrival times
     reordered = int((np.diff(arr, axis=0) < 0).sum())
     assert reordered > 100  # jitter made later-sent packets arrive first, often
-    assert ch._arrive_ns.shape[-1] >= 8  # the in-flight store grew to hold them
+    assert ch.slots_per_link >= 8  # the in-flight store grew to hold them
 
 
 def test_clear_resets_only_the_given_links() -> None:
@@ -201,3 +201,5 @@ def test_clear_resets_only_the_given_links() -> None:
     # Only the envs that are due send: `where` picks links, inputs are per picked link.
     pk = ch.send(4 * NS, [1.0, 2.0, 3.0], where=np.array([False, True])[:, None], payload={"x": 1.0})
     assert pk.distance_m.tolist() == [1.0, 2.0, 3.0] and ch.sent.tolist() == [[2] * 3, [3] * 3]
+    with pytest.raises(ValueError, match=r"payload fields missing: \['x'\]"):
+        ch.send(5 * NS, np.full(6, 3.0))
