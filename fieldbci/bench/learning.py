@@ -32,7 +32,8 @@ from fieldbci.mission import Mission, load_mission
 
 REPO_MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 SECTIONS = ("env", "gap", "policy", "compare")
-COMPARE_KEYS = ("normalized_reward", "mean_position_error_cruise_m", "completion_time_s", "energy_j.total")
+COMPARE_KEYS = ("normalized_reward", "normalized_reward_master_cmd", "mean_position_error_cruise_m",
+                "completion_time_s", "energy_j.comp_comm")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -58,6 +58,7 @@ async def _fly_once(mission: Any, policy: str, speed: float, base_port: int, log
         "vehicles_cpu_share_of_one_core": shim_cpu / result.wall_s if result.wall_s > 0 else None,
         "policy_latency_ms": result.latency_summary_ms(),
         "normalized_reward": score.get("normalized_reward"),
+        "normalized_reward_master_cmd": score.get("normalized_reward_master_cmd"),
         "mean_position_error_cruise_m": score.get("mean_position_error_cruise_m"),
         "separation_violations": score.get("separation_violations"),
     }

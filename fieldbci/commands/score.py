@@ -35,12 +35,14 @@ def _text(s: dict[str, Any]) -> str:
     lines = [
         f"{s['log']}: {s['mission']}, {s['n_followers']} followers, policy {s['policy_algo'] or '-'}, seed {s['seed']}"
         + (" (TRUNCATED)" if s["truncated"] else "") + ("" if s["completed"] else " (mission not completed)"),
-        f"  normalized reward         {_fmt(s['normalized_reward'])}",
+        f"  normalized reward         {_fmt(s['normalized_reward'])} (rigid slot; vs the master's raw command "
+        f"{_fmt(s.get('normalized_reward_master_cmd'))})",
         f"  position error            {_fmt(s['mean_position_error_m'], ' m')} (mission), "
         f"{_fmt(s['mean_position_error_cruise_m'], ' m')} (cruise legs)",
         f"  completion time           {_fmt(s['completion_time_s'], ' s', 6)}",
-        f"  energy                    {_fmt(e['total'], ' J')} = computation {_fmt(e['computation'], ' J')}"
-        f" + communication {_fmt(e['communication'], ' J')}; propulsion {_fmt(e['propulsion'], ' J', 6)}",
+        f"  energy comp+comm          {_fmt(e.get('comp_comm'), ' J')} = computation {_fmt(e['computation'], ' J')}"
+        f" + communication {_fmt(e['communication'], ' J')}",
+        f"  energy total              {_fmt(e['total'], ' J', 6)} (propulsion {_fmt(e['propulsion'], ' J', 6)})",
         f"  min separation            {_fmt(s['min_separation_m'], ' m')} (pair {s['min_separation_pair']}), "
         f"{s['separation_violations']} violation(s)",
         f"  link                      delivery {_fmt(s['link_delivery_ratio'])}, mean delay {_fmt(s['link_delay_s'], ' s')}",
@@ -48,7 +50,8 @@ def _text(s: dict[str, Any]) -> str:
     width = max([11, *(len(str(row["slot"])) for row in s["per_vehicle"][1:])])
     for row in s["per_vehicle"][1:]:
         lines.append(
-            f"    uav{row['vehicle']} {row['slot']:<{width}} reward {_fmt(row['normalized_reward'])}  "
+            f"    uav{row['vehicle']} {row['slot']:<{width}} reward {_fmt(row['normalized_reward'])}"
+            f" (master cmd {_fmt(row.get('normalized_reward_master_cmd'))})  "
             f"error {_fmt(row['mean_position_error_m'], ' m')}  delivery {_fmt(row['link']['delivery_ratio'])}"
         )
     lines += [f"  warning: {w}" for w in s["warnings"]]

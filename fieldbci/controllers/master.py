@@ -127,7 +127,7 @@ class MasterController:
                 cmd.t_ns, cmd.vel_cmd_ned_mps, cmd.yaw_cmd_rad = t, vel, yaw  # type: ignore[assignment]
                 cmd.yaw_rate_cmd_radps, cmd.phase, cmd.hover_index = yaw_rate, int(out.phase[0]), int(out.hover_index[0])
                 await link.set_velocity_ned(vel, yaw)  # type: ignore[arg-type]
-                fleet.log.setpoint(t, 0, vel, yaw_rad=yaw, mode="velocity")
+                fleet.log.setpoint(t, 0, vel, yaw_rad=yaw, mode="velocity", yaw_rate_radps=yaw_rate)
                 fleet.log.policy(t, 0, vel, obs_age_s=0.0, belief_norm=0.0, compute_cycles=self.cycles)
                 fleet.log.telemetry(t, 0, link.tel.as_fields())
                 hi = int(out.hover_index[0])

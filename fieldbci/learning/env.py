@@ -39,7 +39,12 @@ from fieldbci.core.frames import wrap_pi
 from fieldbci.core.rates import CONTROL_HZ
 from fieldbci.dynamics.sensors import NavErrorModel
 from fieldbci.learning.obs import OBS_DIM, obs_from_arrays
-from fieldbci.mission.formation import expert_follower_velocity, formation_settled, slot_errors_m
+from fieldbci.mission.formation import (
+    expert_follower_velocity,
+    formation_settled,
+    rigid_slot_velocity_ned_mps,
+    slot_errors_m,
+)
 from fieldbci.mission.guidance import MasterGuidance
 from fieldbci.mission.loader import Mission
 from fieldbci.mission.slots import slot_positions_ned
@@ -205,6 +210,9 @@ class FormationEnv:
         self.acc = np.zeros((e, n + 1, 3))  # vehicles' accelerations, master first
         self.gust_std = np.zeros(e)
         self.cmd_hist = np.zeros((e, self.hist_len, 3))
+        # The scorer's correct actions over the same window: each follower's rigid-slot velocity.
+        self.m_yaw_rate_cmd = np.zeros(e)
+        self.correct_hist = np.zeros((e, self.hist_len, n, 3))
         self.hist_pos = 0
         self.links = _Links.empty(e, n)
         sens = mission.sensors
@@ -252,6 +260,7 @@ class FormationEnv:
         self.m_vel[mask] = 0.0
         self.m_yaw[mask] = yaw0
         self.m_yaw_rate[mask] = 0.0
+        self.m_yaw_cmd[mask] = yaw0  # the first commanded yaw rate is the guidance's turn from here
         slots = slot_positions_ned(pos0, yaw0, self.offsets_frd_m)  # (k, N, 3)
         self.f_pos[mask] = slots + rng.normal(0.0, c.start_offslot_std_m, size=(k, n, 3))
         self.f_vel[mask] = rng.normal(0.0, c.start_vel_std_mps, size=(k, n, 3))
@@ -264,6 +273,7 @@ class FormationEnv:
         self.last_action[mask] = 0.0
         self._guide(mask, self.dt_s)
         self.cmd_hist[mask] = self.m_cmd[mask][:, None, :]
+        self.correct_hist[mask] = self._correct_action()[mask][:, None]
         self._broadcast(mask)
         self._observe(mask)
 
@@ -287,6 +297,7 @@ class FormationEnv:
         self._guide(every, self.dt_s)
         self.hist_pos = (self.hist_pos + 1) % self.hist_len
         self.cmd_hist[:, self.hist_pos] = self.m_cmd
+        self.correct_hist[:, self.hist_pos] = self._correct_action()
         self._broadcast(every)
         self.last_action = a.astype(np.float32)
         self._observe(every)
@@ -316,13 +327,25 @@ class FormationEnv:
 
     # ------------------------------------------------------------------ parts
     def _imitation_hit(self, a: F64) -> NDArray[np.bool_]:
-        """+1 where the action is within tolerance of the master's command at some instant of
-        the last `action_delay_s` (the scorer's normalized-reward rule)."""
+        """+1 where the action is within tolerance of the follower's correct action (the
+        rigid-slot velocity) at some instant of the last `action_delay_s` (the scorer's
+        normalized-reward rule)."""
+        d = a[:, None] - self.correct_hist  # (E, H, N, 3)
+        return np.einsum("ehnk,ehnk->ehn", d, d).min(axis=1) <= self.tol_mps**2
+
+    def _imitation_hit_master_cmd(self, a: F64) -> NDArray[np.bool_]:
+        """The paper-literal variant: within tolerance of the master's raw command
+        (`normalized_reward_master_cmd`)."""
         # |a - c|^2 = |a|^2 + |c|^2 - 2 a.c over the window, as one batched matmul (E, N, H).
         h = self.cmd_hist
         d2 = (np.einsum("enk,enk->en", a, a)[:, :, None] + np.einsum("ehk,ehk->eh", h, h)[:, None, :]
               - 2.0 * np.matmul(a, h.transpose(0, 2, 1)))
         return d2.min(axis=-1) <= self.tol_mps**2
+
+    def _correct_action(self) -> F64:
+        """(E, N, 3) each follower's correct action for the command just issued: the master's
+        command plus its commanded yaw rate crossed with the slot offset at its heading now."""
+        return rigid_slot_velocity_ned_mps(self.m_cmd, self.m_yaw_rate_cmd, self.m_yaw, self.offsets_frd_m)
 
     def _physics(self, a: F64) -> None:
         c, dt = self.config, self.dt_s
@@ -364,6 +387,8 @@ class FormationEnv:
             for k, old in snap.items():
                 getattr(g, k)[keep] = old[keep]
         self.m_cmd[mask] = out.vel_cmd_ned_mps[mask]
+        # As the SITL master derives it: the guidance heading's change over the step.
+        self.m_yaw_rate_cmd[mask] = wrap_pi(out.yaw_cmd_rad[mask] - self.m_yaw_cmd[mask]) / dt_s
         self.m_yaw_cmd[mask] = out.yaw_cmd_rad[mask]
         self.m_phase[mask] = out.phase[mask]
 

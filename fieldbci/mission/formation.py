@@ -45,6 +45,28 @@ def expert_follower_velocity(
     return vel * np.minimum(1.0, max_speed_mps / np.maximum(speed, 1e-9))
 
 
+def rigid_slot_velocity_ned_mps(
+    master_vel_cmd_ned_mps: NDArray[np.float64],
+    master_yaw_rate_cmd_radps: NDArray[np.float64],
+    master_yaw_rad: NDArray[np.float64],
+    offsets_frd_m: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """The correct action of every follower at each master step (T, N, 3) NED m/s.
+
+    The velocity that keeps a slot rigid with the master: the master's commanded velocity
+    plus its commanded yaw rate (about down) crossed with the slot offset rotated into NED
+    by the master's heading, w z x (R(yaw) o) = w (-o_e, o_n, 0). Inputs (T, 3), (T,), (T,),
+    (N, 3), T master steps (scorer) or trials (env). A follower on the outside of a turn of
+    radius r must fly |o| w = v |o| / r faster than the master's command."""
+    c, s = np.cos(master_yaw_rad)[:, None], np.sin(master_yaw_rad)[:, None]
+    o = np.asarray(offsets_frd_m, dtype=np.float64)
+    off_n = c * o[None, :, 0] - s * o[None, :, 1]  # (T, N)
+    off_e = s * o[None, :, 0] + c * o[None, :, 1]
+    w = master_yaw_rate_cmd_radps[:, None]
+    spin = np.stack([-w * off_e, w * off_n, np.zeros_like(off_n)], axis=-1)
+    return master_vel_cmd_ned_mps[:, None, :] + spin
+
+
 def slot_errors_m(
     master_pos_ned_m: NDArray[np.float64],
     master_yaw_rad: NDArray[np.float64],
@@ -64,6 +86,7 @@ def formation_settled(errors_m: NDArray[np.float64], tolerance_m: float) -> NDAr
 __all__ = [
     "expert_follower_velocity",
     "formation_settled",
+    "rigid_slot_velocity_ned_mps",
     "slot_errors_m",
     "yaw_rotation",
 ]

@@ -14,11 +14,13 @@ from fieldbci.scoring.trial import score_log
 # The metrics averaged over runs (dotted keys reach into nested dicts).
 METRIC_KEYS: tuple[str, ...] = (
     "normalized_reward",
+    "normalized_reward_master_cmd",
     "mean_position_error_m",
     "mean_position_error_cruise_m",
     "completion_time_s",
     "energy_j.computation",
     "energy_j.communication",
+    "energy_j.comp_comm",
     "energy_j.propulsion",
     "energy_j.total",
     "energy_per_vehicle_j",
@@ -112,7 +114,8 @@ def score_logs(paths: Sequence[str | os.PathLike[str]]) -> dict[str, Any]:
 
 
 def comparison_table(agg: dict[str, Any], keys: Sequence[str] = (
-    "normalized_reward", "mean_position_error_cruise_m", "completion_time_s", "energy_j.total",
+    "normalized_reward", "normalized_reward_master_cmd", "mean_position_error_cruise_m", "completion_time_s",
+    "energy_j.comp_comm",
 )) -> str:
     """A plain-text table: one row per (algorithm, swarm size), mean +- CI per metric."""
     head = ["algorithm", "followers", "runs", *keys]

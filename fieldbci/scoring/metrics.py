@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+# The correct action of the normalized reward lives with the formation geometry.
+from fieldbci.mission.formation import rigid_slot_velocity_ned_mps as rigid_slot_velocity_ned_mps
 from fieldbci.mission.schema import Radio
 from fieldbci.radio.compute import compute_energy_j
 from fieldbci.radio.link import db_to_linear, rate_bps, tx_energy_j
@@ -19,6 +21,22 @@ NS = 1_000_000_000
 # A follower command older than this no longer counts as "what it commands now" (a follower
 # that stopped commanding must not keep scoring with its last setpoint).
 STALE_COMMAND_S = 0.25
+
+
+def commanded_yaw_rate_radps(t_ns: NDArray[np.int64], yaw_rad: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The yaw rate a heading command implies, for logs that carry only the heading.
+
+    Sample j gets wrap(yaw_j - yaw_(j-1)) / (t_j - t_(j-1)): what the SITL master itself
+    derives for its followers. `t_ns` sorted; the first sample, samples without a heading
+    (NaN: position or land setpoints) and their successors get 0."""
+    rate = np.zeros(len(t_ns))
+    if len(t_ns) < 2:
+        return rate
+    dt_s = np.diff(t_ns).astype(np.float64) / NS
+    dyaw = np.angle(np.exp(1j * np.diff(yaw_rad)))  # wrapped to (-pi, pi]; NaN stays NaN
+    ok = np.isfinite(dyaw) & (dt_s > 0)
+    rate[1:][ok] = dyaw[ok] / dt_s[ok]
+    return rate
 
 
 def normalized_reward(
@@ -41,6 +59,10 @@ def normalized_reward(
     Commands are held between steps, so the master commands in that window are the one
     active at t - delay_s and every one issued in (t - delay_s, t]. The master compared
     with itself scores every step: the result is sum(hits) / (n_followers x master steps).
+    `master_vel_ned_mps` (T, 3) is that command, the same for every follower (the
+    paper-literal `normalized_reward_master_cmd`); (T, N, 3) gives follower i its own
+    reference at each master step, the correct action of `rigid_slot_velocity_ned_mps`
+    (DESIGN's `normalized_reward`).
     Returns (swarm score, per-follower scores); None where there is no master step.
     """
     order = np.argsort(master_t_ns, kind="stable")
@@ -52,8 +74,11 @@ def normalized_reward(
     j_hi = np.searchsorted(mt, steps, side="right") - 1
     j_lo = np.maximum(np.searchsorted(mt, steps - d_ns, side="right") - 1, 0)
     width = int((j_hi - j_lo).max()) + 1
+    if mv.ndim == 3 and mv.shape[1] != len(followers):
+        raise ValueError(f"reference velocities for {mv.shape[1]} followers, {len(followers)} given")
     per: list[float | None] = []
-    for ft, fv in followers:
+    for i, (ft, fv) in enumerate(followers):
+        ref = mv[:, i] if mv.ndim == 3 else mv
         fo = np.argsort(ft, kind="stable")
         ft, fv = ft[fo], fv[fo]
         fi = np.searchsorted(ft, steps, side="right") - 1
@@ -72,7 +97,7 @@ def normalized_reward(
         for w in range(width):
             j = j_hi - w
             inside = j >= j_lo
-            diff = vf - mv[np.maximum(j, 0)]
+            diff = vf - ref[np.maximum(j, 0)]
             hit |= inside & (np.einsum("ti,ti->t", diff, diff) <= tol2)
         hit &= has
         per.append(float(hit.sum()) / len(steps))

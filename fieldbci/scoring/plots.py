@@ -119,7 +119,7 @@ PAPER_METRICS: tuple[tuple[str, str], ...] = (
     ("normalized_reward", "normalized reward"),
     ("mean_position_error_cruise_m", "relative position error (m)"),
     ("completion_time_s", "completion time (s)"),
-    ("energy_j.total", "energy, comp. + comm. (J)"),
+    ("energy_j.comp_comm", "energy, comp. + comm. (J)"),
 )
 
 

@@ -62,6 +62,49 @@ def _truth(data: FlightLogData) -> tuple[NDArray[np.int64], NDArray[np.float64],
     return t, pos, yaw, airborne
 
 
+def _energy(comp_j: float, comm_j: float, prop_j: float) -> dict[str, float | None]:
+    """The energy figures of DESIGN "Metrics": `comp_comm` is the paper's (computation plus
+    communication), `total` adds propulsion, by far the largest part."""
+    return {
+        "computation": _r(comp_j, 12),
+        "communication": _r(comm_j, 12),
+        "comp_comm": _r(comp_j + comm_j, 12),
+        "propulsion": _r(prop_j, 3),
+        "total": _r(comp_j + comm_j + prop_j, 3),
+    }
+
+
+def _correct_actions(data: FlightLogData, truth_t_ns: NDArray[np.int64], truth_yaw_rad: NDArray[np.float64],
+                     offsets_frd_m: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(S, N, 3) the rigid-slot correct action of every follower at each master setpoint,
+    in the order the setpoints were logged (`mt.rigid_slot_velocity_ned_mps`).
+
+    The commanded yaw rate is the setpoint's `yaw_rate_radps` where logged; logs from before
+    that field derive it from the commanded headings (`mt.commanded_yaw_rate_radps`). The
+    slot offset turns with the master's true heading at the setpoint (as the slots of the
+    position error do), its commanded heading where the truth has no sample near."""
+    sp = data.vehicle(0, "setpoint")
+    n = len(sp)
+    if n == 0:
+        return np.zeros((0, len(offsets_frd_m), 3))
+    order = np.argsort(sp.t_ns, kind="stable")
+    t_ns = sp.t_ns[order]
+    vel = sp.vectors("vel_ned_mps", fill=0.0)[order]
+    yaw_cmd = sp.scalars("yaw_rad")[order]
+    rate = sp.scalars("yaw_rate_radps")[order]
+    missing = ~np.isfinite(rate)
+    if missing.any():
+        rate[missing] = mt.commanded_yaw_rate_radps(t_ns, yaw_cmd)[missing]
+    idx, ok = mt.match_times(t_ns, truth_t_ns, tol_ns=100_000_000)
+    heading = np.where(ok, truth_yaw_rad[idx] if len(truth_t_ns) else 0.0, yaw_cmd)
+    unknown = ~np.isfinite(heading)
+    heading[unknown] = 0.0
+    rate[unknown] = 0.0  # no heading at all: nothing to turn the slot by
+    correct = np.empty((n, len(offsets_frd_m), 3))
+    correct[order] = mt.rigid_slot_velocity_ned_mps(vel, rate, heading, offsets_frd_m)
+    return correct
+
+
 def _check_vehicles(data: FlightLogData) -> None:
     missing = [k for k in range(data.n_vehicles) if len(data.vehicle(k, "truth")) == 0]
     if missing and len(missing) == data.n_vehicles:
@@ -123,13 +166,16 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
 
     mt_ns, mv = commands(0)
     reward: float | None = None
+    reward_mcmd: float | None = None
     reward_per: list[float | None] = [None] * n_f
+    reward_mcmd_per: list[float | None] = [None] * n_f
     if w0 is not None:
-        reward, reward_per = mt.normalized_reward(
-            mt_ns, mv, [commands(k) for k in range(1, n_v)],
-            tolerance_mps=mission.scoring.action_tolerance_mps,
-            delay_s=mission.scoring.action_delay_s, t0_ns=w0, t1_ns=w1,
-        )
+        fcmds = [commands(k) for k in range(1, n_v)]
+        kw: dict[str, Any] = {"tolerance_mps": mission.scoring.action_tolerance_mps,
+                              "delay_s": mission.scoring.action_delay_s, "t0_ns": w0, "t1_ns": w1}
+        correct = _correct_actions(data, t, yaw, offsets)
+        reward, reward_per = mt.normalized_reward(mt_ns, correct, fcmds, **kw)
+        reward_mcmd, reward_mcmd_per = mt.normalized_reward(mt_ns, mv, fcmds, **kw)
     if w0 is not None and len(mt_ns) == 0:
         warnings.append("no master setpoints: normalized_reward is null")
 
@@ -187,17 +233,13 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
             "role": "master" if k == 0 else "follower",
             "slot": None if k == 0 else mission.swarm.slots[k - 1],
             "cpu_hz": float(cpu_hz[k]),
-            "energy_j": {
-                "computation": _r(e_comp[k], 12),
-                "communication": _r(e_comm[k], 12),
-                "propulsion": _r(e_prop[k], 3),
-                "total": _r(e_comp[k] + e_comm[k], 12),
-            },
+            "energy_j": _energy(e_comp[k], e_comm[k], e_prop[k]),
             "min_separation_m": _r(sep.per_vehicle_min_m[k]),
             "samples": len(data.vehicle(k, "truth")),
         }
         if k > 0:
             row["normalized_reward"] = _r(reward_per[k - 1])
+            row["normalized_reward_master_cmd"] = _r(reward_mcmd_per[k - 1])
             row["mean_position_error_m"] = _r(mean_err(in_win, k - 1))
             row["mean_position_error_cruise_m"] = _r(mean_err(in_cru, k - 1))
             row["max_position_error_m"] = _r(float(np.nanmax(err[in_win, k - 1]))) if in_win.any() else None
@@ -218,15 +260,11 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
         "completed": times.end_ns is not None,
         "duration_s": _r((t_last - int(t[0])) / NS if len(t) else 0.0, 3),
         "normalized_reward": _r(reward),
+        "normalized_reward_master_cmd": _r(reward_mcmd),
         "mean_position_error_m": _r(mean_err(in_win)),
         "mean_position_error_cruise_m": _r(mean_err(in_cru)),
         "completion_time_s": _r(times.completion_time_s, 3),
-        "energy_j": {
-            "computation": _r(ec, 12),
-            "communication": _r(em, 12),
-            "propulsion": _r(ep, 3),
-            "total": _r(ec + em, 12),
-        },
+        "energy_j": _energy(ec, em, ep),
         "energy_per_vehicle_j": _r((ec + em) / n_v, 12),
         "min_separation_m": _r(sep.min_m),
         "min_separation_pair": list(sep.min_pair) if sep.min_pair else None,

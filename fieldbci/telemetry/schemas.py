@@ -67,7 +67,11 @@ SETPOINT = _obj(
         "vel_ned_mps": {**_vec(3, nullable=True), "description": "commanded velocity NED (m/s)"},
         "yaw_rad": {**_NUM_OR_NULL, "description": "commanded heading (rad)"},
         "pos_ned_m": {**_vec(3, nullable=True), "description": "commanded position NED (m)"},
+        # Optional (logs before it lack it): the master's commanded yaw rate, which the
+        # normalized reward's correct action turns the slots with.
+        "yaw_rate_radps": {**_NUM_OR_NULL, "description": "commanded yaw rate about down (rad/s)"},
     },
+    required=["mode", "vel_ned_mps", "yaw_rad", "pos_ned_m"],
 )
 POLICY = _obj(
     "fieldbci.PolicyStep",

@@ -303,11 +303,15 @@ class FlightLog:
         yaw_rad: float | None = None,
         pos_ned_m: Sequence[float] | np.ndarray | None = None,
         mode: str = "velocity",
+        yaw_rate_radps: float | None = None,
     ) -> None:
-        """What vehicle k's controller commanded at this control step (master too)."""
+        """What vehicle k's controller commanded at this control step (master too);
+        `yaw_rate_radps`: the commanded yaw rate, logged where the controller has one."""
         if not self._check(k):
             return
         msg = {"mode": mode, "vel_ned_mps": _vec(vel_ned_mps), "yaw_rad": _num(yaw_rad), "pos_ned_m": _vec(pos_ned_m)}
+        if yaw_rate_radps is not None:
+            msg["yaw_rate_radps"] = _num(yaw_rate_radps)
         self._queue.put((1, int(t_ns), self._topic_ch["setpoint"][k], msg))
 
     def policy(

@@ -17,7 +17,8 @@ from typing import Any
 from fieldbci.mission.loader import Mission
 from fieldbci.trial.trial import PolicyLike, Trial, resolve_policy
 
-METRICS = ("normalized_reward", "mean_position_error_m", "mean_position_error_cruise_m", "completion_time_s")
+METRICS = ("normalized_reward", "normalized_reward_master_cmd", "mean_position_error_m", "mean_position_error_cruise_m",
+           "completion_time_s")
 
 
 def fly_headless(mission: Mission, policy: PolicyLike, *, seed: int, log_path: Path) -> dict[str, Any]:
