@@ -70,7 +70,7 @@ def _energy(comp_j: float, comm_j: float, prop_j: float) -> dict[str, float | No
         "communication": _r(comm_j, 12),
         "comp_comm": _r(comp_j + comm_j, 12),
         "propulsion": _r(prop_j, 3),
-        "total": _r(comp_j + comm_j + prop_j, 3),
+        "total": _r(comp_j + comm_j + prop_j, 9),
     }
 
 

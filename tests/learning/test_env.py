@@ -72,7 +72,7 @@ def test_imitation_hit_rule(tiny: Mission) -> None:
         cmd = env.master_cmd
         copy = np.repeat(cmd[:, None, :], 3, axis=1)
         r = env.step(copy)
-        assert r.imitation_hit.all()  # the master's own command always scores
+        assert r.imitation_hit.all()  # tiny's gentle turn: the master's command is within 1 m/s of every slot's
     for _ in range(30):
         off = np.repeat(env.master_cmd[:, None, :], 3, axis=1) + np.array([0.0, 0.0, 5.0], np.float32)
         assert not env.step(off).imitation_hit.any()  # 5 m/s of sink is never within 1 m/s

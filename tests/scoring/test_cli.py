@@ -25,10 +25,16 @@ def hand(tmp_path_factory: pytest.TempPathFactory, hand_log_writer: Callable[...
 def test_score_json_keys(hand: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["score", str(hand), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    for key in ("normalized_reward", "mean_position_error_m", "mean_position_error_cruise_m", "completion_time_s",
+    for key in ("normalized_reward", "normalized_reward_master_cmd", "mean_position_error_m", "mean_position_error_cruise_m", "completion_time_s",
                 "min_separation_m", "separation_violations", "link_delivery_ratio", "link_delay_s", "per_vehicle"):
         assert key in out
-    assert set(out["energy_j"]) == {"computation", "communication", "propulsion", "total"}
+    assert set(out["energy_j"]) == {"computation", "communication", "comp_comm", "propulsion", "total"}
+    e = out["energy_j"]
+    assert e["comp_comm"] == pytest.approx(e["computation"] + e["communication"], rel=1e-9)
+    assert e["total"] == pytest.approx(e["comp_comm"] + e["propulsion"], rel=1e-9)
+    # The hand log's master holds its heading: the rigid-slot rule and the paper's agree.
+    assert out["normalized_reward_master_cmd"] == out["normalized_reward"]
+    assert all("normalized_reward_master_cmd" in row for row in out["per_vehicle"][1:])
     assert out["completion_time_s"] == 7.5 and len(out["per_vehicle"]) == 4
 
 

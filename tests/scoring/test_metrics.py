@@ -97,11 +97,15 @@ def test_energy_equations(scores: dict) -> None:
     assert (e1, e2, e3) == pytest.approx((5.920047642990344e-05, 3.07590109642113e-05, 1.2940057072377274e-04))
     assert pv[0]["energy_j"]["communication"] == pytest.approx(e1 + e2 + e3, rel=1e-9)
     assert scores["energy_j"]["communication"] == pytest.approx(2.1936005811788747e-04, rel=1e-9)
-    assert scores["energy_j"]["total"] == pytest.approx(6.36e-3 + 2.1936005811788747e-04, rel=1e-9)
+    assert scores["energy_j"]["comp_comm"] == pytest.approx(6.36e-3 + 2.1936005811788747e-04, rel=1e-9)
+    assert pv[0]["energy_j"]["comp_comm"] == pytest.approx(4.4e-3 + e1 + e2 + e3, rel=1e-9)
     # Propulsion: master 100 W for 10 s = 1000 J; follower 1 ramps 10 t W: 500 J.
     assert pv[0]["energy_j"]["propulsion"] == 1000.0
     assert pv[1]["energy_j"]["propulsion"] == 500.0
     assert scores["energy_j"]["propulsion"] == 1500.0
+    # total: computation + communication + propulsion.
+    assert scores["energy_j"]["total"] == pytest.approx(1500.0 + 6.36e-3 + 2.1936005811788747e-04, rel=1e-12)
+    assert pv[1]["energy_j"]["total"] == pytest.approx(500.0 + 1.96e-3, rel=1e-12)
     assert not scores["warnings"]  # the logged energy_j agrees with the recomputation
 
 

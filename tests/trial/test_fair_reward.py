@@ -1,0 +1,83 @@
+"""The privileged expert earns the normalized reward on a tight spiral, headless and through
+the full SITL stack; on spiral_5 the new figure is reported beside the paper-literal one.
+
+missions/tight_2.yaml: radius 18 m at 6 m/s (0.33 rad/s), followers left and right at 4 m.
+A follower holding its slot flies 1.33 m/s off the master's command, beyond the 1 m/s
+tolerance, so the paper-literal rule (`normalized_reward_master_cmd`) scores the expert as
+wrong for most of the cruise (measured seed 0: 0.63 headless, 0.78 SITL) and the
+rigid-slot rule (`normalized_reward`) as right (0.995 headless, 1.000 SITL).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+from pathlib import Path
+
+from fieldbci.mission import load_mission
+from fieldbci.trial.compare import fly_headless, fly_sitl
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _free_udp_base_port(n: int) -> int:
+    """A base port with n consecutive free UDP ports on loopback, asked of the OS."""
+    for _ in range(50):
+        socks: list[socket.socket] = []
+        try:
+            first = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(first)
+            first.bind(("127.0.0.1", 0))
+            base = first.getsockname()[1]
+            if base + n > 65535:
+                continue
+            for k in range(1, n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError(f"no {n} consecutive free UDP ports")
+
+
+def _check_tight(score: dict, *, old_below: float) -> None:
+    assert score["completed"] and not score["truncated"], score["warnings"]
+    assert score["mean_position_error_cruise_m"] < 0.5, score  # it really holds its slots
+    assert score["normalized_reward"] >= 0.95, score
+    assert score["normalized_reward_master_cmd"] < old_below, score
+    for row in score["per_vehicle"][1:]:
+        assert row["normalized_reward"] >= 0.95, row
+        assert row["normalized_reward_master_cmd"] < row["normalized_reward"], row
+
+
+def test_expert_on_a_tight_spiral_headless(tmp_path: Path) -> None:
+    mission = load_mission(ROOT / "missions" / "tight_2.yaml")
+    score = fly_headless(mission, "expert", seed=0, log_path=tmp_path / "tight-headless.mcap")
+    print("tight_2 headless:", score["normalized_reward"], score["normalized_reward_master_cmd"])
+    _check_tight(score, old_below=0.8)
+
+
+def test_expert_on_a_tight_spiral_through_sitl(tmp_path: Path) -> None:
+    mission = load_mission(ROOT / "missions" / "tight_2.yaml")
+    score = asyncio.run(fly_sitl(mission, "expert", seed=0, log_path=tmp_path / "tight-sitl.mcap", speed=5.0,
+                                 base_port=_free_udp_base_port(mission.n_vehicles)))
+    print("tight_2 SITL:", score["normalized_reward"], score["normalized_reward_master_cmd"])
+    _check_tight(score, old_below=0.92)
+
+
+def test_spiral5_reports_both_figures(tmp_path: Path) -> None:
+    """On the shipped mission (30-50 m radius, 3 m slots) the old rule was nearly fair
+    already: both figures are reported, the new one at least the old one for the expert."""
+    mission = load_mission(ROOT / "missions" / "spiral_5.yaml")
+    score = fly_headless(mission, "expert", seed=0, log_path=tmp_path / "spiral5.mcap")
+    new, old = score["normalized_reward"], score["normalized_reward_master_cmd"]
+    print("spiral_5 headless:", new, old)
+    assert score["completed"]
+    assert 0.0 <= old <= new <= 1.0
+    assert new >= 0.95
+    for row in score["per_vehicle"][1:]:
+        assert row["normalized_reward_master_cmd"] <= row["normalized_reward"], row
