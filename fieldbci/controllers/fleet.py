@@ -31,7 +31,7 @@ class TrialLog(Protocol):
 
     def telemetry(self, t_ns: int, k: int, fields: dict[str, Any]) -> None: ...
     def setpoint(self, t_ns: int, k: int, vel_ned_mps: Any, yaw_rad: float | None = None,
-                 pos_ned_m: Any = None, mode: str = "velocity") -> None: ...
+                 pos_ned_m: Any = None, mode: str = "velocity", yaw_rate_radps: float | None = None) -> None: ...
     def policy(self, t_ns: int, k: int, action_ned_mps: Any, *, obs_age_s: float | None,
                belief_norm: float, compute_cycles: float) -> None: ...
     def mission(self, t_ns: int, phase: str, *, hover_index: int | None = None, detail: str = "") -> None: ...
@@ -45,7 +45,7 @@ class NullLog:
         pass
 
     def setpoint(self, t_ns: int, k: int, vel_ned_mps: Any, yaw_rad: float | None = None,
-                 pos_ned_m: Any = None, mode: str = "velocity") -> None:
+                 pos_ned_m: Any = None, mode: str = "velocity", yaw_rate_radps: float | None = None) -> None:
         pass
 
     def policy(self, t_ns: int, k: int, action_ned_mps: Any, *, obs_age_s: float | None,
