@@ -22,6 +22,7 @@ from typing import Any
 from fieldbci.controllers.fleet import ControllerTimeouts
 from fieldbci.controllers.policies import ExpertPolicy, FollowerPolicy
 from fieldbci.errors import FieldbciError
+from fieldbci.mission.family import Family
 from fieldbci.mission.loader import Mission
 from fieldbci.mission.loader import load_mission as _load_mission
 from fieldbci.trial.result import TrialProgress, TrialResult
@@ -31,6 +32,24 @@ from fieldbci.trial.trial import Trial, resolve_policy
 def load_mission(path: str | os.PathLike[str]) -> Mission:
     """Load and validate a mission YAML (FieldbciError naming every bad field)."""
     return _load_mission(Path(path))
+
+
+def generate_missions(
+    family: str | os.PathLike[str] | Family, n: int, seed: int, out_dir: str | os.PathLike[str] | None = None,
+) -> list[Mission]:
+    """Draw `n` flyable missions from a family (a file path or a loaded `Family`) with `seed`.
+
+    The same family and seed give the same missions (byte-identical YAML); with `out_dir`
+    the YAMLs are also written there as `{family}-s{seed}-{i:03d}.yaml`. Infeasible draws are
+    redrawn (logged); an infeasible family raises FamilyError (a FieldbciError).
+    """
+    from fieldbci.mission.family import generate, load_family, write_generated
+
+    fam = family if isinstance(family, Family) else load_family(Path(family))
+    gen = generate(fam, n, seed)
+    if out_dir is not None:
+        write_generated(gen, out_dir)
+    return list(gen.missions)
 
 
 def load_policy(path: str | os.PathLike[str]) -> FollowerPolicy | ExpertPolicy:
@@ -49,10 +68,12 @@ def score(log_path: str | os.PathLike[str] | None) -> dict[str, Any]:
 
 __all__ = [
     "ControllerTimeouts",
+    "Family",
     "Mission",
     "Trial",
     "TrialProgress",
     "TrialResult",
+    "generate_missions",
     "load_mission",
     "load_policy",
     "score",

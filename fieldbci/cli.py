@@ -14,6 +14,7 @@ from fieldbci.errors import FieldbciError
 # Order is the order of `fieldbci --help`. A module missing here is a bug, not a user error.
 COMMAND_MODULES: tuple[str, ...] = (
     "validate",
+    "missions",
     "sim",
     "sitl",
     "fly",
