@@ -19,8 +19,12 @@ def register(subparsers: Any) -> None:
         description="Fly MISSION headless in this process on JSBSim: takeoff, assembly, the guided "
         "spiral with hovers, landing. Prints each vehicle's tracking error and the minimum separation.",
     )
-    p.add_argument("mission", metavar="MISSION", help="mission YAML file")
-    p.add_argument("--seed", type=int, default=0, help="RNG seed (radio, sensors, gusts); default 0")
+    p.add_argument("mission", metavar="MISSION", help="mission YAML file, a directory of missions (every *.yaml "
+                   "flown, one table row each, mean with 95%% CI) or a family file (--n missions drawn with --seed)")
+    p.add_argument("--seed", type=int, default=0, help="RNG seed (radio, sensors, gusts); default 0. Over a "
+                   "directory or family: flight k uses seed + k, and a family's missions are drawn with seed")
+    p.add_argument("--n", type=int, default=None, metavar="N", help="family only: how many missions (default 10)")
+    p.add_argument("--json", metavar="PATH", default=None, help="directory or family: write the table as JSON")
     p.add_argument("--followers", choices=FOLLOWERS, default="expert",
                    help="expert: privileged reference; expert-telemetry: expert on noisy GPS; "
                    "hover: holds position (a deliberately bad follower)")
@@ -29,7 +33,8 @@ def register(subparsers: Any) -> None:
     where.add_argument("--log-dir", metavar="DIR", help="write a timestamped MCAP log in DIR (default flightlogs/)")
     where.add_argument("--no-log", action="store_true", help="do not write a flight log")
     p.add_argument("--workers", type=int, default=1, metavar="N",
-                   help="split the JSBSim vehicles over N processes (same flight; faster with N free cores)")
+                   help="one mission: split its JSBSim vehicles over N processes (same flight; faster with N "
+                   "free cores); a directory or family: fly N missions at a time, one process each")
     p.add_argument("--max-sim-s", type=float, default=None, metavar="S", help="stop after S seconds of sim time")
     p.set_defaults(func=run)
 
@@ -43,7 +48,29 @@ def _log_path(args: argparse.Namespace, mission_name: str) -> Path | None:
     return Path(args.log_dir or "flightlogs") / f"sim-{mission_name}-{args.followers}-seed{args.seed}-{stamp}.mcap"
 
 
+def run_many(args: argparse.Namespace) -> int:
+    from fieldbci.commands.batch import resolve, run_batch
+
+    if args.log:
+        raise FieldbciError("--log names one file; over a directory or family use --log-dir DIR (or --no-log)")
+    if args.max_sim_s is not None and not args.max_sim_s > 0:
+        raise FieldbciError(f"--max-sim-s must be > 0, got {args.max_sim_s}")
+    mset = resolve(args.mission, n=args.n, seed=args.seed)
+    stamp = dt.datetime.now(dt.UTC).strftime("%Y%m%dT%H%M%SZ")
+    log_dir = None if args.no_log else Path(args.log_dir or "flightlogs") / f"sim-{mset.label}-{args.followers}-{stamp}"
+    heading = f"{args.mission}: {len(mset.missions)} missions, followers {args.followers}, seeds {args.seed}.."
+    heading += f"{args.seed + len(mset.missions) - 1}, {min(args.workers, len(mset.missions))} workers"
+    return run_batch(mset, follower=args.followers, seed=args.seed, runs=1, workers=args.workers, log_dir=log_dir,
+                     max_sim_s=args.max_sim_s, json_path=args.json, source_kind="sim", heading=heading)
+
+
 def run(args: argparse.Namespace) -> int:
+    from fieldbci.commands.batch import input_kind
+
+    if input_kind(args.mission) != "mission":
+        return run_many(args)
+    if args.n is not None or args.json is not None:
+        raise FieldbciError("--n and --json are for a directory or a family file, not one mission")
     mission = load_mission(args.mission)
     if args.max_sim_s is not None and not args.max_sim_s > 0:
         raise FieldbciError(f"--max-sim-s must be > 0, got {args.max_sim_s}")
