@@ -48,7 +48,7 @@ def generate_missions(
     fam = family if isinstance(family, Family) else load_family(Path(family))
     gen = generate(fam, n, seed)
     if out_dir is not None:
-        write_generated(gen, out_dir)
+        write_generated(gen, Path(out_dir))
     return list(gen.missions)
 
 

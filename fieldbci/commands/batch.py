@@ -278,7 +278,7 @@ def footer(summary: dict[str, Any]) -> list[str]:
 def make_tasks(missions: Sequence[Mission], *, follower: str, seed: int, runs: int, log_dir: Path,
                max_sim_s: float | None, source_kind: str) -> list[Flight]:
     """Flight k (missions in order, `runs` each) uses seed + k."""
-    tasks = []
+    tasks: list[Flight] = []
     tag = Path(follower).stem if follower not in BUILTIN_FOLLOWERS else follower
     for m in missions:
         for _ in range(runs):

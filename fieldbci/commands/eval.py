@@ -15,9 +15,14 @@ from fieldbci.mission import load_mission
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser("eval", help="evaluate a policy checkpoint on JSBSim (headless), logged and scored")
-    p.add_argument("mission", metavar="MISSION", help="mission YAML file")
+    p.add_argument("mission", metavar="MISSION", help="mission YAML file, a directory of missions or a family "
+                   "file (--n missions drawn with --seed): one table row per flight, mean with 95%% CI")
     p.add_argument("--policy", required=True, metavar="CKPT", help="checkpoint from `fieldbci train`")
-    p.add_argument("--runs", type=int, default=5, help="independent runs (default 5)")
+    p.add_argument("--runs", type=int, default=None,
+                   help="independent runs per mission (default 5 for one mission, 1 over a directory or family)")
+    p.add_argument("--n", type=int, default=None, metavar="N", help="family only: how many missions (default 10)")
+    p.add_argument("--workers", type=int, default=1, metavar="W",
+                   help="directory or family: fly W missions at a time, one process each (default 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first run; run k uses seed + k")
     p.add_argument("--log-dir", metavar="DIR", default=None, help="where the MCAP logs go (default flightlogs/eval-<time>)")
     p.add_argument("--max-sim-s", type=float, default=None, help="stop a run after this much sim time")
@@ -70,14 +75,54 @@ def evaluate_checkpoint(
     return scores
 
 
+def run_many(args: argparse.Namespace) -> int:
+    """A directory or family: every mission flown with the checkpoint, one row per flight.
+
+    The checkpoint's mission hash is not checked (these are other missions by design); its
+    follower count must match every mission's, checked before anything flies.
+    """
+    from fieldbci.commands.batch import resolve, run_batch
+    from fieldbci.learning.policy import load_policy
+
+    runs = 1 if args.runs is None else args.runs
+    if runs < 1:
+        raise FieldbciError(f"--runs must be >= 1, got {runs}")
+    if args.max_sim_s is not None and not args.max_sim_s > 0:
+        raise FieldbciError(f"--max-sim-s must be > 0, got {args.max_sim_s}")
+    policy = load_policy(args.policy, mission_sha256=None)
+    mset = resolve(args.mission, n=args.n, seed=args.seed)
+    n_trained = policy.header.get("n_followers")
+    if n_trained is not None:
+        wrong = [m.name for m in mset.missions if m.n_followers != int(n_trained)]
+        if wrong:
+            raise FieldbciError(f"checkpoint {args.policy}: trained for {n_trained} followers; "
+                                f"{len(wrong)} missions have another count: {', '.join(wrong[:5])}")
+    log_dir = Path(args.log_dir) if args.log_dir else Path("flightlogs") / (
+        f"eval-{mset.label}-" + _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ"))
+    n_flights = runs * len(mset.missions)
+    heading = (f"{args.mission}: {len(mset.missions)} missions x {runs} runs, policy {args.policy} ({policy.algo}), "
+               f"seeds {args.seed}..{args.seed + n_flights - 1}, {min(args.workers, n_flights)} workers")
+    return run_batch(mset, follower=str(args.policy), seed=args.seed, runs=runs, workers=args.workers,
+                     log_dir=log_dir, max_sim_s=args.max_sim_s, json_path=args.json, source_kind="eval",
+                     heading=heading)
+
+
 def run(args: argparse.Namespace) -> int:
+    from fieldbci.commands.batch import input_kind
     from fieldbci.scoring.aggregate import comparison_table
+
+    if input_kind(args.mission) != "mission":
+        return run_many(args)
+    if args.n is not None:
+        raise FieldbciError("--n is for a family file, not one mission")
+    if args.workers != 1:
+        raise FieldbciError("--workers is for a directory or a family; one mission's runs fly in this process")
 
     log_dir = Path(args.log_dir) if args.log_dir else Path("flightlogs") / (
         "eval-" + _dt.datetime.now(_dt.UTC).strftime("%Y%m%dT%H%M%SZ")
     )
     scores = evaluate_checkpoint(
-        args.mission, args.policy, runs=args.runs, seed=args.seed, log_dir=log_dir,
+        args.mission, args.policy, runs=5 if args.runs is None else args.runs, seed=args.seed, log_dir=log_dir,
         max_sim_s=args.max_sim_s, allow_other_mission=args.allow_other_mission,
     )
     print(comparison_table(scores))

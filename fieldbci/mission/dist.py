@@ -105,7 +105,7 @@ def number(*, integer: bool = False, gt: float | None = None, ge: float | None =
                 return _choice(raw, check)
             unknown = sorted(set(raw) - _RANGE_KEYS)
             if unknown:
-                raise ValueError(f"{unknown[0]}: unknown key (a range is {{min: a, max: b}}, a choice {{choice: [...]}})")
+                raise ValueError(f"{unknown[0]}: unknown key (a range has min, max and log; a choice has choice)")
             for key in ("min", "max"):
                 if key not in raw:
                     raise ValueError(f"{key}: required in a range")
@@ -122,7 +122,7 @@ def number(*, integer: bool = False, gt: float | None = None, ge: float | None =
             kind = "int" if integer else ("loguniform" if log else "uniform")
             return Dist(kind, (lo, hi))
         if isinstance(raw, list):
-            raise ValueError("a list is not a range here: write {min: a, max: b} or {choice: [...]}")
+            raise ValueError("a list is not a range here; write a range as {min, max} or a choice as {choice}")
         return Dist.fixed(check(raw))
 
     return parse
@@ -141,7 +141,7 @@ def options(allowed: Sequence[Any], type_name: str) -> Callable[[Any], Dist]:
             return raw
         if isinstance(raw, dict):
             if "choice" not in raw:
-                raise ValueError(f"{type_name} field: give a value or {{choice: [...]}}")
+                raise ValueError(f"must be one of {list(allowed)} ({type_name}) or {{choice}} of them")
             return _choice(raw, check)
         return Dist.fixed(check(raw))
 

@@ -23,7 +23,6 @@ from fieldbci.mission.schema import (
     SlotName,
 )
 
-
 Pos = Annotated[Dist, PlainValidator(number(gt=0))]
 NonNeg = Annotated[Dist, PlainValidator(number(ge=0))]
 Prob = Annotated[Dist, PlainValidator(number(ge=0, le=1))]
@@ -38,7 +37,7 @@ class FStrict(BaseModel):
 class FSwarm(FStrict):
     followers: Annotated[Dist, PlainValidator(number(integer=True, ge=1, le=11))]
     # The slot set formations are drawn from (distinct names, a random subset of `followers`).
-    slots: tuple[SlotName, ...] = tuple(SLOT_OFFSETS_FRD)  # type: ignore[assignment]
+    slots: tuple[SlotName, ...] = tuple(SLOT_OFFSETS_FRD)  # type: ignore[arg-type]
     slot_spacing_m: Pos = Dist.fixed(3.0)
     min_separation_m: Pos = Dist.fixed(1.5)
 
