@@ -202,26 +202,32 @@ COLUMNS: tuple[tuple[str, str, str], ...] = (
 )
 
 
+# Shown when the scorer reports it (the paper-literal reward, against the master's raw command).
+MASTER_CMD_COLUMN = ("normalized_reward_master_cmd", "reward (master cmd)", "{:.3f}")
+
+
+def columns(rows: Sequence[dict[str, Any]]) -> tuple[tuple[str, str, str], ...]:
+    if any(r.get(MASTER_CMD_COLUMN[0]) is not None for r in rows):
+        return (COLUMNS[0], MASTER_CMD_COLUMN, *COLUMNS[1:])
+    return COLUMNS
+
+
 def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Mean and 95 % CI of each column; incomplete flights: reward 0, no completion time."""
     from fieldbci.scoring.aggregate import mean_ci95
 
     out: dict[str, Any] = {}
-    for key, _, _ in COLUMNS:
+    for key, _, _ in columns(rows):
         vals = []
         for r in rows:
             v = r.get(key)
-            if key == "normalized_reward" and not r["completed"]:
+            if key.startswith("normalized_reward") and v is not None and not r["completed"]:
                 v = 0.0
             if key == "completion_time_s" and not r["completed"]:
                 v = None
             if v is not None:
                 vals.append(float(v))
         out[key] = mean_ci95(vals)
-    if any(r.get("normalized_reward_master_cmd") is not None for r in rows):
-        out["normalized_reward_master_cmd"] = mean_ci95(
-            [float(r["normalized_reward_master_cmd"]) if r["completed"] else 0.0
-             for r in rows if r.get("normalized_reward_master_cmd") is not None])
     out["flights"] = len(rows)
     out["completed"] = sum(bool(r["completed"]) for r in rows)
     out["flights_losing_a_follower"] = sum(r["followers_lost"] > 0 for r in rows)
@@ -237,13 +243,14 @@ def _cell(fmt: str, v: Any) -> str:
 
 
 def format_table(rows: Sequence[dict[str, Any]], summary: dict[str, Any]) -> str:
-    head = ["mission", "seed", *[h for _, h, _ in COLUMNS], "complete"]
+    cols = columns(rows)
+    head = ["mission", "seed", *[h for _, h, _ in cols], "complete"]
     table = [head]
     for r in rows:
-        table.append([r["mission"], str(r["seed"]), *[_cell(f, r.get(k)) for k, _, f in COLUMNS],
+        table.append([r["mission"], str(r["seed"]), *[_cell(f, r.get(k)) for k, _, f in cols],
                       "yes" if r["completed"] else "no"])
     mean = ["mean +- 95% CI", ""]
-    for key, _, fmt in COLUMNS:
+    for key, _, fmt in cols:
         m = summary[key]
         f = "{:.3f}" if fmt == "{:d}" else fmt
         if m["mean"] is None:

@@ -120,3 +120,25 @@ def test_bad_batch_input_is_a_clear_error(argv: list[str], expected: str, tmp_pa
     assert main(args) == 2
     err = capsys.readouterr().err
     assert expected in err, err
+
+
+def _row(i: int, reward: float, completed: bool, master_cmd: float | None) -> dict[str, object]:
+    return {"index": i, "mission": f"m{i}", "seed": i, "normalized_reward": reward,
+            "normalized_reward_master_cmd": master_cmd, "slot_error_mean_cruise_m": 0.5 + i,
+            "slot_error_max_m": 2.0, "followers_lost": i, "separation_violations": 0,
+            "completion_time_s": 60.0 + 10 * i, "completed": completed}
+
+
+def test_table_mean_counts_an_unfinished_flight_as_reward_zero_and_shows_the_master_cmd_reward() -> None:
+    from fieldbci.commands.batch import format_table, summarize
+
+    rows = [_row(0, 0.9, True, 0.7), _row(1, 0.8, True, 0.6), _row(2, 0.95, False, 0.9)]
+    s = summarize(rows)
+    assert s["normalized_reward"]["mean"] == pytest.approx((0.9 + 0.8 + 0.0) / 3)
+    assert s["normalized_reward_master_cmd"]["mean"] == pytest.approx((0.7 + 0.6 + 0.0) / 3)
+    assert s["completion_time_s"]["mean"] == pytest.approx(65.0) and s["completion_time_s"]["n"] == 2
+    assert s["flights_losing_a_follower"] == 2 and s["followers_lost_total"] == 3 and s["completed"] == 2
+    text = format_table(rows, s)
+    assert "reward (master cmd)" in text.splitlines()[0]
+    assert text.splitlines()[-1].rstrip().endswith("2/3")
+    assert "reward (master cmd)" not in format_table(rows[:1], summarize([_row(0, 0.9, True, None)]))
