@@ -141,4 +141,5 @@ def test_table_mean_counts_an_unfinished_flight_as_reward_zero_and_shows_the_mas
     text = format_table(rows, s)
     assert "reward (master cmd)" in text.splitlines()[0]
     assert text.splitlines()[-1].rstrip().endswith("2/3")
-    assert "reward (master cmd)" not in format_table(rows[:1], summarize([_row(0, 0.9, True, None)]))
+    plain = [_row(0, 0.9, True, None)]
+    assert "reward (master cmd)" not in format_table(plain, summarize(plain))
