@@ -38,6 +38,9 @@ class BroadcastLinks:
     def send(self, msg: MasterBroadcast, distances_m: ArrayLike) -> Packets:
         """Transmit `msg` (sent at `msg.t_sent_ns`) to every follower at the given distances (N,)."""
         with self._lock:
+            if self._msgs:  # forget the messages no longer in flight (received or dropped)
+                live = set(self.channel.in_flight("msg_id").tolist())
+                self._msgs = {m: b for m, b in self._msgs.items() if m in live}
             mid = self._next_id
             self._next_id += 1
             self._msgs[mid] = msg
@@ -57,10 +60,6 @@ class BroadcastLinks:
                 ids = self.channel.newest["msg_id"]
                 for i in np.flatnonzero(changed):
                     self.latest[i] = self._msgs[int(ids[i])]
-            if len(self._msgs) > 0:
-                live = set(self.channel.in_flight("msg_id").tolist())
-                for mid in [m for m in self._msgs if m not in live]:
-                    del self._msgs[mid]
 
     def newest(self, follower_index: int, t_ns: int) -> MasterBroadcast | None:
         """The newest broadcast delivered to follower `follower_index` by sim time `t_ns`."""

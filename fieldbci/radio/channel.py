@@ -111,6 +111,7 @@ class Channel:
         self._arrive_ns = np.full((n_links, k), EMPTY_NS, dtype=np.int64)
         self._sent_ns = np.full((n_links, k), NONE_NS, dtype=np.int64)
         self._fly = {n: np.zeros((n_links, k, *tr), dtype=dt) for n, (tr, dt) in self._spec.items()}
+        self._next_arrive_ns = int(EMPTY_NS)  # earliest arrival in flight: `release` is free before it
         self._newest_sent = np.full(n_links, NONE_NS, dtype=np.int64)
         self._newest = {n: np.zeros((n_links, *tr), dtype=dt) for n, (tr, dt) in self._spec.items()}
         # Views of the flat receivers in the batch's shape (updated in place by `release`).
@@ -181,7 +182,9 @@ class Channel:
             self._grow()
             free = self._arrive_ns[rows] == EMPTY_NS
         slot = np.argmax(free, axis=-1)
-        self._arrive_ns[rows, slot] = t[ok] + np.round(delay_s[ok] * 1e9).astype(np.int64)
+        arrive = t[ok] + np.round(delay_s[ok] * 1e9).astype(np.int64)
+        self._arrive_ns[rows, slot] = arrive
+        self._next_arrive_ns = min(self._next_arrive_ns, int(arrive.min()))
         self._sent_ns[rows, slot] = t[ok]
         m = len(ok)
         for name, (tr, _) in self._spec.items():
@@ -205,7 +208,15 @@ class Channel:
         """Deliver every packet that has arrived by `t_ns` (broadcast to `shape`); each link keeps
         the newest-sent of what it has (older arrivals are discarded). Returns where the newest
         packet changed (shape)."""
-        t = np.broadcast_to(np.asarray(t_ns, dtype=np.int64), self.shape).ravel()
+        if isinstance(t_ns, int | np.integer):
+            t_latest = int(t_ns)
+        else:
+            t_arr = np.asarray(t_ns, dtype=np.int64)
+            t_latest = int(t_arr.max(initial=NONE_NS))
+        if t_latest < self._next_arrive_ns:  # nothing due yet (most calls)
+            return np.zeros(self.shape, dtype=bool)
+        t_arr = np.asarray(t_ns, dtype=np.int64)
+        t = np.broadcast_to(t_arr, self.shape).ravel()
         changed = np.zeros(len(t), dtype=bool)
         arrived = self._arrive_ns <= t[:, None]
         rows = np.flatnonzero(arrived.any(axis=1))
@@ -222,6 +233,7 @@ class Channel:
             changed[up] = True
             self._arrive_ns[rows] = np.where(arr, EMPTY_NS, self._arrive_ns[rows])
             self._sent_ns[rows] = np.where(arr, NONE_NS, self._sent_ns[rows])
+        self._next_arrive_ns = int(self._arrive_ns.min())
         return changed.reshape(self.shape)
 
     @property
@@ -241,6 +253,7 @@ class Channel:
         self._arrive_ns[flat] = EMPTY_NS
         self._sent_ns[flat] = NONE_NS
         self._newest_sent[flat] = NONE_NS
+        self._next_arrive_ns = int(self._arrive_ns.min())
         self._last_ns[sel] = NONE_NS
         self._bad[sel] = False
 
