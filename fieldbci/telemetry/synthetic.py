@@ -79,7 +79,7 @@ def write_synthetic_trial(path: str | os.PathLike[str], mission: Mission, config
                 else:
                     cmd[1:] = 0.0
                 for k in range(n_v):
-                    fl.setpoint(t_ns, k, cmd[k], yaw_rad=new_yaw)
+                    fl.setpoint(t_ns, k, cmd[k], yaw_rad=new_yaw, yaw_rate_radps=yaw_rate if k == 0 else None)
                     fl.policy(t_ns, k, cmd[k], obs_age_s=0.05, belief_norm=1.0, compute_cycles=float(cpu_cycles))
                 yaw[:] = new_yaw
                 if out.finished[0] and done_at is None:
