@@ -14,6 +14,7 @@ import json
 import logging
 import math
 import shutil
+import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -282,6 +283,20 @@ def footer(summary: dict[str, Any]) -> list[str]:
     return lines
 
 
+def _progress(n: int) -> Callable[[dict[str, Any]], None]:
+    """A progress line per finished flight on a terminal's stderr (the table goes to stdout)."""
+    done = [0]
+
+    def on_row(r: dict[str, Any]) -> None:
+        done[0] += 1
+        log.info("flown %s: completed %s", r["mission"], r["completed"])
+        if sys.stderr.isatty():
+            print(f"[{done[0]}/{n}] {r['mission']}: {'completed' if r['completed'] else 'NOT completed'}, "
+                  f"{r['wall_s']:.0f} s wall", file=sys.stderr)
+
+    return on_row
+
+
 def make_tasks(missions: Sequence[Mission], *, follower: str, seed: int, runs: int, log_dir: Path,
                max_sim_s: float | None, source_kind: str) -> list[Flight]:
     """Flight k (missions in order, `runs` each) uses seed + k."""
@@ -319,7 +334,7 @@ def run_batch(mset: MissionSet, *, follower: str, seed: int, runs: int, workers:
     if mset.generated is not None:
         print(f"family {mset.generated.family}, seed {mset.generated.seed}: {mset.generated.redraw_summary()}")
     try:
-        rows = run_flights(tasks, w, on_row=lambda r: log.info("flown %s: %s", r["mission"], r["completed"]))
+        rows = run_flights(tasks, w, on_row=_progress(len(tasks)))
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)

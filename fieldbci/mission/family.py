@@ -8,6 +8,12 @@ master's bank on the tightest turn, geofence and altitude containment):
 - `outer_follower`: the follower on the outside of the tightest turn flies faster
   (v (r + y) / r) on a larger circle; its speed must stay 1 m/s below the followers' 12 m/s
   limit (room to correct errors) and its bank within the airframe's 30 degrees;
+- `nav_margin`: every pair of vehicles (slots and the master) at least
+  `min_separation_m + 3 sqrt(2) gps_noise_m` apart in the formation: followers fly by GPS
+  estimates, so two vehicles' relative position error has std sqrt(2) gps_noise_m per axis
+  (each has its own estimate error); 3 standard deviations of it must fit between the
+  nominal distance and the minimum. (Found on the first 20-mission `spiral_5` figure: the
+  three flights with separation violations were those where the margin was under 2.2 std.)
 - `loss_at_slot`: the combined loss at every slot's distance from the master,
   1 - (1 - outage(d)) (1 - extra_loss) (1 - burst stationary loss), within
   `radio.loss_at_slot` when the family gives one.
@@ -45,6 +51,7 @@ log = logging.getLogger(__name__)
 
 FOLLOWER_MAX_SPEED_MPS = 12.0  # the followers' commanded-speed limit (formation.expert_follower_velocity)
 OUTER_SPEED_MARGIN_MPS = 1.0
+NAV_MARGIN_STD = 3.0  # standard deviations of two vehicles' relative GPS error kept clear of min_separation_m
 
 
 class FamilyError(MissionError):
@@ -280,6 +287,15 @@ def slot_losses(m: Mission) -> np.ndarray:
 def infeasibility(m: Mission, f: FamilyModel) -> list[tuple[str, str]]:
     """(reason, detail) for each way the mission cannot be flown as the family wants."""
     found = [(_reason(e), e) for e in geometry_errors(m)]
+    pts = np.vstack([np.zeros((1, 3)), m.slot_offsets_frd_m()])
+    gap = np.linalg.norm(pts[:, None, :] - pts[None, :, :], axis=-1)
+    gap[np.diag_indices(len(pts))] = np.inf
+    need_m = m.swarm.min_separation_m + NAV_MARGIN_STD * math.sqrt(2.0) * m.sensors.gps_noise_m
+    if gap.min() < need_m:
+        a, b = np.unravel_index(int(np.argmin(gap)), gap.shape)
+        names = ("master", *m.swarm.slots)
+        found.append(("nav_margin", f"{names[a]} and {names[b]} {gap.min():.2f} m apart, closer than "
+                      f"min_separation_m + 3 sqrt(2) gps_noise_m = {need_m:.2f} m"))
     v = m.path.cruise_speed_mps
     r_min = m.spiral.min_radius_of_curvature_m()
     y_m = float(np.abs(m.slot_offsets_frd_m()[:, 1]).max())
