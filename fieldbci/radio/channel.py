@@ -122,6 +122,10 @@ class Channel:
         self.delay_sum_s = np.zeros(s)
         self.energy_j = np.zeros(s)
         self.expected_outage_sum = np.zeros(s)
+        self._all_rows = np.arange(n_links)
+        # Flat views of the per-link state, indexed by link row in `send`.
+        self._flat = {k: getattr(self, k).reshape(-1) for k in
+                      ("_last_ns", "_bad", "sent", "delivered", "delay_sum_s", "energy_j", "expected_outage_sum")}
 
     # ------------------------------------------------------------------ sending
     def send(self, t_ns: ArrayLike, distance_m: ArrayLike, where: ArrayLike | None = None,
@@ -136,9 +140,15 @@ class Channel:
         missing = sorted(set(self._spec) - set(payload))
         if missing:
             raise ValueError(f"Channel.send: payload fields missing: {missing}")
-        sel = np.ones(self.shape, dtype=bool) if where is None else np.broadcast_to(np.asarray(where, dtype=bool), self.shape)
-        m = int(sel.sum())
-        t = np.broadcast_to(np.asarray(t_ns, dtype=np.int64), self.shape)[sel]
+        if where is None:  # every link (the SITL world, the headless runner): no masks to apply
+            rows = self._all_rows
+            t = np.broadcast_to(np.asarray(t_ns, dtype=np.int64), self.shape).ravel()
+        else:
+            sel = np.broadcast_to(np.asarray(where, dtype=bool), self.shape).ravel()
+            rows = np.flatnonzero(sel)
+            t = np.broadcast_to(np.asarray(t_ns, dtype=np.int64), self.shape).ravel()[rows]
+        m = len(rows)
+        f = self._flat
         d = np.broadcast_to(np.asarray(distance_m, dtype=np.float64).ravel(), (m,))
         r = self.radio
         tx = transmit(d, r, self._rng)  # the paper's link, the draws of the code before this channel
@@ -150,33 +160,33 @@ class Channel:
         bad: NDArray[np.bool_] | None = None
         if r.burst is not None:
             u = self._burst_rng.random((2, m))
-            last = self._last_ns[sel]
-            prev = np.where(last == NONE_NS, np.nan, self._bad[sel].astype(np.float64))
+            last = f["_last_ns"][rows]
+            prev = np.where(last == NONE_NS, np.nan, f["_bad"][rows].astype(np.float64))
             bad = u[0] < p_bad_after(r.burst, prev, (t - last) * 1e-9)
             p_drop = np.where(bad, r.burst.bad_loss, r.burst.good_loss)
             burst_drop = (u[1] < p_drop) & ~outage & ~extra
-            self._bad[sel] = bad
-            self._last_ns[sel] = t
+            f["_bad"][rows] = bad
+            f["_last_ns"][rows] = t
         extra_delay = np.full(m, r.latency_s)
         if r.jitter_s > 0.0:
             extra_delay = np.maximum(0.0, r.latency_s + r.jitter_s * self._jitter_rng.uniform(-1.0, 1.0, m))
         ok = tx.delivered & ~extra & ~burst_drop
         delay = np.where(ok, tx.delay_s + extra_delay, np.inf)
-        self.sent[sel] += 1
-        self.delivered[sel] += ok
-        self.delay_sum_s[sel] += np.where(ok, delay, 0.0)
-        self.energy_j[sel] += tx.energy_j
-        self.expected_outage_sum[sel] += outage_probability(d, r)
-        self._hold(sel, ok, t, delay, payload)
+        f["sent"][rows] += 1
+        f["delivered"][rows] += ok
+        f["delay_sum_s"][rows] += np.where(ok, delay, 0.0)
+        f["energy_j"][rows] += tx.energy_j
+        f["expected_outage_sum"][rows] += outage_probability(d, r)
+        self._hold(rows, ok, t, delay, payload)
         return Packets(d, tx.sinr_db, outage, extra, burst_drop, bad, ok, tx.delay_s, extra_delay,
                        delay, tx.energy_j, tx.bits)
 
-    def _hold(self, sel: NDArray[np.bool_], ok: NDArray[np.bool_], t: NDArray[np.int64],
+    def _hold(self, sent_rows: NDArray[np.intp], ok: NDArray[np.bool_], t: NDArray[np.int64],
               delay_s: NDArray[np.float64], payload: Mapping[str, ArrayLike]) -> None:
         """Put the delivered packets in a free in-flight slot of their link."""
         if not ok.any():
             return
-        rows = np.flatnonzero(sel.ravel())[ok]  # the links of the delivered packets
+        rows = sent_rows[ok]  # the links of the delivered packets
         free = self._arrive_ns[rows] == EMPTY_NS
         while not free.any(axis=-1).all():
             self._grow()
