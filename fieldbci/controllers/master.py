@@ -20,7 +20,6 @@ from fieldbci.controllers.assembly import AssemblyPlan
 from fieldbci.controllers.fleet import Fleet
 from fieldbci.controllers.flight import assemble, check_link, wall_bound_s
 from fieldbci.controllers.vehicle import VehicleLink
-from fieldbci.core.frames import wrap_pi
 from fieldbci.core.rates import CONTROL_DT_NS
 from fieldbci.core.records import MasterBroadcast
 from fieldbci.mission.guidance import MasterGuidance, Phase
@@ -99,7 +98,6 @@ class MasterController:
         fleet.log.mission(t0, "cruise_start")
         fleet.master_cmd.cruising = True
         fleet.cruise_started.set()
-        prev_yaw: float | None = None
         prev_t = t0
         hover_settled_logged = False
         # Guidance needs at most: the path at cruise speed, every hover with its settle
@@ -121,8 +119,7 @@ class MasterController:
                 out = guidance.step(t / 1e9, dt_s, np.array([pos]), np.array([settled]))
                 vel = tuple(float(v) for v in out.vel_cmd_ned_mps[0])
                 yaw = float(out.yaw_cmd_rad[0])
-                yaw_rate = 0.0 if prev_yaw is None else float(wrap_pi(yaw - prev_yaw)) / dt_s
-                prev_yaw = yaw
+                yaw_rate = float(out.yaw_rate_cmd_radps[0])
                 cmd = fleet.master_cmd
                 cmd.t_ns, cmd.vel_cmd_ned_mps, cmd.yaw_cmd_rad = t, vel, yaw  # type: ignore[assignment]
                 cmd.yaw_rate_cmd_radps, cmd.phase, cmd.hover_index = yaw_rate, int(out.phase[0]), int(out.hover_index[0])

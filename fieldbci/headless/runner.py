@@ -256,7 +256,6 @@ class _Trial:
         prev_action = np.zeros((self.nf, 3))
         settled_logged = -1
         dt_s = CONTROL_DT_NS * 1e-9
-        prev_yaw_cmd: float | None = None  # the commanded yaw rate is logged as SITL's master derives it
         self.phase = int(Phase.CRUISE)
         self.phase_log("cruise_start")
         while True:
@@ -288,10 +287,9 @@ class _Trial:
             # Master: guidance command, then its broadcast (state now + the command it flies).
             self.ctl.set_velocity(0, vel_cmd, yaw_cmd)
             if self.flog is not None:
-                yaw_rate_cmd = 0.0 if prev_yaw_cmd is None else math.remainder(yaw_cmd - prev_yaw_cmd, math.tau) / dt_s
-                self.flog.setpoint(t_ns, 0, vel_cmd, yaw_rad=yaw_cmd, mode="velocity", yaw_rate_radps=yaw_rate_cmd)
+                self.flog.setpoint(t_ns, 0, vel_cmd, yaw_rad=yaw_cmd, mode="velocity",
+                                   yaw_rate_radps=float(out.yaw_rate_cmd_radps[0]))
                 self.flog.policy(t_ns, 0, vel_cmd, obs_age_s=0.0, belief_norm=None, compute_cycles=self.cycles)
-            prev_yaw_cmd = yaw_cmd
             self.channel.deliver(t_ns)
             if t_ns >= next_bcast_ns:
                 self.broadcast(s, vel_cmd, t_ns)

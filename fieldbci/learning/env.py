@@ -260,7 +260,6 @@ class FormationEnv:
         self.m_vel[mask] = 0.0
         self.m_yaw[mask] = yaw0
         self.m_yaw_rate[mask] = 0.0
-        self.m_yaw_cmd[mask] = yaw0  # the first commanded yaw rate is the guidance's turn from here
         slots = slot_positions_ned(pos0, yaw0, self.offsets_frd_m)  # (k, N, 3)
         self.f_pos[mask] = slots + rng.normal(0.0, c.start_offslot_std_m, size=(k, n, 3))
         self.f_vel[mask] = rng.normal(0.0, c.start_vel_std_mps, size=(k, n, 3))
@@ -387,8 +386,7 @@ class FormationEnv:
             for k, old in snap.items():
                 getattr(g, k)[keep] = old[keep]
         self.m_cmd[mask] = out.vel_cmd_ned_mps[mask]
-        # As the SITL master derives it: the guidance heading's change over the step.
-        self.m_yaw_rate_cmd[mask] = wrap_pi(out.yaw_cmd_rad[mask] - self.m_yaw_cmd[mask]) / dt_s
+        self.m_yaw_rate_cmd[mask] = out.yaw_rate_cmd_radps[mask]
         self.m_yaw_cmd[mask] = out.yaw_cmd_rad[mask]
         self.m_phase[mask] = out.phase[mask]
 

@@ -19,6 +19,7 @@ from enum import IntEnum
 import numpy as np
 from numpy.typing import NDArray
 
+from fieldbci.core.frames import wrap_pi
 from fieldbci.mission.loader import Mission
 
 
@@ -30,7 +31,8 @@ class Phase(IntEnum):
 
 @dataclass(frozen=True)
 class GuidanceOutput:
-    """One guidance step for E trials: commanded velocity (E, 3) NED m/s, yaw (E,) rad."""
+    """One guidance step for E trials: commanded velocity (E, 3) NED m/s, yaw (E,) rad and
+    its rate (E,) rad/s about down."""
 
     vel_cmd_ned_mps: NDArray[np.float64]
     yaw_cmd_rad: NDArray[np.float64]
@@ -41,6 +43,10 @@ class GuidanceOutput:
     hover_started: NDArray[np.bool_]
     hover_ended: NDArray[np.bool_]
     finished: NDArray[np.bool_]
+    # The heading's rate of the commanded motion: the path's heading change per metre at the
+    # step's midpoint times the carrot's speed over the step. Exact, where a difference of
+    # successive `yaw_cmd_rad` over a jittered tick (SITL) is off by the ticks' ratio.
+    yaw_rate_cmd_radps: NDArray[np.float64]
 
 
 class MasterGuidance:
@@ -48,6 +54,7 @@ class MasterGuidance:
 
     KP_POS_PER_S = 1.0  # position error -> velocity correction gain
     MAX_CORRECTION_MPS = 3.0
+    HEADING_DS_M = 0.05  # arc length of the heading-rate difference
 
     def __init__(self, mission: Mission, n_envs: int = 1) -> None:
         self.mission = mission
@@ -145,8 +152,12 @@ class MasterGuidance:
             finished |= is_end
 
         ref = ref_now
-        tangent = self.mission.spiral.tangent_ned(0.5 * (s_before + self.s_m))
+        s_mid = 0.5 * (s_before + self.s_m)
+        tangent = self.mission.spiral.tangent_ned(s_mid)
         yaw = np.arctan2(tangent[:, 1], tangent[:, 0])
+        lo, hi = np.maximum(s_mid - self.HEADING_DS_M, 0.0), np.minimum(s_mid + self.HEADING_DS_M, self.length_m)
+        dpsi = wrap_pi(self.mission.spiral.heading_rad(hi) - self.mission.spiral.heading_rad(lo))
+        yaw_rate = dpsi / np.maximum(hi - lo, 1e-9) * ((self.s_m - s_before) / dt_s)
         ff = tangent * ((self.s_m - s_before) / dt_s)[:, None]
         corr = self.KP_POS_PER_S * (ref - master_pos_ned_m)
         norm = np.linalg.norm(corr, axis=1, keepdims=True)
@@ -161,4 +172,5 @@ class MasterGuidance:
             hover_started=started,
             hover_ended=ended,
             finished=finished,
+            yaw_rate_cmd_radps=yaw_rate,
         )

@@ -72,7 +72,7 @@ def write_synthetic_trial(path: str | os.PathLike[str], mission: Mission, config
                 if out.hover_ended[0]:
                     fl.mission(t_ns, "hover_end", hover_index=int(out.hover_index[0]) - 1)
                 new_yaw = float(out.yaw_cmd_rad[0])
-                yaw_rate = float(np.angle(np.exp(1j * (new_yaw - yaw[0])))) / dt_c
+                yaw_rate = float(out.yaw_rate_cmd_radps[0])
                 cmd[0] = out.vel_cmd_ned_mps[0]
                 if cfg.followers == "expert":
                     cmd[1:] = expert_follower_velocity(pos[0][None], yaw[:1], np.array([yaw_rate]), cmd[:1], pos[None, 1:], offsets)[0]

@@ -63,7 +63,10 @@ def test_expert_on_a_tight_spiral_headless(tmp_path: Path) -> None:
 
 def test_expert_on_a_tight_spiral_through_sitl(tmp_path: Path) -> None:
     mission = load_mission(ROOT / "missions" / "tight_2.yaml")
-    score = asyncio.run(fly_sitl(mission, "expert", seed=0, log_path=tmp_path / "tight-sitl.mcap", speed=5.0,
+    # 2x real time (27 s of wall time): at 5x a machine busy with other work misses control
+    # ticks and the followers fall behind their slots (measured under a load of 10 on 2 cores:
+    # 0.8-1.0 at 5x, 1.0 at 2x); this test is about the scoring rule, not the clock.
+    score = asyncio.run(fly_sitl(mission, "expert", seed=0, log_path=tmp_path / "tight-sitl.mcap", speed=2.0,
                                  base_port=_free_udp_base_port(mission.n_vehicles)))
     print("tight_2 SITL:", score["normalized_reward"], score["normalized_reward_master_cmd"])
     _check_tight(score, old_below=0.92)
