@@ -25,28 +25,65 @@ CM_PER_M = 100.0
 
 
 INT32_MAX = 2**31 - 1
+INT16_MAX = 2**15 - 1
+UINT16_UNKNOWN = 65535  # MAVLink's "unknown" / "not present" in uint16 fields
 
 
-def _int32(x: float) -> int:
-    """Round and saturate to int32; NaN becomes 0 (a field must never break the frame)."""
+def _saturate(x: float, lo: int, hi: int) -> int:
+    """Round and saturate to [lo, hi]; NaN becomes 0 (a field must never break the frame)."""
     if x != x:
         return 0
-    return max(-INT32_MAX, min(INT32_MAX, int(round(max(-3e9, min(3e9, x))))))
+    return max(lo, min(hi, int(round(max(-3e9, min(3e9, x))))))
 
 
 def lat_e7(deg: float) -> int:
-    return _int32(deg * E7)
+    """Degrees to int32 degE7 (latitude and longitude fields)."""
+    return _saturate(deg * E7, -INT32_MAX, INT32_MAX)
+
+
+def deg_from_e7(value_e7: int) -> float:
+    """int32 degE7 back to degrees."""
+    return value_e7 / E7
 
 
 def mm(m: float) -> int:
-    return _int32(m * MM_PER_M)
+    """Metres to int32 millimetres."""
+    return _saturate(m * MM_PER_M, -INT32_MAX, INT32_MAX)
 
 
 def cms(mps: float) -> int:
     """Metres per second to int16 cm/s, saturated (MAVLink's velocity fields are int16)."""
-    if mps != mps:
-        return 0
-    return max(-32767, min(32767, int(round(max(-1e6, min(1e6, mps * CM_PER_M))))))
+    return _saturate(mps * CM_PER_M, -INT16_MAX, INT16_MAX)
+
+
+def cms_u16(mps: float) -> int:
+    """A non-negative speed to uint16 cm/s (GPS_RAW_INT.vel); 65535 is reserved for unknown."""
+    return _saturate(mps * CM_PER_M, 0, UINT16_UNKNOWN - 1)
+
+
+def centi_u16(x: float) -> int:
+    """A unitless value x 100 as uint16 (GPS_RAW_INT eph/epv: dilution of precision x 100)."""
+    return _saturate(x * 100.0, 0, UINT16_UNKNOWN - 1)
+
+
+def mv_u16(volts: float) -> int:
+    """Volts to uint16 millivolts (SYS_STATUS, BATTERY_STATUS cells); 65535 means unknown."""
+    return _saturate(volts * 1000.0, 0, UINT16_UNKNOWN - 1)
+
+
+def ca_i16(amps: float) -> int:
+    """Amperes to int16 centiamperes (-1 means unknown, so the range stays -1..32767)."""
+    return _saturate(amps * 100.0, -1, INT16_MAX)
+
+
+def percent_i8(fraction: float) -> int:
+    """A 0..1 fraction to MAVLink's int8 percent (0..100)."""
+    return _saturate(fraction * 100.0, 0, 100)
+
+
+def int32(x: float) -> int:
+    """A value already in the field's unit (mAh, ...) as a saturated int32."""
+    return _saturate(x, -INT32_MAX, INT32_MAX)
 
 
 def cdeg_heading(yaw_rad: float) -> int:

@@ -13,28 +13,38 @@ the vehicle never took off.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from pymavlink.dialects.v20 import common as mavlink2
 
+from fieldbci.core.units import s_to_ns
+from fieldbci.shim import commander, navigator
 from fieldbci.shim import params as P
+from fieldbci.shim.codec import MAVLinkMessage
 from fieldbci.shim.modes import FlightMode
-
-if TYPE_CHECKING:
-    from fieldbci.shim.vehicle import Vehicle
+from fieldbci.shim.outbox import Outbox
+from fieldbci.shim.state import VehicleState
 
 M = mavlink2
 
 
-def _act(v: Vehicle, action: FlightMode | None, kind: str, reason: str) -> None:
+def on_heartbeat(v: VehicleState, out: Outbox, msg: MAVLinkMessage) -> None:
+    """A ground station's HEARTBEAT keeps the data link alive (and ends a link-loss failsafe)."""
+    if msg.get_srcSystem() == v.sysid or msg.type == M.MAV_TYPE_QUADROTOR:
+        return
+    if v.failsafe.dll:
+        v.failsafe.dll = False
+        out.event("failsafe", "ground station link regained")
+    v.gcs_heartbeat_wall_s = v.now_wall_s
+
+
+def _act(v: VehicleState, out: Outbox, action: FlightMode | None, kind: str, reason: str) -> None:
     what = "warning only" if action is None else action.name
-    v.event("failsafe", f"{kind}: {reason} -> {what}")
-    v.statustext(M.MAV_SEVERITY_CRITICAL, f"Failsafe {kind}: {what}")
+    out.event("failsafe", f"{kind}: {reason} -> {what}")
+    out.statustext(M.MAV_SEVERITY_CRITICAL, f"Failsafe {kind}: {what}")
     if action is not None and v.mode is not action:
-        v.set_mode(action, f"failsafe {kind}")
+        commander.set_mode(v, out, action, f"failsafe {kind}")
 
 
-def check_wall(v: Vehicle) -> None:
+def check_wall(v: VehicleState, out: Outbox) -> None:
     """Failsafes judged on wall time (what a GCS or offboard computer is measured by)."""
     now = v.now_wall_s
     if v.mode is FlightMode.OFFBOARD and not v.offboard_signal_ok():
@@ -43,67 +53,65 @@ def check_wall(v: Vehicle) -> None:
             v.params.get_int("COM_OBL_RC_ACT"), FlightMode.AUTO_LOITER)
         if not v.armed:
             act = FlightMode.AUTO_LOITER
-        _act(v, act, "offboard loss", f"no setpoint for {age:.2f} s (COM_OF_LOSS_T "
+        _act(v, out, act, "offboard loss", f"no setpoint for {age:.2f} s (COM_OF_LOSS_T "
              f"{v.params['COM_OF_LOSS_T']:g} s)")
     dll_action = v.params.get_int("NAV_DLL_ACT")
-    if (v.gcs_heartbeat_wall_s is not None and not v.failsafe["dll"] and v.armed and v.has_taken_off
+    if (v.gcs_heartbeat_wall_s is not None and not v.failsafe.dll and v.armed and v.has_taken_off
             and dll_action != 0 and now - v.gcs_heartbeat_wall_s > v.params["COM_DL_LOSS_T"]):
-        v.failsafe["dll"] = True
+        v.failsafe.dll = True
         act = {P.DLL_ACTION_HOLD: FlightMode.AUTO_LOITER, P.DLL_ACTION_LAND: FlightMode.AUTO_LAND}.get(
             dll_action, FlightMode.AUTO_RTL)
-        _act(v, act, "GCS link loss", f"no ground-station heartbeat for {now - v.gcs_heartbeat_wall_s:.1f} s")
+        _act(v, out, act, "GCS link loss", f"no ground-station heartbeat for {now - v.gcs_heartbeat_wall_s:.1f} s")
     prflt = v.params["COM_DISARM_PRFLT"]
     if v.armed and not v.has_taken_off and v.on_ground and prflt >= 0 and now - v.armed_wall_s > prflt \
             and v.mode not in (FlightMode.AUTO_TAKEOFF, FlightMode.OFFBOARD, FlightMode.AUTO_MISSION):
-        v.disarm(False, f"no takeoff within COM_DISARM_PRFLT {prflt:g} s")
+        commander.disarm(v, out, False, f"no takeoff within COM_DISARM_PRFLT {prflt:g} s")
 
 
-def check_sim(v: Vehicle) -> None:
+def check_sim(v: VehicleState, out: Outbox) -> None:
     """Failsafes judged on simulation time (the vehicle's own physics)."""
     if not v.armed:
         return
     flying = v.has_taken_off and not v.on_ground
     if flying:
-        _geofence(v)
-        _battery(v)
+        _geofence(v, out)
+        _battery(v, out)
     land_s = v.params["COM_DISARM_LAND"]
     if v.has_taken_off and v.landed_since_ns is not None and land_s >= 0 \
-            and v.t_ns - v.landed_since_ns >= land_s * 1e9:
-        v.disarm(False, f"landed {land_s:g} s ago")
+            and v.t_ns - v.landed_since_ns >= s_to_ns(land_s):
+        commander.disarm(v, out, False, f"landed {land_s:g} s ago")
 
 
-def _geofence(v: Vehicle) -> None:
+def _geofence(v: VehicleState, out: Outbox) -> None:
     action = v.params.get_int("GF_ACTION")
     inside = v.inside_geofence(v.pos_ned_m)
-    if v.failsafe["geofence"]:
+    if v.failsafe.geofence:
         if v.inside_geofence(v.pos_ned_m, margin_m=0.5):
-            v.failsafe["geofence"] = False
+            v.failsafe.geofence = False
         return
     if inside or action == 0:
         return
-    v.failsafe["geofence"] = True
+    v.failsafe.geofence = True
     act = {P.GF_ACTION_HOLD: FlightMode.AUTO_LOITER, P.GF_ACTION_RTL: FlightMode.AUTO_RTL,
            P.GF_ACTION_LAND: FlightMode.AUTO_LAND}.get(action)
     d = v.pos_ned_m - v.home_ned_m
-    _act(v, act, "geofence", f"breached at {float((d[0] ** 2 + d[1] ** 2) ** 0.5):.1f} m from home, "
+    _act(v, out, act, "geofence", f"breached at {float((d[0] ** 2 + d[1] ** 2) ** 0.5):.1f} m from home, "
          f"{-float(d[2]):.1f} m up")
     if act is FlightMode.AUTO_LOITER:
         # Hold just inside the fence rather than where the breach left the vehicle.
-        from fieldbci.shim import navigator
-
         navigator.goto_and_hold(v, v.clamp_to_geofence(v.pos_ned_m, margin_m=2.0), None)
 
 
-def _battery(v: Vehicle) -> None:
+def _battery(v: VehicleState, out: Outbox) -> None:
     rem = v.battery.remaining
     if v.params.get_int("COM_LOW_BAT_ACT") == 0:
         act_low: FlightMode | None = None
         act_crit: FlightMode | None = None
     else:
         act_low, act_crit = FlightMode.AUTO_RTL, FlightMode.AUTO_LAND
-    if not v.failsafe["bat_crit"] and rem <= v.params["BAT_CRIT_THR"]:
-        v.failsafe["bat_crit"] = v.failsafe["bat_low"] = True
-        _act(v, act_crit, "battery critical", f"{rem:.1%} left")
-    elif not v.failsafe["bat_low"] and rem <= v.params["BAT_LOW_THR"]:
-        v.failsafe["bat_low"] = True
-        _act(v, act_low, "battery low", f"{rem:.1%} left")
+    if not v.failsafe.bat_crit and rem <= v.params["BAT_CRIT_THR"]:
+        v.failsafe.bat_crit = v.failsafe.bat_low = True
+        _act(v, out, act_crit, "battery critical", f"{rem:.1%} left")
+    elif not v.failsafe.bat_low and rem <= v.params["BAT_LOW_THR"]:
+        v.failsafe.bat_low = True
+        _act(v, out, act_low, "battery low", f"{rem:.1%} left")

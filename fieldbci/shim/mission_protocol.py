@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink2
 
+from fieldbci.shim.codec import deg_from_e7
+
 M = mavlink2
 
 MAX_ITEMS = 1000
@@ -62,7 +64,7 @@ class MissionItem:
 def item_from_message(msg: mavlink2.MAVLink_message) -> MissionItem:
     """MISSION_ITEM_INT (lat/lon x 1e7) or legacy MISSION_ITEM (degrees) to a MissionItem."""
     if msg.get_type() == "MISSION_ITEM_INT":
-        lat, lon = msg.x / 1e7, msg.y / 1e7
+        lat, lon = deg_from_e7(msg.x), deg_from_e7(msg.y)
         frame = msg.frame
     else:
         lat, lon = float(msg.x), float(msg.y)

@@ -10,18 +10,16 @@ Accelerations are not supported: a setpoint that only commands acceleration is i
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
-from fieldbci.core.frames import yaw_rotation
-from fieldbci.shim.codec import MAVLinkMessage
+from fieldbci.core.frames import wrap_pi, yaw_rotation
+from fieldbci.shim.codec import MAVLinkMessage, deg_from_e7
 from fieldbci.shim.modes import FlightMode
-from fieldbci.shim.vehicle import POS_BITS, VEL_BITS, YAW_IGNORE, Setpoint
-
-if TYPE_CHECKING:
-    from fieldbci.shim.vehicle import Vehicle
+from fieldbci.shim.outbox import Actuator, Outbox
+from fieldbci.shim.state import POS_BITS, VEL_BITS, YAW_IGNORE, Setpoint, VehicleState
 
 M = mavlink2
 LOCAL_FRAMES = frozenset({M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_NED, M.MAV_FRAME_LOCAL_OFFSET_NED,
@@ -30,25 +28,25 @@ GLOBAL_FRAMES = frozenset({M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_A
                            M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_RELATIVE_ALT})
 
 
-def handle_local(v: Vehicle, msg: MAVLinkMessage) -> None:
+def handle_local(v: VehicleState, out: Outbox, msg: MAVLinkMessage) -> None:
     # Ignored fields may hold NaN or inf; rotating them must not warn (they are dropped later).
     with np.errstate(invalid="ignore", over="ignore"):
-        _handle_local(v, msg)
+        _handle_local(v, out, msg)
 
 
-def _handle_local(v: Vehicle, msg: MAVLinkMessage) -> None:
+def _handle_local(v: VehicleState, out: Outbox, msg: MAVLinkMessage) -> None:
     if not v.for_me(msg.target_system, msg.target_component):
         return
     frame = msg.coordinate_frame
     if frame not in LOCAL_FRAMES:
-        v.event_limited("rejected", f"offboard setpoint in unsupported frame {frame}")
+        out.event_limited("rejected", f"offboard setpoint in unsupported frame {frame}")
         return
     pos = np.array([msg.x, msg.y, msg.z], dtype=np.float64)
     vel = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64)
     if not (np.all(np.abs(pos) < 1e7) or msg.type_mask & POS_BITS) or not (
         np.all(np.abs(vel) < 1e4) or msg.type_mask & VEL_BITS
     ):
-        v.event_limited("rejected", "offboard setpoint with NaN, infinite or absurd values ignored")
+        out.event_limited("rejected", "offboard setpoint with NaN, infinite or absurd values ignored")
         return
     # Body frames are the heading frame here (forward, right, down): the one rotation of core.frames.
     heading_to_ned = yaw_rotation(float(v.rpy_rad[2]))
@@ -58,54 +56,56 @@ def _handle_local(v: Vehicle, msg: MAVLinkMessage) -> None:
         if frame == M.MAV_FRAME_BODY_OFFSET_NED:
             pos = heading_to_ned @ pos
         pos = pos + v.pos_ned_m
-    _accept(v, msg.type_mask, pos, vel, msg.yaw)
+    _accept(v, out, msg.type_mask, pos, vel, msg.yaw)
 
 
-def handle_global(v: Vehicle, msg: MAVLinkMessage) -> None:
+def handle_global(v: VehicleState, out: Outbox, msg: MAVLinkMessage) -> None:
     if not v.for_me(msg.target_system, msg.target_component):
         return
     frame = msg.coordinate_frame
     if frame not in GLOBAL_FRAMES:
-        v.event_limited("rejected", f"offboard setpoint in unsupported frame {frame}")
+        out.event_limited("rejected", f"offboard setpoint in unsupported frame {frame}")
         return
-    lat, lon = msg.lat_int / 1e7, msg.lon_int / 1e7
+    lat, lon = deg_from_e7(msg.lat_int), deg_from_e7(msg.lon_int)
     alt = float(msg.alt)
     if frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT):
         alt += float(v.home_geodetic[2])
     pos = v.global_to_ned(lat, lon, alt) if math.isfinite(alt) else np.full(3, np.nan)
     vel = np.array([msg.vx, msg.vy, msg.vz], dtype=np.float64)
-    _accept(v, msg.type_mask, pos, vel, msg.yaw)
+    _accept(v, out, msg.type_mask, pos, vel, msg.yaw)
 
 
-def _accept(v: Vehicle, mask: int, pos: np.ndarray, vel: np.ndarray, yaw: float) -> None:
+def _accept(v: VehicleState, out: Outbox, mask: int, pos: NDArray[np.float64], vel: NDArray[np.float64],
+            yaw: float) -> None:
     use_pos = mask & POS_BITS == 0
     use_vel = mask & VEL_BITS == 0
     partial = (mask & POS_BITS not in (0, POS_BITS)) or (mask & VEL_BITS not in (0, VEL_BITS))
     if partial or not (use_pos or use_vel):
-        v.event_limited("rejected", f"offboard type_mask {mask} not supported (position and/or velocity only)")
+        out.event_limited("rejected", f"offboard type_mask {mask} not supported (position and/or velocity only)")
         return
     yaw_rad: float | None = None if mask & YAW_IGNORE else float(yaw)
     used = ([*pos] if use_pos else []) + ([*vel] if use_vel else []) + ([yaw_rad] if yaw_rad is not None else [])
     if not all(math.isfinite(x) for x in used):
-        v.event_limited("rejected", "offboard setpoint with a NaN or infinite value ignored")
+        out.event_limited("rejected", "offboard setpoint with a NaN or infinite value ignored")
         return
     sp_pos = None
     sp_vel = None
     if use_pos:
         sp_pos = v.clamp_to_geofence(pos)
         if float(np.max(np.abs(sp_pos - pos))) > 1e-6:
-            v.event_limited("clamped", "offboard position setpoint pulled inside the geofence / above ground")
+            out.event_limited("clamped", "offboard position setpoint pulled inside the geofence / above ground")
     if use_vel:
         sp_vel = limit_velocity(v, vel)
         if float(np.max(np.abs(sp_vel - vel))) > 1e-6:
-            v.event_limited("clamped", "offboard velocity setpoint limited to the envelope")
-    v.setpoint = Setpoint(sp_pos, sp_vel, None if yaw_rad is None else math.remainder(yaw_rad, 2 * math.pi))
+            out.event_limited("clamped", "offboard velocity setpoint limited to the envelope")
+    v.setpoint = Setpoint(sp_pos, sp_vel, None if yaw_rad is None else float(wrap_pi(yaw_rad)))
     v.setpoint_wall_s = v.now_wall_s
     if v.mode is FlightMode.OFFBOARD and v.armed:
-        apply(v)
+        apply(v.setpoint, out.fc)
 
 
-def limit_velocity(v: Vehicle, vel: np.ndarray) -> np.ndarray:
+def limit_velocity(v: VehicleState, vel: NDArray[np.float64]) -> NDArray[np.float64]:
+    """`vel` within MPC_XY_VEL_MAX horizontally and the climb/descent limits."""
     out = np.array(vel, dtype=np.float64)
     vmax = v.params["MPC_XY_VEL_MAX"]
     h = math.hypot(float(out[0]), float(out[1]))
@@ -115,12 +115,11 @@ def limit_velocity(v: Vehicle, vel: np.ndarray) -> np.ndarray:
     return out
 
 
-def apply(v: Vehicle) -> None:
-    """Hand the current setpoint to the flight controller (vehicle armed, in OFFBOARD)."""
-    sp = v.setpoint
+def apply(sp: Setpoint | None, fc: Actuator) -> None:
+    """Hand the setpoint to the flight controller (vehicle armed, in OFFBOARD)."""
     if sp is None:
         return
     if sp.pos_ned_m is not None:
-        v.ctrl.set_position(v.k, sp.pos_ned_m, sp.yaw_rad, sp.vel_ned_mps)
+        fc.set_position(sp.pos_ned_m, sp.yaw_rad, sp.vel_ned_mps)
     elif sp.vel_ned_mps is not None:
-        v.ctrl.set_velocity(v.k, sp.vel_ned_mps, sp.yaw_rad)
+        fc.set_velocity(sp.vel_ned_mps, sp.yaw_rad)

@@ -26,9 +26,10 @@ from typing import Any
 
 import numpy as np
 
+from fieldbci.core.units import NS_PER_S, ns_to_s
+from fieldbci.dynamics.swarm import JSBSimSwarm
 from fieldbci.errors import FieldbciError
 from fieldbci.mission import Mission
-from fieldbci.shim import failsafe, mission_transfer, navigator
 from fieldbci.shim.sensors import NavEstimate
 from fieldbci.shim.transport import LOCAL_PORT_OFFSET, UdpEndpoint
 from fieldbci.shim.vehicle import Vehicle
@@ -136,8 +137,6 @@ class SitlServer:
         if self._swarm_factory is not None:
             self.swarm = self._swarm_factory(self.mission, self.seed)
         else:
-            from fieldbci.dynamics.swarm import JSBSimSwarm
-
             self.swarm = JSBSimSwarm(self.mission, seed=self.seed)
         st = self.swarm.state()
         try:
@@ -201,8 +200,7 @@ class SitlServer:
 
     def silence(self, k: int, silent: bool = True) -> None:
         """Make vehicle k stop answering (its radio died); physics and autopilot go on."""
-        self.vehicles[k].silenced = silent
-        self.vehicles[k].event("radio", "vehicle silenced" if silent else "vehicle answering again")
+        self.vehicles[k].silence(silent)
 
     # --- the loop -------------------------------------------------------------------------
     def serve_forever(self) -> None:
@@ -227,10 +225,10 @@ class SitlServer:
                 if now >= next_wall_jobs:
                     next_wall_jobs = now + WALL_JOBS_EVERY_S
                     self._wall_jobs(now, next_hb)
-                target_ns = sim0 + int((now - wall0) * self.speed * 1e9)
+                target_ns = sim0 + int((now - wall0) * self.speed * NS_PER_S)
                 behind_ns = target_ns - int(self.swarm.t_ns)
                 if behind_ns >= chunk_ns:
-                    if behind_ns > MAX_LAG_WALL_S * self.speed * 1e9:
+                    if behind_ns > MAX_LAG_WALL_S * self.speed * NS_PER_S:
                         # Re-anchor: the world runs slower than asked for a moment.
                         self.stats.clock_slips += 1
                         sim0 = int(self.swarm.t_ns)
@@ -239,7 +237,7 @@ class SitlServer:
                     self._flush()
                     continue
                 self._flush()
-                timeout = (chunk_ns - behind_ns) / (self.speed * 1e9)
+                timeout = (chunk_ns - behind_ns) / (self.speed * NS_PER_S)
                 for key, _ in sel.select(max(timeout, 0.0)):
                     if key.fileobj is self._wake_r:
                         with contextlib.suppress(OSError):
@@ -248,7 +246,7 @@ class SitlServer:
         finally:
             self._flush()
             self.stats.wall_s = time.monotonic() - wall_start
-            self.stats.sim_s = (int(self.swarm.t_ns) - sim_start) * 1e-9
+            self.stats.sim_s = ns_to_s(int(self.swarm.t_ns) - sim_start)
             self.stats.cpu_s = time.thread_time() - cpu0
             sel.close()
             self._close()
@@ -266,27 +264,26 @@ class SitlServer:
     def _drain(self, now: float) -> None:
         for v, ep in zip(self.vehicles, self.endpoints, strict=True):
             for data in ep.receive(now):
-                if v.silenced:
+                if v.state.silenced:
                     continue
                 for msg in v.codec.decode(data):
                     v.handle(msg, now)
 
     def _wall_jobs(self, now: float, next_hb: list[float]) -> None:
         for i, v in enumerate(self.vehicles):
-            v.now_wall_s = now
+            v.state.now_wall_s = now
             try:
                 if now >= next_hb[i]:
                     next_hb[i] = max(next_hb[i] + HEARTBEAT_WALL_S, now - HEARTBEAT_WALL_S / 2)
-                    v.heartbeat()
+                    v.out.heartbeat()
                     self.endpoints[i].forget_stale(now)
-                failsafe.check_wall(v)
-                mission_transfer.retry(v)
+                v.wall_tick(now)
             except Exception:
                 log.exception("vehicle %d: wall-time job error", i)
-                v.event_limited("error", "wall-time job error")
+                v.out.event_limited("error", "wall-time job error")
 
     def _refresh(self, v: Vehicle, st: Any, k: int, dt_s: float) -> None:
-        v.update_state(int(st.t_ns), st.pos_ned_m[k], st.vel_ned_mps[k], st.rpy_rad[k], st.rates_frd_radps[k],
+        v.state.update_from_world(int(st.t_ns), st.pos_ned_m[k], st.vel_ned_mps[k], st.rpy_rad[k], st.rates_frd_radps[k],
                        st.accel_frd_mps2[k], bool(st.on_ground[k]), float(st.propulsion_power_w[k]), dt_s)
 
     def _step_chunk(self, now: float) -> None:
@@ -294,19 +291,16 @@ class SitlServer:
         self.swarm.step(self.chunk_steps)
         self.stats.physics_s += time.thread_time() - t0
         st = self.swarm.state()
-        dt_s = self.chunk_steps * self.swarm.dt_ns * 1e-9
+        dt_s = ns_to_s(self.chunk_steps * self.swarm.dt_ns)
         self.nav_estimate.step(dt_s)
         for k, v in enumerate(self.vehicles):
-            v.now_wall_s = now
+            v.state.now_wall_s = now
             self._refresh(v, st, k, dt_s)
             try:
-                failsafe.check_sim(v)
-                navigator.tick(v)
-                for msg_id in v.streams.due(v.t_ns):
-                    v.send_stream(msg_id)
+                v.sim_tick()
             except Exception:  # keep the other vehicles flying whatever happens to one
                 log.exception("vehicle %d: navigation error", k)
-                v.event_limited("error", "navigation error")
+                v.out.event_limited("error", "navigation error")
         self.stats.chunks += 1
         self.stats.sim_s += dt_s
         if self._hooks.on_step is not None:

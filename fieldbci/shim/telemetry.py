@@ -1,49 +1,50 @@
-"""The telemetry set MAVSDK's telemetry plugin reads, its default rates, and the builders.
+"""The telemetry MAVSDK's telemetry plugin reads, and every other message the vehicle builds.
 
-Stream rates are in simulation time, as PX4 SITL's are in lockstep: at `--speed 5` a 20 Hz
-stream arrives 100 times a wall second, so a controller sees the world at the rate it runs
-in. HEARTBEAT alone is on wall time (MAVSDK's connection timeout is wall time), and is not
-a stream here. All SI -> MAVLink integer scaling of the shim happens in this module and in
-`codec`.
+Each builder takes the vehicle's state and its encoder (`mav`) and returns one message; when
+a message is due is the stream table's business (`streams`). All SI -> MAVLink integer
+scaling of the shim goes through the saturating helpers of `codec`.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import Any
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
-from fieldbci.core.frames import euler_to_quaternion
-from fieldbci.core.rates import GPS_FIX_HZ
-from fieldbci.shim.codec import MAVLinkMessage, cdeg_heading, cms, lat_e7, mm
-
-if TYPE_CHECKING:
-    from fieldbci.shim.vehicle import Vehicle
+from fieldbci.core.frames import euler_to_quaternion, yaw_rotation
+from fieldbci.shim.codec import (
+    UINT16_UNKNOWN,
+    MAVLinkMessage,
+    ca_i16,
+    cdeg_heading,
+    centi_u16,
+    cms,
+    cms_u16,
+    int32,
+    lat_e7,
+    mm,
+    mv_u16,
+    percent_i8,
+)
+from fieldbci.shim.state import VehicleState
 
 M = mavlink2
+Builder = Callable[[VehicleState, Any], MAVLinkMessage]
 
-# Default rates in Hz of sim time (about 100 messages per sim second per vehicle).
-DEFAULT_RATES_HZ: dict[int, float] = {
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 20.0,
-    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 20.0,
-    M.MAVLINK_MSG_ID_ATTITUDE: 20.0,
-    M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 10.0,
-    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5.0,
-    M.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
-    M.MAVLINK_MSG_ID_BATTERY_STATUS: 1.0,
-    M.MAVLINK_MSG_ID_GPS_RAW_INT: GPS_FIX_HZ,
-    M.MAVLINK_MSG_ID_HOME_POSITION: 0.5,
-    M.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
-    M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0,
-    M.MAVLINK_MSG_ID_ODOMETRY: 0.0,
-    M.MAVLINK_MSG_ID_HIGHRES_IMU: 0.0,
-}
-MAX_RATE_HZ = 400.0
-MAX_INTERVAL_US = 100e6  # slower than one per 100 s is refused (and MESSAGE_INTERVAL is int32)  # one per physics step at most; the loop sends at most once per tick
+PX4_FLIGHT_SW_VERSION = (1 << 24) | (14 << 16) | (0 << 8) | 0xFF  # v1.14.0 release
+CAPABILITIES = (
+    M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+)
 
 SENSORS = (
     M.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -66,176 +67,152 @@ GPS_SATELLITES = 14
 GPS_HDOP = 0.7
 
 
-@dataclass
-class Stream:
-    msg_id: int
-    interval_ns: int  # 0: off
-    next_ns: int = 0
-
-
-def interval_ns_from_hz(rate_hz: float) -> int:
-    return 0 if rate_hz <= 0 else int(round(1e9 / min(rate_hz, MAX_RATE_HZ)))
-
-
-class StreamTable:
-    """Which messages are due; SET_MESSAGE_INTERVAL edits it."""
-
-    def __init__(self) -> None:
-        self.streams = {mid: Stream(mid, interval_ns_from_hz(hz)) for mid, hz in DEFAULT_RATES_HZ.items()}
-
-    def supports(self, msg_id: int) -> bool:
-        return msg_id in self.streams
-
-    def set_interval(self, msg_id: int, interval_us: float) -> bool:
-        """MAVLink semantics: -1 off, 0 default, >0 the interval in microseconds."""
-        s = self.streams.get(msg_id)
-        if s is None or not math.isfinite(interval_us) or interval_us > MAX_INTERVAL_US:
-            return False
-        if interval_us < 0:
-            s.interval_ns = 0
-        elif interval_us == 0:
-            s.interval_ns = interval_ns_from_hz(DEFAULT_RATES_HZ[msg_id])
-        else:
-            s.interval_ns = max(int(interval_us * 1000), interval_ns_from_hz(MAX_RATE_HZ))
-        s.next_ns = 0
-        return True
-
-    def interval_us(self, msg_id: int) -> int:
-        s = self.streams.get(msg_id)
-        return -1 if s is None or s.interval_ns == 0 else s.interval_ns // 1000
-
-    def due(self, t_ns: int) -> list[int]:
-        out = []
-        for s in self.streams.values():
-            if s.interval_ns and t_ns >= s.next_ns:
-                out.append(s.msg_id)
-                # Stay on the grid, but never queue up a burst after a pause.
-                s.next_ns = max(s.next_ns + s.interval_ns, t_ns - s.interval_ns + 1)
-        return out
-
-
-def build(v: Vehicle, msg_id: int) -> MAVLinkMessage | None:
+def build(v: VehicleState, mav: Any, msg_id: int) -> MAVLinkMessage | None:
     """The message `msg_id` describing vehicle `v` now, or None if the shim cannot build it."""
     fn = _BUILDERS.get(msg_id)
-    return None if fn is None else fn(v)
+    return None if fn is None else fn(v, mav)
 
 
-def _boot_ms(v: Vehicle) -> int:
+def heartbeat(v: VehicleState, mav: Any) -> MAVLinkMessage:
+    base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    if v.armed:
+        base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+    status = M.MAV_STATE_ACTIVE if v.armed else M.MAV_STATE_STANDBY
+    if v.failsafe.bat_crit:
+        status = M.MAV_STATE_CRITICAL
+    return mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base, v.mode.custom_mode, status)
+
+
+def autopilot_version(v: VehicleState, mav: Any) -> MAVLinkMessage:
+    return mav.autopilot_version_encode(
+        CAPABILITIES, PX4_FLIGHT_SW_VERSION, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, v.sysid,
+    )
+
+
+def gps_global_origin(v: VehicleState, mav: Any) -> MAVLinkMessage:
+    h = v.config.home
+    return mav.gps_global_origin_encode(lat_e7(h.lat_deg), lat_e7(h.lon_deg), mm(h.alt_m), _usec(v))
+
+
+def _usec(v: VehicleState) -> int:
+    return int(v.t_ns // 1000)
+
+
+def _boot_ms(v: VehicleState) -> int:
     return int(v.t_ns // 1_000_000) & 0xFFFFFFFF
 
 
-def global_position_int(v: Vehicle) -> MAVLinkMessage:
+def global_position_int(v: VehicleState, mav: Any) -> MAVLinkMessage:
     lat, lon, alt = v.est_geodetic
     vel = v.est_vel_ned_mps
-    return v.mav.global_position_int_encode(
+    return mav.global_position_int_encode(
         _boot_ms(v), lat_e7(lat), lat_e7(lon), mm(alt), mm(alt - v.home_geodetic[2]),
         cms(vel[0]), cms(vel[1]), cms(vel[2]), cdeg_heading(v.rpy_rad[2]),
     )
 
 
-def local_position_ned(v: Vehicle) -> MAVLinkMessage:
+def local_position_ned(v: VehicleState, mav: Any) -> MAVLinkMessage:
     p, vel = v.est_pos_ned_m, v.est_vel_ned_mps
-    return v.mav.local_position_ned_encode(
+    return mav.local_position_ned_encode(
         _boot_ms(v), float(p[0]), float(p[1]), float(p[2]), float(vel[0]), float(vel[1]), float(vel[2])
     )
 
 
-def attitude(v: Vehicle) -> MAVLinkMessage:
+def attitude(v: VehicleState, mav: Any) -> MAVLinkMessage:
     r, w = v.rpy_rad, v.rates_frd_radps
-    return v.mav.attitude_encode(
+    return mav.attitude_encode(
         _boot_ms(v), float(r[0]), float(r[1]), float(r[2]), float(w[0]), float(w[1]), float(w[2])
     )
 
 
-def attitude_quaternion(v: Vehicle) -> MAVLinkMessage:
+def attitude_quaternion(v: VehicleState, mav: Any) -> MAVLinkMessage:
     r, w = v.rpy_rad, v.rates_frd_radps
     q = euler_to_quaternion(float(r[0]), float(r[1]), float(r[2]))
-    return v.mav.attitude_quaternion_encode(
+    return mav.attitude_quaternion_encode(
         _boot_ms(v), q[0], q[1], q[2], q[3], float(w[0]), float(w[1]), float(w[2])
     )
 
 
-def extended_sys_state(v: Vehicle) -> MAVLinkMessage:
-    return v.mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, v.landed_state)
+def extended_sys_state(v: VehicleState, mav: Any) -> MAVLinkMessage:
+    return mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, v.landed_state)
 
 
-def sys_status(v: Vehicle) -> MAVLinkMessage:
+def sys_status(v: VehicleState, mav: Any) -> MAVLinkMessage:
     b = v.battery
     health = SENSORS | (PREARM if v.prearm_ok() else 0)
-    return v.mav.sys_status_encode(
+    return mav.sys_status_encode(
         SENSORS | PREARM, SENSORS | PREARM, health, 250,
-        int(b.voltage_v * 1000), int(b.current_a * 100), int(round(b.remaining * 100)),
+        mv_u16(b.voltage_v), ca_i16(b.current_a), percent_i8(b.remaining),
         0, 0, 0, 0, 0, 0,
     )
 
 
-def battery_status(v: Vehicle) -> MAVLinkMessage:
+def battery_status(v: VehicleState, mav: Any) -> MAVLinkMessage:
     b = v.battery
-    cells = [int(b.cell_voltage_v * 1000)] * min(b.n_cells, 10) + [65535] * (10 - min(b.n_cells, 10))
+    cells = [mv_u16(b.cell_voltage_v)] * min(b.n_cells, 10) + [UINT16_UNKNOWN] * (10 - min(b.n_cells, 10))
     charge = M.MAV_BATTERY_CHARGE_STATE_OK
     if b.remaining <= v.params["BAT_CRIT_THR"]:
         charge = M.MAV_BATTERY_CHARGE_STATE_CRITICAL
     elif b.remaining <= v.params["BAT_LOW_THR"]:
         charge = M.MAV_BATTERY_CHARGE_STATE_LOW
-    return v.mav.battery_status_encode(
+    return mav.battery_status_encode(
         0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, 2500, cells,
-        int(b.current_a * 100), int(b.consumed_mah), -1, int(round(b.remaining * 100)),
+        ca_i16(b.current_a), int32(b.consumed_mah), -1, percent_i8(b.remaining),
         0, charge,
     )
 
 
-def gps_raw_int(v: Vehicle) -> MAVLinkMessage:
+def gps_raw_int(v: VehicleState, mav: Any) -> MAVLinkMessage:
     lat, lon, alt = v.gps_geodetic()
     vel = v.vel_ned_mps
     speed = math.hypot(float(vel[0]), float(vel[1]))
     cog = cdeg_heading(math.atan2(float(vel[1]), float(vel[0]))) if speed > 0.2 else 65535
-    return v.mav.gps_raw_int_encode(
-        int(v.t_ns // 1000), M.GPS_FIX_TYPE_3D_FIX, lat_e7(lat), lat_e7(lon), mm(alt),
-        int(GPS_HDOP * 100), int(GPS_HDOP * 100), int(speed * 100), cog, GPS_SATELLITES,
+    return mav.gps_raw_int_encode(
+        _usec(v), M.GPS_FIX_TYPE_3D_FIX, lat_e7(lat), lat_e7(lon), mm(alt),
+        centi_u16(GPS_HDOP), centi_u16(GPS_HDOP), cms_u16(speed), cog, GPS_SATELLITES,
     )
 
 
-def home_position(v: Vehicle) -> MAVLinkMessage:
+def home_position(v: VehicleState, mav: Any) -> MAVLinkMessage:
     lat, lon, alt = v.home_geodetic
     x, y, z = (float(a) for a in v.home_ned_m)
-    return v.mav.home_position_encode(
+    return mav.home_position_encode(
         lat_e7(lat), lat_e7(lon), mm(alt), x, y, z, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
-        int(v.t_ns // 1000),
+        _usec(v),
     )
 
 
-def system_time(v: Vehicle) -> MAVLinkMessage:
-    return v.mav.system_time_encode(int(time.time() * 1e6), _boot_ms(v))
+def system_time(v: VehicleState, mav: Any) -> MAVLinkMessage:
+    return mav.system_time_encode(time.time_ns() // 1000, _boot_ms(v))
 
 
-def mission_current(v: Vehicle) -> MAVLinkMessage:
+def mission_current(v: VehicleState, mav: Any) -> MAVLinkMessage:
     seq, total, state = v.mission_progress()
-    return v.mav.mission_current_encode(seq, total, state, 0)
+    return mav.mission_current_encode(seq, total, state, 0)
 
 
-def odometry(v: Vehicle) -> MAVLinkMessage:
+def odometry(v: VehicleState, mav: Any) -> MAVLinkMessage:
     p, vel, r, w = v.est_pos_ned_m, v.est_vel_ned_mps, v.rpy_rad, v.rates_frd_radps
     q = euler_to_quaternion(float(r[0]), float(r[1]), float(r[2]))
-    # Velocity in the body frame, as MAV_FRAME_BODY_FRD asks.
-    cy, sy = math.cos(float(r[2])), math.sin(float(r[2]))
-    vb = np.array([cy * vel[0] + sy * vel[1], -sy * vel[0] + cy * vel[1], vel[2]])
+    # Velocity in the heading frame (the body frame without roll and pitch), as BODY_FRD asks here.
+    vb = yaw_rotation(float(r[2])).T @ vel
     nan21 = [float("nan")] * 21
-    return v.mav.odometry_encode(
-        int(v.t_ns // 1000), M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD,
+    return mav.odometry_encode(
+        _usec(v), M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_BODY_FRD,
         float(p[0]), float(p[1]), float(p[2]), list(q), float(vb[0]), float(vb[1]), float(vb[2]),
         float(w[0]), float(w[1]), float(w[2]), nan21, nan21, 0, M.MAV_ESTIMATOR_TYPE_GPS, 100,
     )
 
 
-def highres_imu(v: Vehicle) -> MAVLinkMessage:
+def highres_imu(v: VehicleState, mav: Any) -> MAVLinkMessage:
     a, w = v.accel_frd_mps2, v.rates_frd_radps
-    return v.mav.highres_imu_encode(
-        int(v.t_ns // 1000), float(a[0]), float(a[1]), float(a[2]), float(w[0]), float(w[1]), float(w[2]),
+    return mav.highres_imu_encode(
+        _usec(v), float(a[0]), float(a[1]), float(a[2]), float(w[0]), float(w[1]), float(w[2]),
         0.2, 0.0, 0.4, 1013.25, 0.0, float(-v.pos_ned_m[2]), 25.0, 0x1FFF,
     )
 
 
-_BUILDERS = {
+_BUILDERS: dict[int, Builder] = {
     M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: global_position_int,
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: local_position_ned,
     M.MAVLINK_MSG_ID_ATTITUDE: attitude,

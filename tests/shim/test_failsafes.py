@@ -66,7 +66,7 @@ def test_offboard_loss_then_gcs_loss() -> None:
             sdk.destroy()  # setpoints and heartbeats stop at once
 
         asyncio.run(fly())
-        v = srv.vehicles[0]
+        v = srv.vehicles[0].state
         _wait_event(srv, 0, "offboard loss", 3.0)
         _wait_event(srv, 0, "GCS link loss", 6.0)
         obl = [e for e in events_of(srv, 0, "failsafe") if "offboard loss" in e.message][0]
@@ -131,7 +131,7 @@ def test_geofence_hold_geofence_rtl_and_battery() -> None:
                 await asyncio.sleep(2.0)  # 10 s of sim: the hold settles inside, the RTL heads home
 
         asyncio.run(main())
-        v0, v1 = srv.vehicles[0], srv.vehicles[1]
+        v0, v1 = srv.vehicles[0].state, srv.vehicles[1].state
         gf0 = [e for e in events_of(srv, 0, "failsafe") if "geofence" in e.message]
         gf1 = [e for e in events_of(srv, 1, "failsafe") if "geofence" in e.message]
         assert len(gf0) == 1 and "AUTO_LOITER" in gf0[0].message
@@ -144,5 +144,5 @@ def test_geofence_hold_geofence_rtl_and_battery() -> None:
         bat = [e.message for e in events_of(srv, 2, "failsafe")]
         assert len(bat) == 2 and "battery low" in bat[0] and "AUTO_RTL" in bat[0], bat
         assert "battery critical" in bat[1] and "AUTO_LAND" in bat[1], bat
-        assert not srv.vehicles[2].armed and abs(srv.vehicles[2].alt_above_ground_m()) < 0.3
+        assert not srv.vehicles[2].state.armed and abs(srv.vehicles[2].state.alt_above_ground_m()) < 0.3
         assert not [e for e in srv.events if e.kind == "error"]

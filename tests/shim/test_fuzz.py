@@ -160,10 +160,11 @@ def test_fuzz_100k_frames_then_fly() -> None:
             poll_until(lambda: ep.datagrams_in >= sent_datagrams, 20.0)
         finally:
             sock.close()
-        v = srv.vehicles[0]
+        veh = srv.vehicles[0]
+        v = veh.state
         assert ep.datagrams_in >= sent_datagrams and sent_frames >= N_FRAMES
-        assert v.codec.bad_frames > 10_000 and v.codec.good_frames > 40_000, (v.codec.bad_frames, v.codec.good_frames)
-        assert v.ignored_inputs > 1000
+        assert veh.codec.bad_frames > 10_000 and veh.codec.good_frames > 40_000, (veh.codec.bad_frames, veh.codec.good_frames)
+        assert veh.out.ignored_inputs > 1000
         assert not [e for e in srv.events if e.kind == "error"], [e for e in srv.events if e.kind == "error"][:3]
         for s in specs:  # every PARAM_SET carried an impossible value or name: nothing changed
             assert v.params[s.name] == float(s.default), s.name

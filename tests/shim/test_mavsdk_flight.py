@@ -101,10 +101,11 @@ async def _fly(k: int, system: System, speed: float, home_lat: float, home_lon: 
     out["offboard_pos_err_m"] = math.dist((reached.position.north_m, reached.position.east_m, reached.position.down_m), target)
 
     # Hold: the vehicle stays where hold began (ground truth: telemetry carries 0.3 m of noise).
-    veh = srv.vehicles[k]
+    veh = srv.vehicles[k].state
     await act.hold()
     await wait_mode(tel, FlightMode.HOLD, 3.0)
-    target = veh.nav["target"].copy()
+    assert veh.nav.target is not None
+    target = veh.nav.target.copy()
     t_end_ns = veh.t_ns + 2_000_000_000
     while veh.t_ns < t_end_ns:  # noqa: ASYNC110 - sim time passes in the server's thread
         await asyncio.sleep(0.02)
@@ -169,7 +170,8 @@ def test_mavsdk_flies_all_six_vehicles(speed: float, port: int) -> None:
                 results = await asyncio.gather(*(
                     _fly(sid - 1, systems[sid], speed, home.lat_deg, home.lon_deg, srv) for sid in sorted(systems)))
             assert not [e for e in srv.events if e.kind == "error"]
-            for k, v in enumerate(srv.vehicles):  # ground truth: on the ground, disarmed
+            for k, veh in enumerate(srv.vehicles):  # ground truth: on the ground, disarmed
+                v = veh.state
                 results[k]["truth_agl_m"] = v.alt_above_ground_m()
                 results[k]["truth_from_home_m"] = math.dist(v.pos_ned_m[:2], v.home_ned_m[:2])
                 assert not v.armed

@@ -50,7 +50,7 @@ def test_takeoff_speed_loiter_rtl_and_land_items() -> None:
         max_hspeed[0] = max(max_hspeed[0], float(np.hypot(st.vel_ned_mps[0, 0], st.vel_ned_mps[0, 1])))
 
     with served(m, speed=SPEED, base_port=16900, on_step=on_step) as srv:
-        v = srv.vehicles[0]
+        v = srv.vehicles[0].state
 
         async def main() -> None:
             async with mavsdk_systems(srv.urls()[:1]) as (systems, _):
@@ -107,7 +107,7 @@ def test_silence_stops_a_vehicle_answering() -> None:
             assert conn.recv_match(type="PARAM_VALUE", blocking=True, timeout=1.0) is None
             srv.silence(1, False)
             assert conn.recv_match(type="HEARTBEAT", blocking=True, timeout=2.0) is not None
-            poll_until(lambda: srv.vehicles[1].t_ns > 1e9, 5.0)  # its world went on meanwhile
+            poll_until(lambda: srv.vehicles[1].state.t_ns > 1e9, 5.0)  # its world went on meanwhile
         finally:
             conn.close()
 
@@ -118,7 +118,7 @@ def test_goto_location_and_its_geofence_check() -> None:
 
     m = mission("tiny.yaml")
     with served(m, speed=SPEED, base_port=16800) as srv:
-        v = srv.vehicles[0]
+        v = srv.vehicles[0].state
 
         async def main() -> None:
             async with mavsdk_systems(srv.urls()[:1]) as (systems, _):

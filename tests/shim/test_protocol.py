@@ -115,16 +115,16 @@ def test_command_acks() -> None:
     assert b.cmd(31000) == M.MAV_RESULT_UNSUPPORTED
     assert b.cmd(M.MAV_CMD_NAV_TAKEOFF, *[math.nan] * 7) == M.MAV_RESULT_TEMPORARILY_REJECTED  # not armed
     assert b.cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, 3.0) == M.MAV_RESULT_DENIED
-    assert b.cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == M.MAV_RESULT_ACCEPTED and b.v.armed
-    b.v.on_ground = False
-    assert b.cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) == M.MAV_RESULT_TEMPORARILY_REJECTED and b.v.armed
-    assert b.cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0) == M.MAV_RESULT_ACCEPTED and not b.v.armed
+    assert b.cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == M.MAV_RESULT_ACCEPTED and b.v.state.armed
+    b.v.state.on_ground = False
+    assert b.cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0) == M.MAV_RESULT_TEMPORARILY_REJECTED and b.v.state.armed
+    assert b.cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0) == M.MAV_RESULT_ACCEPTED and not b.v.state.armed
     assert b.cmd(M.MAV_CMD_DO_SET_MODE, 1, 3, 0) == M.MAV_RESULT_TEMPORARILY_REJECTED  # POSCTL: no RC
     assert b.cmd(M.MAV_CMD_DO_SET_MODE, 1, 4, 4) == M.MAV_RESULT_TEMPORARILY_REJECTED  # no mission
     assert b.cmd(M.MAV_CMD_DO_SET_MODE, 1, 99, 0) == M.MAV_RESULT_DENIED
     assert b.cmd(M.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1000) == M.MAV_RESULT_DENIED
     assert b.cmd(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 10000) == M.MAV_RESULT_ACCEPTED
-    assert b.v.streams.interval_us(M.MAVLINK_MSG_ID_ATTITUDE) == 10000
+    assert b.v.state.streams.interval_us(M.MAVLINK_MSG_ID_ATTITUDE) == 10000
     replies = b.send(b.gcs.mav.command_long_encode(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0))
     assert [r.get_type() for r in replies] == ["COMMAND_ACK", "AUTOPILOT_VERSION"]
     assert replies[1].capabilities & M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
@@ -141,13 +141,13 @@ def test_offboard_rules() -> None:
     b = Bench()
     assert b.cmd(M.MAV_CMD_DO_SET_MODE, 1, 6, 0) == M.MAV_RESULT_TEMPORARILY_REJECTED  # no stream yet
     _setpoint(b, 2503, (0, 0, 0), (math.nan, 0, 0))
-    assert b.v.setpoint is None  # NaN in a used field: ignored, and it does not count as a stream
+    assert b.v.state.setpoint is None  # NaN in a used field: ignored, and it does not count as a stream
     _setpoint(b, 2503, (0, 0, 0), (100.0, 0.0, -50.0))
-    sp = b.v.setpoint
+    sp = b.v.state.setpoint
     assert sp is not None and sp.vel_ned_mps is not None
     assert sp.vel_ned_mps[0] == pytest.approx(12.0) and sp.vel_ned_mps[2] == pytest.approx(-3.0)
     _setpoint(b, 2552, (500.0, 0.0, -500.0), (0, 0, 0))
-    sp = b.v.setpoint
+    sp = b.v.state.setpoint
     assert sp is not None and sp.pos_ned_m is not None
     assert math.hypot(sp.pos_ned_m[0], sp.pos_ned_m[1]) == pytest.approx(149.0)  # inside the 150 m fence
     assert -sp.pos_ned_m[2] == pytest.approx(80.0 - 1.0 + 0.15, abs=0.01)  # under the 80 m ceiling
@@ -157,12 +157,12 @@ def test_offboard_rules() -> None:
     b.now += 0.99
     from fieldbci.shim import failsafe
 
-    b.v.now_wall_s = b.now
-    failsafe.check_wall(b.v)
-    assert b.v.mode is FlightMode.OFFBOARD
-    b.v.now_wall_s = b.now + 0.02  # 1.01 s after the last setpoint: PX4's COM_OF_LOSS_T is 1 s
-    failsafe.check_wall(b.v)
-    assert b.v.mode is FlightMode.AUTO_LOITER
+    b.v.state.now_wall_s = b.now
+    failsafe.check_wall(b.v.state, b.v.out)
+    assert b.v.state.mode is FlightMode.OFFBOARD
+    b.v.state.now_wall_s = b.now + 0.02  # 1.01 s after the last setpoint: PX4's COM_OF_LOSS_T is 1 s
+    failsafe.check_wall(b.v.state, b.v.out)
+    assert b.v.state.mode is FlightMode.AUTO_LOITER
     assert any(k == "failsafe" and "offboard loss" in m for k, m in b.events)
 
 
@@ -185,7 +185,7 @@ def test_mission_upload_download_and_checks() -> None:
     assert [m.seq for m in b.send(_item(b, 0, 10, 0, 5))] == [1]
     r = b.send(_item(b, 1, 10, 10, 6))
     assert [(m.get_type(), m.type) for m in r if m.get_type() == "MISSION_ACK"] == [("MISSION_ACK", M.MAV_MISSION_ACCEPTED)]
-    assert len(b.v.mission_items) == 2
+    assert len(b.v.state.mission.items) == 2
     (count,) = b.send(b.gcs.mav.mission_request_list_encode(1, 1, 0))
     assert count.count == 2
     (it,) = b.send(b.gcs.mav.mission_request_int_encode(1, 1, 1, 0))
@@ -195,20 +195,20 @@ def test_mission_upload_download_and_checks() -> None:
     # A new upload with an item beyond the 150 m fence is refused; the old mission stays.
     b.send(b.gcs.mav.mission_count_encode(1, 1, 1, 0))
     (ack,) = _acks(b.send(_item(b, 0, 400, 0, 5)))
-    assert ack.type == M.MAV_MISSION_DENIED and len(b.v.mission_items) == 2
+    assert ack.type == M.MAV_MISSION_DENIED and len(b.v.state.mission.items) == 2
     b.send(b.gcs.mav.mission_count_encode(1, 1, 1, 0))
     (ack,) = _acks(b.send(_item(b, 0, 1, 0, 5, command=M.MAV_CMD_DO_JUMP)))
     assert ack.type == M.MAV_MISSION_UNSUPPORTED
     (ack,) = _acks(b.send(b.gcs.mav.mission_count_encode(1, 1, 3, 1)))  # fence plans are not served
     assert ack.type == M.MAV_MISSION_UNSUPPORTED
     r = b.send(b.gcs.mav.mission_clear_all_encode(1, 1, 0))
-    assert [m.type for m in r if m.get_type() == "MISSION_ACK"] == [M.MAV_MISSION_ACCEPTED] and not b.v.mission_items
+    assert [m.type for m in r if m.get_type() == "MISSION_ACK"] == [M.MAV_MISSION_ACCEPTED] and not b.v.state.mission.items
 
 
 def test_fast_geodetic_matches_core_frames() -> None:
     b = Bench()
     for p in ([0.0, 0.0, 0.0], [150.0, -150.0, -80.0], [-3.0, 27.0, 0.2]):
-        assert np.allclose(b.v.to_geodetic(np.array(p)), ned_to_geodetic(b.mission.home, p), rtol=0, atol=1e-9)
+        assert np.allclose(b.v.state.to_geodetic(np.array(p)), ned_to_geodetic(b.mission.home, p), rtol=0, atol=1e-9)
 
 
 def test_battery_discharges_with_power() -> None:
@@ -232,7 +232,7 @@ def test_global_setpoint_is_converted_to_local_ned() -> None:
     b.send(b.gcs.mav.set_position_target_global_int_encode(
         0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 2552, lat_e7(float(lat)), lat_e7(float(lon)), 12.0,
         0, 0, 0, 0, 0, 0, 0.5, 0))
-    sp = b.v.setpoint
+    sp = b.v.state.setpoint
     assert sp is not None and sp.pos_ned_m is not None and sp.yaw_rad == pytest.approx(0.5)
     assert np.allclose(sp.pos_ned_m, [20.0, -10.0, -0.15 - 12.0], atol=0.02)  # relative to home (on the ground)
 
@@ -247,16 +247,16 @@ def test_geofence_action_follows_the_mission() -> None:
 
 def test_body_frame_setpoints_turn_with_the_heading() -> None:
     b = Bench()
-    b.v.rpy_rad = np.array([0.0, 0.0, math.pi / 2])  # facing east
+    b.v.state.rpy_rad = np.array([0.0, 0.0, math.pi / 2])  # facing east
     b.send(b.gcs.mav.set_position_target_local_ned_encode(0, 1, 1, M.MAV_FRAME_BODY_NED, 2503, 0, 0, 0,
                                                           2.0, 1.0, 0.0, 0, 0, 0, 0.0, 0.0))
-    sp = b.v.setpoint
+    sp = b.v.state.setpoint
     assert sp is not None and sp.vel_ned_mps is not None
     # Forward 2 m/s is east, right 1 m/s is south.
     assert np.allclose(sp.vel_ned_mps, [-1.0, 2.0, 0.0], atol=1e-9)
-    start = np.array(b.v.pos_ned_m, dtype=np.float64)
+    start = np.array(b.v.state.pos_ned_m, dtype=np.float64)
     b.send(b.gcs.mav.set_position_target_local_ned_encode(0, 1, 1, M.MAV_FRAME_BODY_OFFSET_NED, 2552, 3.0, 0.0, -2.0,
                                                           0, 0, 0, 0, 0, 0, 0.0, 0.0))
-    sp = b.v.setpoint
+    sp = b.v.state.setpoint
     assert sp is not None and sp.pos_ned_m is not None
     assert np.allclose(sp.pos_ned_m, start + [0.0, 3.0, -2.0], atol=0.2)

@@ -85,7 +85,7 @@ def test_mavutil_gcs_arms_changes_modes_reads_params(speed: float, port: int) ->
             assert _recv(conn, "COMMAND_ACK", 3.0).result == mavutil.mavlink.MAV_RESULT_ACCEPTED
             _recv(conn, "HEARTBEAT", 5.0 + 15.0 / speed, lambda h: not h.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             assert "LAND" in SEEN_MODES[-2:], SEEN_MODES  # after landing and disarming PX4 shows hold
-            assert abs(srv.vehicles[1].alt_above_ground_m()) < 0.1
-            assert not srv.vehicles[0].armed  # the others were never touched
+            assert abs(srv.vehicles[1].state.alt_above_ground_m()) < 0.1
+            assert not srv.vehicles[0].state.armed  # the others were never touched
         finally:
             conn.close()
