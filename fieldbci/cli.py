@@ -36,12 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv: debug)")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(f"fieldbci.commands.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"fieldbci.commands.{name}":
-                continue  # command not built yet in this checkout
-            raise
+        module = importlib.import_module(f"fieldbci.commands.{name}")  # a failure here is a broken install
         module.register(subparsers)
     return parser
 

@@ -1,13 +1,61 @@
 from __future__ import annotations
 
+import socket
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
+from fieldbci.shim.transport import LOCAL_PORT_OFFSET
+
 REPO = Path(__file__).resolve().parent.parent
 MISSIONS = REPO / "missions"
+MAX_VEHICLES = 10  # more than any shipped mission flies
 
 
 @pytest.fixture(scope="session")
 def missions_dir() -> Path:
     return MISSIONS
+
+
+def free_base_port(n_vehicles: int = MAX_VEHICLES, host: str = "127.0.0.1") -> int:
+    """A base port P whose vehicle ports (P + k, P + 40 + k for k < n_vehicles) are all free now.
+
+    For the places that need a base before anything starts (a subprocess given `--base-port`,
+    a ground station that listens first); everything else passes base port 0 and lets the
+    server take what the OS gives. P comes from binding port 0 (the OS's choice, so parallel
+    workers do not pick the same), and every port of the range is then bound at once to check
+    it. They are released on return, as with any "free port" helper.
+    """
+    for _ in range(200):
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind((host, 0))
+            base = int(probe.getsockname()[1])
+        ports = [*range(base, base + n_vehicles), *range(base + LOCAL_PORT_OFFSET, base + LOCAL_PORT_OFFSET + n_vehicles)]
+        if ports[-1] > 65535:
+            continue
+        socks: list[socket.socket] = []
+        try:
+            for port in ports:
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind((host, port))
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+        return base
+    raise RuntimeError("no free range of UDP ports found")
+
+
+@pytest.fixture
+def base_port_factory() -> Callable[[], int]:
+    """`base_port_factory()`: a fresh free base port each call (see `free_base_port`)."""
+    return free_base_port
+
+
+@pytest.fixture
+def base_port() -> int:
+    """A free base port for one server or trial (see `free_base_port`)."""
+    return free_base_port()

@@ -11,7 +11,6 @@ from fieldbci import api
 from fieldbci.telemetry import read_log
 
 MISSIONS = Path(__file__).resolve().parents[1] / "missions"
-BASE_PORT = 17000
 
 
 def test_trial_api_flies_tiny_with_the_expert(tmp_path: Path) -> None:
@@ -21,7 +20,7 @@ def test_trial_api_flies_tiny_with_the_expert(tmp_path: Path) -> None:
     async def main() -> api.TrialResult:
         mission = api.load_mission(MISSIONS / "tiny.yaml")
         policy = api.load_policy("expert")
-        async with api.Trial(mission, policy=policy, speed=5.0, log_path=log_path, base_port=BASE_PORT,
+        async with api.Trial(mission, policy=policy, speed=5.0, log_path=log_path, base_port=0,
                              progress=samples.append, progress_period_s=0.5) as trial:
             return await trial.run()
 

@@ -29,7 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mission", default=str(REPO / "missions" / "spiral_8.yaml"), help="mission YAML (default spiral_8)")
     p.add_argument("--speeds", default="1,2,3,4,5,6,8,10", help="comma-separated speeds to try, ascending")
     p.add_argument("--window", type=float, default=8.0, help="wall seconds of offboard flight measured per speed")
-    p.add_argument("--base-port", type=int, default=19000, help="first base port (each speed uses its own)")
+    p.add_argument("--base-port", type=int, default=19000, help="first base port (each speed uses its own; 0: free ports chosen by the OS)")
 
 
 @dataclass
@@ -126,17 +126,29 @@ async def _fly_and_measure(urls: list[str], reader: _StatusReader, window_s: flo
         sdk.destroy()
 
 
+def _banner_urls(stdout: Any, n: int) -> list[str]:
+    """The n URLs of `fieldbci sitl`'s banner lines (`uavK (role, sysid S): URL  (...)`)."""
+    urls = []
+    for _ in range(n):
+        line = stdout.readline()
+        if ": " not in line:
+            raise OSError(f"fieldbci sitl printed no URL (got {line!r})")
+        urls.append(line.split(": ", 1)[1].split()[0])
+    return urls
+
+
 def _one_speed(mission: str, speed: float, base_port: int, window_s: float) -> Result:
     from fieldbci.mission import load_mission
 
     n = load_mission(mission).n_vehicles
     p = subprocess.Popen([sys.executable, "-m", "fieldbci", "sitl", mission, "--speed", f"{speed:g}",
                           "--base-port", str(base_port), "--status-every", "0.5"],
-                         cwd=REPO, text=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                         cwd=REPO, text=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        assert p.stderr is not None
+        assert p.stderr is not None and p.stdout is not None
         reader = _StatusReader(p.stderr)
-        urls = [f"udpin://127.0.0.1:{base_port + k}" for k in range(n)]
+        # The banner names each vehicle's URL (with base port 0 the OS chose the ports).
+        urls = _banner_urls(p.stdout, n)
         st = asyncio.run(_fly_and_measure(urls, reader, window_s, speed))
     finally:
         p.terminate()
@@ -156,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
     cpu_per_sim: list[float] = []
     for i, speed in enumerate(speeds):
         try:
-            r = _one_speed(args.mission, speed, args.base_port + 100 * i, args.window)
+            r = _one_speed(args.mission, speed, 0 if args.base_port == 0 else args.base_port + 100 * i, args.window)
         except (TimeoutError, AssertionError, OSError) as exc:
             print(f"{speed:6g}  run failed: {type(exc).__name__} {exc}", flush=True)
             break

@@ -100,7 +100,8 @@ def run(args: argparse.Namespace) -> int:
     runs: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="fieldbci-bench-trial-") as tmp:
         for i, speed in enumerate(speeds):
-            r = asyncio.run(_fly_once(mission, args.policy, speed, args.base_port + 100 * i, Path(tmp)))
+            port = 0 if args.base_port == 0 else args.base_port + 100 * i  # 0: the OS chooses
+            r = asyncio.run(_fly_once(mission, args.policy, speed, port, Path(tmp)))
             r["keeps_clock"] = abs(r["speed_actual"] / speed - 1.0) <= args.tolerance
             runs.append(r)
             if not args.json:

@@ -15,10 +15,9 @@ def register(subparsers: Any) -> None:
     for name in BENCHES:
         try:
             module = importlib.import_module(f"fieldbci.bench.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"fieldbci.bench.{name}":
-                continue
-            raise
+        except ImportError as exc:  # a listed bench that cannot load is a broken install, not an option
+            raise ImportError(f"bench {name!r} (fieldbci.bench.{name}, listed in BENCHES) does not import: {exc}") \
+                from exc
         bp = sub.add_parser(name, help=(module.__doc__ or "").strip().splitlines()[0])
         module.add_arguments(bp)
         bp.set_defaults(func=module.run)

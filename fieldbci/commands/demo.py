@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from fieldbci.commands.fly import fly
+from fieldbci.commands.fly import FlyOptions, fly
 
 
 def _missions_dir() -> Path:
@@ -28,7 +28,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--speed", type=float, default=5.0, help="sim time per wall time (default 5)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", metavar="DIR", default="flightlogs", help="where the log and plots go (default flightlogs)")
-    p.add_argument("--base-port", type=int, default=14540)
+    p.add_argument("--base-port", type=int, default=14540, help="UDP port of vehicle 0 (default 14540; 0: the OS chooses)")
     p.set_defaults(func=run)
 
 
@@ -46,12 +46,10 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     log_path = out / f"demo-spiral5-{stamp}.mcap"
-    fly_args = argparse.Namespace(
-        mission=str(demo_mission), policy=policy, speed=args.speed, seed=args.seed, log=str(log_path),
-        base_port=args.base_port, json=False, quiet=False,
-    )
+    opts = FlyOptions(mission=str(demo_mission), policy=policy, speed=args.speed, seed=args.seed,
+                      log=str(log_path), base_port=args.base_port)
     try:
-        rc = asyncio.run(fly(fly_args))
+        rc = asyncio.run(fly(opts))
     except asyncio.CancelledError:
         return 130
     if log_path.is_file() and rc in (0, 1):

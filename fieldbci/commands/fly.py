@@ -10,9 +10,11 @@ import asyncio
 import json
 import signal
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from fieldbci.core.units import ns_to_s
 from fieldbci.errors import FieldbciError
 
 
@@ -30,7 +32,7 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=float, default=5.0, help="sim time per wall time, 0.1..20 (default 5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the vehicles' sensors and the radio (default 0)")
     p.add_argument("--log", metavar="PATH", help="MCAP log path (default: flightlogs/fly-<mission>-<time>.mcap)")
-    p.add_argument("--base-port", type=int, default=14540, help="UDP port of vehicle 0; vehicle k on +k (default 14540)")
+    p.add_argument("--base-port", type=int, default=14540, help="UDP port of vehicle 0; vehicle k on +k (default 14540; 0: free ports chosen by the OS)")
     p.add_argument("--allow-other-mission", action="store_true",
                    help="fly a checkpoint trained on another mission (same swarm size)")
     p.add_argument("--vehicles", choices=("process", "thread"), default="process",
@@ -39,27 +41,43 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no live progress line")
 
 
-async def fly(args: argparse.Namespace) -> int:
+@dataclass(frozen=True)
+class FlyOptions:
+    """What `fieldbci fly` flies and how it reports (the CLI flags of the same names)."""
+
+    mission: str
+    policy: str = "expert"
+    speed: float = 5.0
+    seed: int = 0
+    log: str | None = None  # None: flightlogs/fly-<mission>-<time>.mcap
+    base_port: int = 14540  # 0: ports chosen by the OS
+    allow_other_mission: bool = False
+    vehicles: str = "process"
+    json: bool = False
+    quiet: bool = False
+
+
+async def fly(opts: FlyOptions) -> int:
+    """Fly one trial, print its progress, result and score; the exit code (0 completed, 1 not, 130 SIGINT)."""
     from fieldbci.api import Trial, load_mission
     from fieldbci.trial.report import score_table
     from fieldbci.trial.trial import default_log_path
 
-    mission = load_mission(args.mission)
-    log_path = Path(args.log) if args.log else default_log_path(mission)
+    mission = load_mission(opts.mission)
+    log_path = Path(opts.log) if opts.log else default_log_path(mission)
     tty = sys.stderr.isatty()
 
     def progress(p: Any) -> None:
-        if args.quiet:
+        if opts.quiet:
             return
         if tty:
             print("\r" + p.line() + "\033[K", end="", file=sys.stderr, flush=True)
         else:
             print(p.line(), file=sys.stderr, flush=True)
 
-    trial = Trial(mission, policy=args.policy, speed=args.speed, seed=args.seed, log_path=log_path,
-                  base_port=args.base_port, progress=progress,
-                  allow_other_mission=getattr(args, "allow_other_mission", False),
-                  vehicles=getattr(args, "vehicles", "process"), progress_period_s=0.5 if tty else 1.0)
+    trial = Trial(mission, policy=opts.policy, speed=opts.speed, seed=opts.seed, log_path=log_path,
+                  base_port=opts.base_port, progress=progress, allow_other_mission=opts.allow_other_mission,
+                  vehicles=opts.vehicles, progress_period_s=0.5 if tty else 1.0)
     loop = asyncio.get_running_loop()
     main_task = asyncio.current_task()
     interrupts = 0
@@ -82,13 +100,13 @@ async def fly(args: argparse.Namespace) -> int:
     finally:
         loop.remove_signal_handler(signal.SIGINT)
         loop.remove_signal_handler(signal.SIGTERM)
-    if tty and not args.quiet:
+    if tty and not opts.quiet:
         print(file=sys.stderr)
-    if args.json:
+    if opts.json:
         print(json.dumps({"result": result.summary(), "score": result.score}, indent=2, default=str))
     else:
         for f in result.failures:
-            print(f"vehicle {f.k}: {f.kind}: {f.message} (at sim {f.t_ns / 1e9:.1f} s)")
+            print(f"vehicle {f.k}: {f.kind}: {f.message} (at sim {ns_to_s(f.t_ns):.1f} s)")
         print(f"flew {result.sim_s:.1f} s of sim time in {result.wall_s:.1f} s "
               f"({result.realtime_factor:.1f}x); landed: {[k for k, v in result.landed.items() if v]}")
         if result.score is not None:
@@ -99,9 +117,15 @@ async def fly(args: argparse.Namespace) -> int:
     return 0 if result.completed else 1
 
 
+def options_from_args(args: argparse.Namespace) -> FlyOptions:
+    return FlyOptions(mission=args.mission, policy=args.policy, speed=args.speed, seed=args.seed, log=args.log,
+                      base_port=args.base_port, allow_other_mission=args.allow_other_mission,
+                      vehicles=args.vehicles, json=args.json, quiet=args.quiet)
+
+
 def run(args: argparse.Namespace) -> int:
     try:
-        return asyncio.run(fly(args))
+        return asyncio.run(fly(options_from_args(args)))
     except asyncio.CancelledError:
         print("fieldbci fly: stopped", file=sys.stderr)
         return 130

@@ -20,7 +20,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("mission", metavar="MISSION", help="mission YAML file")
     p.add_argument("--speed", type=float, default=1.0, help="sim time per wall time, 1..20 (default 1)")
     p.add_argument("--base-port", type=int, default=14540,
-                   help="vehicle k sends to 127.0.0.1:(P + k) and listens on P + 40 + k (default 14540)")
+                   help="vehicle k sends to 127.0.0.1:(P + k) and listens on P + 40 + k (default 14540; 0: free ports chosen by the OS, printed)")
     p.add_argument("--bind", default="127.0.0.1", help="address the vehicles bind (default 127.0.0.1)")
     p.add_argument("--seed", type=int, default=0, help="random seed of sensor noise and gusts")
     p.add_argument("--verbose", action="store_true", help="log every event")

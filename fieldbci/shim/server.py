@@ -31,7 +31,7 @@ from fieldbci.dynamics.swarm import JSBSimSwarm
 from fieldbci.errors import FieldbciError
 from fieldbci.mission import Mission
 from fieldbci.shim.sensors import NavEstimate
-from fieldbci.shim.transport import LOCAL_PORT_OFFSET, UdpEndpoint
+from fieldbci.shim.transport import LOCAL_PORT_OFFSET, UdpEndpoint, free_udp_ports
 from fieldbci.shim.vehicle import Vehicle
 
 log = logging.getLogger(__name__)
@@ -91,8 +91,9 @@ class SitlServer:
                  chunk_steps: int = CHUNK_STEPS) -> None:
         if not MIN_SPEED <= speed <= MAX_SPEED:
             raise FieldbciError(f"speed must be within [{MIN_SPEED:g}, {MAX_SPEED:g}], got {speed:g}")
-        if not 1024 <= base_port <= 65535 - LOCAL_PORT_OFFSET - mission.n_vehicles:
-            raise FieldbciError(f"base port {base_port} out of range [1024, {65535 - LOCAL_PORT_OFFSET - mission.n_vehicles}]")
+        if base_port != 0 and not 1024 <= base_port <= 65535 - LOCAL_PORT_OFFSET - mission.n_vehicles:
+            raise FieldbciError(f"base port {base_port} out of range [1024, {65535 - LOCAL_PORT_OFFSET - mission.n_vehicles}]"
+                                " (or 0: ports chosen by the OS)")
         self.mission = mission
         self.speed = float(speed)
         self.base_port = base_port
@@ -109,20 +110,32 @@ class SitlServer:
         self.swarm: Any = None
         self.vehicles: list[Vehicle] = []
         self.endpoints: list[UdpEndpoint] = []
+        n = mission.n_vehicles
+        # Base port 0: every port is the OS's choice, known once `start` has bound them.
+        self._gcs_ports = [0] * n if base_port == 0 else [base_port + k for k in range(n)]
+        self._vehicle_ports = [0] * n if base_port == 0 else [base_port + LOCAL_PORT_OFFSET + k for k in range(n)]
         self.stats = ServerStats()
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
 
     # --- addresses ------------------------------------------------------------------------
     def gcs_port(self, k: int) -> int:
-        return self.base_port + k
+        """Where vehicle k sends (the ground station listens): base_port + k."""
+        return self._gcs_ports[k]
 
     def vehicle_port(self, k: int) -> int:
-        return self.base_port + LOCAL_PORT_OFFSET + k
+        """Where vehicle k listens: base_port + 40 + k."""
+        return self._vehicle_ports[k]
 
     def urls(self) -> list[str]:
-        """The MAVSDK connection URL of each vehicle (0 = master)."""
+        """The MAVSDK connection URL of each vehicle (0 = master); with base port 0, known after `start`."""
+        if 0 in self._gcs_ports:
+            raise FieldbciError("base port 0: the ports are chosen when the server starts")
         return [f"udpin://{self.gcs_host}:{self.gcs_port(k)}" for k in range(self.mission.n_vehicles)]
+
+    def now_ns(self) -> int:
+        """Sim time (ns) of the world: with `speed`, a `controllers.clock.SimClock` to wait on."""
+        return 0 if self.swarm is None else int(self.swarm.t_ns)
 
     @property
     def events(self) -> list[ShimEvent]:
@@ -140,13 +153,18 @@ class SitlServer:
             self.swarm = JSBSimSwarm(self.mission, seed=self.seed)
         st = self.swarm.state()
         try:
+            if self.base_port == 0:
+                self._gcs_ports = free_udp_ports(self.gcs_host, self.mission.n_vehicles)
             for k in range(self.mission.n_vehicles):
-                self.endpoints.append(UdpEndpoint(self.bind, self.vehicle_port(k), (self.gcs_host, self.gcs_port(k))))
+                ep = UdpEndpoint(self.bind, self._vehicle_ports[k], (self.gcs_host, self.gcs_port(k)))
+                self.endpoints.append(ep)
+                self._vehicle_ports[k] = ep.local_port
         except OSError as exc:
+            failed = self._vehicle_ports[min(len(self.endpoints), self.mission.n_vehicles - 1)]
             for ep in self.endpoints:
                 ep.close()
             self.endpoints = []
-            raise FieldbciError(f"cannot bind {self.bind}:{self.vehicle_port(len(self.endpoints))}: {exc}") from exc
+            raise FieldbciError(f"cannot bind {self.bind}:{failed}: {exc}") from exc
         sensors = self.mission.sensors
         self.nav_estimate = NavEstimate(self.mission.n_vehicles, sensors, np.random.default_rng([self.seed, 1000]))
         for k in range(self.mission.n_vehicles):

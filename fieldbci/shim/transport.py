@@ -23,6 +23,24 @@ MAX_DATAGRAM_BYTES = 65535
 MTU_BYTES = 1400
 
 
+def free_udp_ports(host: str, n: int) -> list[int]:
+    """`n` distinct UDP ports on `host` that the OS calls free now (bound to port 0 together, then released).
+
+    For the ground-station side of base port 0: the vehicles send there and the client binds
+    them after the server started, as with any "ask the OS for a free port" helper.
+    """
+    socks: list[socket.socket] = []
+    try:
+        for _ in range(n):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(s)
+            s.bind((host, 0))
+        return [int(s.getsockname()[1]) for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
 class UdpEndpoint:
     def __init__(self, bind_addr: str, local_port: int, remote: tuple[str, int]) -> None:
         self.remote = remote
@@ -35,6 +53,7 @@ class UdpEndpoint:
             self.sock.close()
             raise
         self.sock.setblocking(False)
+        self.local_port = int(self.sock.getsockname()[1])  # the OS's choice when asked for port 0
         self.peers: dict[tuple[str, int], float] = {}
         self.datagrams_in = 0
         self.datagrams_out = 0

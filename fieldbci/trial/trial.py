@@ -112,8 +112,9 @@ class Trial:
         self.mission = mission if isinstance(mission, Mission) else load_mission(Path(mission))
         if not MIN_SPEED <= speed <= MAX_SPEED:
             raise FieldbciError(f"speed: must be within {MIN_SPEED:g}..{MAX_SPEED:g} x real time, got {speed:g}")
-        if not 1024 <= base_port <= 65535 - self.mission.n_vehicles:
-            raise FieldbciError(f"base port: {base_port} leaves no room for {self.mission.n_vehicles} UDP ports")
+        if base_port != 0 and not 1024 <= base_port <= 65535 - self.mission.n_vehicles:
+            raise FieldbciError(f"base port: {base_port} leaves no room for {self.mission.n_vehicles} UDP ports"
+                                " (0: ports chosen by the OS)")
         if vehicles not in ("process", "thread"):
             raise FieldbciError(f"vehicles: 'process' or 'thread', got {vehicles!r}")
         self.vehicles_mode = vehicles

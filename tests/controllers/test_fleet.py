@@ -63,7 +63,8 @@ def test_stage_barrier_drops_a_failed_vehicle_and_times_out() -> None:
         fleet, _ = _fleet()
         async with asyncio.TaskGroup() as tg:
             waits = [tg.create_task(fleet.stage("airborne", k, timeout_s=5.0)) for k in (0, 1, 2)]
-            await asyncio.sleep(0.05)
+            for _ in range(20):  # let every waiter run up to its barrier
+                await asyncio.sleep(0)
             assert not any(w.done() for w in waits)  # vehicle 3 has not arrived
             fleet.fail(3, "vehicle_lost", "test")  # ... and never will: the others go on
         released = [w.result() for w in waits]

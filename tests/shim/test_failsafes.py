@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+from collections.abc import Awaitable, Callable
 
 import numpy as np
 from mavsdk.asyncio import Configuration, Mavsdk
@@ -23,9 +24,12 @@ from shim_helpers import (
     poll_until,
     served,
     wait_armable,
+    wait_for,
     wait_mode,
 )
 
+from fieldbci.controllers.clock import sleep_until
+from fieldbci.core.units import s_to_ns
 from fieldbci.shim import SitlServer
 
 SPEED = 5.0
@@ -40,6 +44,13 @@ async def _up(system: System, alt_m: float = 4.0) -> None:
     await first(tel.subscribe_position(), lambda p: p.relative_altitude_m > alt_m - 0.4, 10.0)
 
 
+def _async(pred: Callable[[], bool]) -> Callable[[], Awaitable[bool]]:
+    async def check() -> bool:
+        return pred()
+
+    return check
+
+
 def _wait_event(srv: SitlServer, k: int, text: str, timeout_s: float) -> None:
     poll_until(lambda: bool([e for e in events_of(srv, k, "failsafe") if text in e.message]), timeout_s)
 
@@ -47,7 +58,7 @@ def _wait_event(srv: SitlServer, k: int, text: str, timeout_s: float) -> None:
 def test_offboard_loss_then_gcs_loss() -> None:
     """The client dies mid-offboard: hold after COM_OF_LOSS_T, RTL after COM_DL_LOSS_T, both wall time."""
     m = mission("tiny.yaml")
-    with served(m, speed=SPEED, base_port=15300) as srv:
+    with served(m, speed=SPEED, base_port=0) as srv:
 
         async def fly() -> None:
             sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
@@ -62,7 +73,9 @@ def test_offboard_loss_then_gcs_loss() -> None:
             await off.set_velocity_ned(VelocityNedYaw(3.0, 0.0, 0.0, 0.0))
             await off.start()
             await wait_mode(tel, FlightMode.OFFBOARD, 3.0)
-            await asyncio.sleep(1.0)  # >= 15 m from home: RTL flies back (under 5 m it lands in place)
+            # >= 15 m from home: RTL flies back (under 5 m it lands in place).
+            v = srv.vehicles[0].state
+            await wait_for(_async(lambda: math.dist(v.pos_ned_m[:2], v.home_ned_m[:2]) >= 15.0), 10.0)
             sdk.destroy()  # setpoints and heartbeats stop at once
 
         asyncio.run(fly())
@@ -96,7 +109,7 @@ def test_geofence_hold_geofence_rtl_and_battery() -> None:
         d = np.hypot(st.pos_ned_m[:, 0] - st.pos_ned_m[:, 0] * 0 - 0.0, st.pos_ned_m[:, 1] - 3.0 * np.arange(m.n_vehicles))
         np.maximum(max_dist, d, out=max_dist)
 
-    with served(m, speed=SPEED, base_port=15400, on_step=on_step) as srv:
+    with served(m, speed=SPEED, base_port=0, on_step=on_step) as srv:
 
         async def main() -> None:
             async with mavsdk_systems(srv.urls()[:3]) as (systems, _):
@@ -128,7 +141,9 @@ def test_geofence_hold_geofence_rtl_and_battery() -> None:
                     breach(2, VelocityNedYaw(-4.0, 0.0, 0.0, 0.0), FlightMode.RETURN_TO_LAUNCH),
                     drain(),
                 )
-                await asyncio.sleep(2.0)  # 10 s of sim: the hold settles inside, the RTL heads home
+                # 10 s of sim: the hold settles inside, the RTL heads home.
+                async with asyncio.timeout(30.0):
+                    await sleep_until(srv, srv.now_ns() + s_to_ns(10.0))
 
         asyncio.run(main())
         v0, v1 = srv.vehicles[0].state, srv.vehicles[1].state

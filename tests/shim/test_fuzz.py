@@ -144,7 +144,7 @@ def test_fuzz_100k_frames_then_fly() -> None:
         worst["speed_mps"] = max(worst["speed_mps"], float(np.linalg.norm(v)))
         worst["nonfinite"] += float(not np.all(np.isfinite(st.pos_ned_m)))
 
-    with served(m, speed=5.0, base_port=15700, on_step=on_step) as srv:
+    with served(m, speed=5.0, base_port=0, on_step=on_step) as srv:
         ep = srv.endpoints[0]
         fz = Fuzzer(seed=7, sysid=1, names=[s.name for s in specs])
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

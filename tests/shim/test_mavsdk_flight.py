@@ -24,7 +24,9 @@ from mavsdk.plugins.offboard import PositionNedYaw, VelocityNedYaw
 from mavsdk.plugins.telemetry import FlightMode, LandedState
 from shim_helpers import first, mavsdk_systems, mission, served, wait_for, wait_mode
 
+from fieldbci.controllers.clock import sleep_until
 from fieldbci.core.frames import ned_to_geodetic
+from fieldbci.core.units import s_to_ns
 from fieldbci.shim import SitlServer
 
 M_PER_DEG_LAT = 111_200.0
@@ -106,9 +108,8 @@ async def _fly(k: int, system: System, speed: float, home_lat: float, home_lon: 
     await wait_mode(tel, FlightMode.HOLD, 3.0)
     assert veh.nav.target is not None
     target = veh.nav.target.copy()
-    t_end_ns = veh.t_ns + 2_000_000_000
-    while veh.t_ns < t_end_ns:  # noqa: ASYNC110 - sim time passes in the server's thread
-        await asyncio.sleep(0.02)
+    async with asyncio.timeout(sim_timeout(2.0) + 5.0):
+        await sleep_until(srv, veh.t_ns + s_to_ns(2.0))
     out["hold_drift_m"] = math.dist(veh.pos_ned_m, target)
     assert out["hold_drift_m"] < 0.3, out
     p1 = (await tel.position_velocity_ned()).position
@@ -155,14 +156,14 @@ def _home(lat: float, lon: float):  # type: ignore[no-untyped-def]
     return Geodetic(lat, lon, 488.0)
 
 
-@pytest.mark.parametrize(("speed", "port"), [(1.0, 15100), (5.0, 15200)])
-def test_mavsdk_flies_all_six_vehicles(speed: float, port: int) -> None:
+@pytest.mark.parametrize("speed", [1.0, 5.0])
+def test_mavsdk_flies_all_six_vehicles(speed: float) -> None:
     m = mission("spiral_5.yaml")
     home = m.home
     assert m.n_vehicles == 6
 
     async def main() -> list[dict[str, float]]:
-        with served(m, speed=speed, base_port=port) as srv:
+        with served(m, speed=speed, base_port=0) as srv:
             async with mavsdk_systems(srv.urls()) as (systems, found_s):
                 assert sorted(systems) == [1, 2, 3, 4, 5, 6]
                 assert max(found_s.values()) < 2.0, found_s

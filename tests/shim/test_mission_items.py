@@ -49,7 +49,7 @@ def test_takeoff_speed_loiter_rtl_and_land_items() -> None:
     def on_step(st) -> None:  # type: ignore[no-untyped-def]
         max_hspeed[0] = max(max_hspeed[0], float(np.hypot(st.vel_ned_mps[0, 0], st.vel_ned_mps[0, 1])))
 
-    with served(m, speed=SPEED, base_port=16900, on_step=on_step) as srv:
+    with served(m, speed=SPEED, base_port=0, on_step=on_step) as srv:
         v = srv.vehicles[0].state
 
         async def main() -> None:
@@ -96,8 +96,8 @@ def test_takeoff_speed_loiter_rtl_and_land_items() -> None:
 
 def test_silence_stops_a_vehicle_answering() -> None:
     m = mission("tiny.yaml")
-    with served(m, speed=1.0, base_port=16700) as srv:
-        conn = mavutil.mavlink_connection("udpin:127.0.0.1:16701", source_system=250, dialect="common")
+    with served(m, speed=1.0, base_port=0) as srv:
+        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{srv.gcs_port(1)}", source_system=250, dialect="common")
         try:
             assert conn.recv_match(type="HEARTBEAT", blocking=True, timeout=3) is not None
             srv.silence(1)
@@ -117,7 +117,7 @@ def test_goto_location_and_its_geofence_check() -> None:
     from mavsdk.plugins.action.action import ActionError, ActionResult
 
     m = mission("tiny.yaml")
-    with served(m, speed=SPEED, base_port=16800) as srv:
+    with served(m, speed=SPEED, base_port=0) as srv:
         v = srv.vehicles[0].state
 
         async def main() -> None:

@@ -37,13 +37,13 @@ def _wait_mode(conn, name: str, timeout_s: float) -> None:  # type: ignore[no-un
     _recv(conn, "HEARTBEAT", timeout_s, lambda m: mavutil.interpret_px4_mode(m.base_mode, m.custom_mode) == name)
 
 
-@pytest.mark.parametrize(("speed", "port"), [(1.0, 15500), (5.0, 15600)])
-def test_mavutil_gcs_arms_changes_modes_reads_params(speed: float, port: int) -> None:
+@pytest.mark.parametrize("speed", [1.0, 5.0])
+def test_mavutil_gcs_arms_changes_modes_reads_params(speed: float) -> None:
     m = mission("tiny.yaml")
     SEEN_MODES.clear()
-    with served(m, speed=speed, base_port=port) as srv:
-        # Vehicle 1 (sysid 2) sends to base_port + 1, where this GCS listens.
-        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port + 1}", source_system=250, source_component=190,
+    with served(m, speed=speed, base_port=0) as srv:
+        # Vehicle 1 (sysid 2) sends to its ground-station port (the OS chose it), where this GCS listens.
+        conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{srv.gcs_port(1)}", source_system=250, source_component=190,
                                           dialect="common")
         try:
             hb = _recv(conn, "HEARTBEAT", 3.0)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -28,8 +27,9 @@ def _read_banner(p: subprocess.Popen[str], n_vehicles: int) -> list[str]:
     return lines
 
 
-@pytest.mark.parametrize(("sig", "port"), [(signal.SIGINT, 15800), (signal.SIGTERM, 15900)])
-def test_sitl_subprocess_serves_and_stops(sig: signal.Signals, port: int) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_sitl_subprocess_serves_and_stops(sig: signal.Signals, base_port: int) -> None:
+    port = base_port
     """Both signals end it cleanly; the SIGINT run also checks that taken ports fail cleanly."""
     conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port + 2}", source_system=250, dialect="common")
     p = _start("missions/tiny.yaml", "--speed", "5", "--base-port", str(port))
@@ -43,7 +43,8 @@ def test_sitl_subprocess_serves_and_stops(sig: signal.Signals, port: int) -> Non
             q = _start("missions/tiny.yaml", "--base-port", str(port))
             _, q_err = q.communicate(timeout=30)
             assert q.returncode == 2 and "cannot bind" in q_err and "Traceback" not in q_err
-        time.sleep(0.5)
+        # One more heartbeat (1 Hz of wall time): the world has run a while.
+        assert conn.recv_match(type="HEARTBEAT", blocking=True, timeout=5) is not None
         p.send_signal(sig)
         _, err = p.communicate(timeout=15)
     finally:

@@ -10,13 +10,12 @@ import pytest
 from fieldbci.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
-BASE_PORT = 17700
 
 
 def test_bench_gap_flies_both_ways_and_reports_the_gap(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out_json = tmp_path / "gap.json"
     rc = main(["bench", "gap", "--mission", str(ROOT / "missions" / "tiny.yaml"), "--policy", "expert",
-               "--seeds", "3", "--speed", "5", "--base-port", str(BASE_PORT), "--out-dir", str(tmp_path / "logs"),
+               "--seeds", "3", "--speed", "5", "--base-port", "0", "--out-dir", str(tmp_path / "logs"),
                "--json", str(out_json)])
     assert rc == 0
     printed = capsys.readouterr().out

@@ -14,13 +14,14 @@ import yaml
 from numpy.typing import NDArray
 
 from fieldbci.api import Trial, TrialResult
+from fieldbci.controllers.clock import sleep_until
 from fieldbci.core.records import FollowerView
+from fieldbci.core.units import s_to_ns
 from fieldbci.mission import Mission, parse_mission
 from fieldbci.mission.formation import expert_follower_velocity
 from fieldbci.telemetry import read_log
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
-BASE_PORT = 17400
 FAIL_AFTER_STEPS = 60
 CLIMB_AFTER_STEPS = 20
 CLIMBER, SILENT, CRASHER = 1, 3, 4  # vehicle indices (follower index + 1)
@@ -75,14 +76,14 @@ def test_failsafe_silence_and_crashed_policy_are_reported_and_the_rest_finish(tm
     async def main() -> TrialResult:
         mission = _short_spiral5()
         async with Trial(mission, policy=BroadcastFollower(), speed=5.0, log_path=log_path,
-                         base_port=BASE_PORT) as trial:
+                         base_port=0) as trial:
             fleet = trial.fleet
             assert fleet is not None
 
             async def saboteur() -> None:
                 async with asyncio.timeout(60.0):
                     await fleet.cruise_started.wait()
-                await asyncio.sleep(0.6)  # ~3 s of sim time into the spiral
+                    await sleep_until(trial.truth, trial.truth.now_ns() + s_to_ns(3.0))  # 3 s into the spiral
                 trial.silence(SILENT)
 
             async with asyncio.TaskGroup() as tg:
@@ -131,14 +132,14 @@ def test_master_lost_mid_cruise_lands_every_follower(tmp_path: Path) -> None:
 
     async def main() -> TrialResult:
         async with Trial(MISSIONS / "tiny.yaml", policy="expert", speed=5.0, log_path=log_path,
-                         base_port=BASE_PORT + 100) as trial:
+                         base_port=0) as trial:
             fleet = trial.fleet
             assert fleet is not None
 
             async def saboteur() -> None:
                 async with asyncio.timeout(60.0):
                     await fleet.cruise_started.wait()
-                await asyncio.sleep(0.4)
+                    await sleep_until(trial.truth, trial.truth.now_ns() + s_to_ns(2.0))
                 trial.silence(0)
 
             async with asyncio.TaskGroup() as tg:

@@ -4,6 +4,7 @@ complete and exits 130, leaving no process and no bound port behind. Bad input: 
 from __future__ import annotations
 
 import os
+import select
 import signal
 import socket
 import subprocess
@@ -16,7 +17,6 @@ from fieldbci.telemetry import read_log
 
 ROOT = Path(__file__).resolve().parents[2]
 FIELDBCI = [sys.executable, "-m", "fieldbci"]
-BASE_PORT = 17200
 
 
 def _processes_mentioning(text: str) -> list[int]:
@@ -33,11 +33,26 @@ def _processes_mentioning(text: str) -> list[int]:
     return pids
 
 
-def test_sigint_mid_trial_lands_and_closes_the_log(tmp_path: Path) -> None:
+def _wait_gone(text: str, timeout_s: float) -> list[int]:
+    """Wait (bounded) until no process mentions `text`; the pids still there at the deadline."""
+    deadline = time.monotonic() + timeout_s
+    for pid in _processes_mentioning(text):
+        try:
+            fd = os.pidfd_open(pid)
+        except ProcessLookupError:
+            continue
+        try:
+            select.select([fd], [], [], max(deadline - time.monotonic(), 0.0))  # readable once it exited
+        finally:
+            os.close(fd)
+    return _processes_mentioning(text)
+
+
+def test_sigint_mid_trial_lands_and_closes_the_log(tmp_path: Path, base_port: int) -> None:
     log_path = tmp_path / "interrupted.mcap"
     proc = subprocess.Popen(
         [*FIELDBCI, "fly", "missions/tiny.yaml", "--speed", "5", "--log", str(log_path),
-         "--base-port", str(BASE_PORT)],
+         "--base-port", str(base_port)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True,  # its own process group, as a shell job has
     )
@@ -48,14 +63,14 @@ def test_sigint_mid_trial_lands_and_closes_the_log(tmp_path: Path) -> None:
         assert proc.stderr is not None
         for line in proc.stderr:
             lines.append(line)
-            if line.startswith("cruise"):
+            # The second cruise progress line (a wall second after the first): well inside the spiral.
+            if sum(ln.startswith("cruise") for ln in lines) >= 2:
                 cruising.set()
 
     reader = threading.Thread(target=read_stderr, daemon=True)
     reader.start()
     try:
-        assert cruising.wait(90.0), "no cruise progress line:\n" + "".join(lines)
-        time.sleep(1.0)  # well inside the spiral
+        assert cruising.wait(90.0), "no cruise progress lines:\n" + "".join(lines)
         # Ctrl-C at a terminal: SIGINT to the whole group (the trial and its vehicles' process).
         os.killpg(proc.pid, signal.SIGINT)
         proc.wait(timeout=120)  # stderr belongs to the reader thread; stdout is short
@@ -83,17 +98,17 @@ def test_sigint_mid_trial_lands_and_closes_the_log(tmp_path: Path) -> None:
 
     # Nothing left behind: no process of this trial (the fly process nor its vehicles'
     # child, both started with this base port), every vehicle port free again.
-    assert _processes_mentioning(f"--base-port {BASE_PORT}") == []
-    for port in [BASE_PORT + 40 + k for k in range(4)] + [BASE_PORT + k for k in range(4)]:
+    assert _processes_mentioning(f"--base-port {base_port}") == []
+    for port in [base_port + 40 + k for k in range(4)] + [base_port + k for k in range(4)]:
         with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
             s.bind(("127.0.0.1", port))
 
 
-def test_sigkilled_trial_leaves_no_vehicle_process(tmp_path: Path) -> None:
+def test_sigkilled_trial_leaves_no_vehicle_process(tmp_path: Path, base_port: int) -> None:
     """Even a trial killed outright (no landing possible) takes its vehicles' process with it:
     the child stops when its stdin closes. The log is readable up to the cut."""
     log_path = tmp_path / "killed.mcap"
-    port = BASE_PORT + 200
+    port = base_port
     proc = subprocess.Popen(
         [*FIELDBCI, "fly", "missions/tiny.yaml", "--speed", "5", "--log", str(log_path), "--base-port", str(port)],
         cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True,
@@ -108,10 +123,7 @@ def test_sigkilled_trial_leaves_no_vehicle_process(tmp_path: Path) -> None:
         assert len(_processes_mentioning(f"--base-port {port}")) == 2  # the trial and its vehicles
         proc.kill()
         proc.wait(10)
-        deadline = time.monotonic() + 20.0
-        while _processes_mentioning(f"--base-port {port}") and time.monotonic() < deadline:
-            time.sleep(0.2)
-        assert _processes_mentioning(f"--base-port {port}") == []
+        assert _wait_gone(f"--base-port {port}", 20.0) == []
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -121,7 +133,7 @@ def test_sigkilled_trial_leaves_no_vehicle_process(tmp_path: Path) -> None:
     assert len(data.vehicle(0, "truth")) > 0
 
 
-def test_fly_bad_input_is_a_clear_error(tmp_path: Path) -> None:
+def test_fly_bad_input_is_a_clear_error(tmp_path: Path, base_port: int) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: x\nswarm: {followers: 0}\n")
     r = subprocess.run([*FIELDBCI, "fly", str(bad)], cwd=ROOT, capture_output=True, text=True, timeout=60)
@@ -135,9 +147,9 @@ def test_fly_bad_input_is_a_clear_error(tmp_path: Path) -> None:
     assert r.returncode == 2 and "none.pt" in r.stderr and "Traceback" not in r.stderr
     # A port already taken (another trial, another GCS): named, exit 2, no traceback.
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
-        taken.bind(("127.0.0.1", BASE_PORT + 101))
-        r = subprocess.run([*FIELDBCI, "fly", "missions/tiny.yaml", "--base-port", str(BASE_PORT + 100),
+        taken.bind(("127.0.0.1", base_port + 1))
+        r = subprocess.run([*FIELDBCI, "fly", "missions/tiny.yaml", "--base-port", str(base_port),
                             "--log", str(tmp_path / "taken.mcap")], cwd=ROOT, capture_output=True, text=True,
                            timeout=120)
     assert r.returncode == 2, r.stderr
-    assert f"127.0.0.1:{BASE_PORT + 101}" in r.stderr and "Traceback" not in r.stderr
+    assert f"127.0.0.1:{base_port + 1}" in r.stderr and "Traceback" not in r.stderr

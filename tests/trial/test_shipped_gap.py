@@ -15,13 +15,12 @@ from fieldbci.mission import load_mission
 from fieldbci.trial.compare import compare_sim_to_sitl
 
 ROOT = Path(__file__).resolve().parents[2]
-BASE_PORT = 17800
 
 
 def test_shipped_bci_spiral5_scores_alike_headless_and_through_sitl(tmp_path: Path) -> None:
     mission = load_mission(ROOT / "missions" / "spiral_5.yaml")
     out = compare_sim_to_sitl(mission, str(ROOT / "missions" / "policies" / "bci_spiral5.pt"), seed=0,
-                              out_dir=tmp_path, speed=5.0, base_port=BASE_PORT)
+                              out_dir=tmp_path, speed=5.0, base_port=0)
     head, sitl, gap = out["headless"], out["sitl"], out["relative_gap"]
     print("sim-to-SITL:", out)
     assert out["policy_algo"] == "bci"

@@ -20,7 +20,6 @@ from fieldbci.mission import load_mission, parse_mission
 from fieldbci.trial.compare import compare_sim_to_sitl
 
 ROOT = Path(__file__).resolve().parents[2]
-BASE_PORT = 17600
 
 
 def _noise_free(path: Path):
@@ -44,7 +43,7 @@ def test_checkpoint_scores_alike_headless_and_through_sitl(tmp_path: Path) -> No
     )
     mission = _noise_free(mission_path)
     out = compare_sim_to_sitl(mission, str(ckpt), seed=0, out_dir=tmp_path / "logs", speed=5.0,
-                              base_port=BASE_PORT)
+                              base_port=0)
     head, sitl, gap = out["headless"], out["sitl"], out["relative_gap"]
     print("sim-to-SITL:", out)
     assert all(v is not None for v in (*head.values(), *sitl.values())), out
