@@ -12,6 +12,8 @@ import asyncio
 import time
 from typing import Protocol
 
+from fieldbci.core.units import ns_to_s
+
 
 class SimClock(Protocol):
     """Where a controller reads the world's sim time (ns) and the nominal speed factor."""
@@ -50,7 +52,7 @@ async def sleep_until(clock: SimClock, t_ns: int) -> int:
         now = clock.now_ns()
         if now >= t_ns:
             return now
-        wall_s = (t_ns - now) / 1e9 / max(clock.speed, 1e-3)
+        wall_s = ns_to_s(t_ns - now) / max(clock.speed, 1e-3)
         await asyncio.sleep(min(max(wall_s, MIN_POLL_S), MAX_POLL_S))
 
 

@@ -11,10 +11,13 @@ import asyncio
 import logging
 import math
 
+from mavsdk.plugins.telemetry import FlightMode
+
 from fieldbci.controllers.assembly import AssemblyPlan
 from fieldbci.controllers.fleet import Fleet
-from fieldbci.controllers.vehicle import MODE_OFFBOARD, VehicleLink
+from fieldbci.controllers.vehicle import VehicleLink
 from fieldbci.core.rates import CONTROL_DT_NS
+from fieldbci.core.units import s_to_ns
 
 log = logging.getLogger(__name__)
 
@@ -43,7 +46,7 @@ def check_link(fleet: Fleet, link: VehicleLink, *, offboard: bool) -> None:
         raise VehicleFailure(
             "vehicle_lost", f"no telemetry for {tel.age_s():.1f} s (wall), connected={tel.connected}"
         )
-    if offboard and tel.flight_mode != MODE_OFFBOARD:
+    if offboard and tel.flight_mode != FlightMode.OFFBOARD:
         raise VehicleFailure("failsafe", f"vehicle left offboard: flight mode {tel.flight_mode}")
 
 
@@ -74,8 +77,8 @@ async def start_offboard(fleet: Fleet, link: VehicleLink, pos_ned_m: tuple[float
     """PX4 rule: a setpoint first, then OFFBOARD; returns when the heartbeat shows it."""
     assert link.offboard is not None
     await link.call("offboard setpoint", link.set_position_ned(pos_ned_m, yaw_rad), fleet.timeouts.command_s)
-    await link.call("offboard start", link.offboard.start(), fleet.timeouts.command_s)
-    await link.wait_for(lambda t: t.flight_mode == MODE_OFFBOARD, fleet.timeouts.command_s, "OFFBOARD mode")
+    await link.call("offboard start", link.start_offboard(), fleet.timeouts.command_s)
+    await link.wait_for(lambda t: t.flight_mode == FlightMode.OFFBOARD, fleet.timeouts.command_s, "OFFBOARD mode")
     fleet.log.event(fleet.now_ns(), link.k, "mode", "offboard")
 
 
@@ -83,7 +86,7 @@ async def fly_to(fleet: Fleet, link: VehicleLink, pos_ned_m: tuple[float, float,
                  yaw_rad: float, timeout_sim_s: float) -> bool:
     """Offboard position setpoint each control step until within ARRIVE_TOL_M; False on timeout."""
     ticker = fleet.ticker(CONTROL_DT_NS)
-    deadline_ns = fleet.now_ns() + int(timeout_sim_s * 1e9)
+    deadline_ns = fleet.now_ns() + s_to_ns(timeout_sim_s)
     async with asyncio.timeout(wall_bound_s(fleet, timeout_sim_s)):
         while True:
             t = await ticker.tick()
@@ -152,7 +155,7 @@ async def return_and_land(fleet: Fleet, link: VehicleLink, plan: AssemblyPlan) -
         p = link.tel.pos_ned_m
         assert p is not None
         above_here = (p[0], p[1], layer)
-        if link.tel.flight_mode != MODE_OFFBOARD:
+        if link.tel.flight_mode != FlightMode.OFFBOARD:
             await start_offboard(fleet, link, above_here, yaw)
         await fly_to(fleet, link, above_here, yaw, to.stage_sim_s)
         await fleet.stage("rtl_layer", k, wall_bound_s(fleet, to.stage_sim_s))

@@ -23,6 +23,7 @@ from fieldbci.controllers.policies import ExpertPolicy, FollowerPolicy, expert_v
 from fieldbci.controllers.vehicle import VehicleLink
 from fieldbci.core.rates import CONTROL_DT_NS
 from fieldbci.core.records import FollowerView
+from fieldbci.core.units import ns_to_s
 from fieldbci.radio.compute import compute_cycles
 
 log = logging.getLogger(__name__)
@@ -70,7 +71,7 @@ class FollowerController:
         tel = self.link.tel
         assert tel.pos_ned_m is not None
         b = self.fleet.radio.newest(self.k - 1, t_ns)
-        age = math.inf if b is None else (t_ns - b.t_sent_ns) / 1e9
+        age = math.inf if b is None else ns_to_s(t_ns - b.t_sent_ns)
         return FollowerView(
             t_ns=t_ns,
             follower_index=self.k - 1,

@@ -23,6 +23,7 @@ from fieldbci.controllers.vehicle import VehicleLink
 from fieldbci.core.frames import wrap_pi
 from fieldbci.core.rates import CONTROL_DT_NS
 from fieldbci.core.records import MasterBroadcast
+from fieldbci.core.units import ns_to_s, period_ns, s_to_ns
 from fieldbci.mission.guidance import MasterGuidance, Phase
 from fieldbci.radio.compute import compute_cycles
 
@@ -75,7 +76,7 @@ class MasterController:
         start = self.plan.slot(0)
         ticker = fleet.ticker(CONTROL_DT_NS)
         timeout_s = fleet.timeouts.assemble_sim_s
-        t_end = fleet.now_ns() + int(timeout_s * 1e9)
+        t_end = fleet.now_ns() + s_to_ns(timeout_s)
         async with asyncio.timeout(wall_bound_s(fleet, timeout_s)):
             while True:
                 t = await ticker.tick()
@@ -84,7 +85,7 @@ class MasterController:
                 fleet.log.setpoint(t, 0, (0.0, 0.0, 0.0), yaw_rad=self.plan.yaw0_rad, pos_ned_m=start,
                                    mode="position")
                 fleet.log.telemetry(t, 0, link.tel.as_fields())
-                if self.settle.update(CONTROL_DT_NS / 1e9):
+                if self.settle.update(ns_to_s(CONTROL_DT_NS)):
                     return
                 if t >= t_end:
                     fleet.log.event(t, None, "warning", f"formation not settled at the start after {timeout_s:g} s",
@@ -112,13 +113,13 @@ class MasterController:
                 t = await ticker.tick()
                 # Guidance advances by the sim time that really passed: a late tick (busy
                 # loop) must not slow the carrot down.
-                dt_s = (t - prev_t) / 1e9
+                dt_s = ns_to_s(t - prev_t)
                 prev_t = t
                 check_link(fleet, link, offboard=True)
                 pos = link.tel.pos_ned_m
                 assert pos is not None
                 settled = self.settle.update(dt_s)
-                out = guidance.step(t / 1e9, dt_s, np.array([pos]), np.array([settled]))
+                out = guidance.step(ns_to_s(t), dt_s, np.array([pos]), np.array([settled]))
                 vel = tuple(float(v) for v in out.vel_cmd_ned_mps[0])
                 yaw = float(out.yaw_cmd_rad[0])
                 yaw_rate = 0.0 if prev_yaw is None else float(wrap_pi(yaw - prev_yaw)) / dt_s
@@ -151,8 +152,8 @@ class MasterController:
     async def _broadcast_loop(self) -> None:
         """Put the master's state and command on the radio at broadcast_hz (sim time)."""
         fleet, tel = self.fleet, self.link.tel
-        period_ns = int(round(1e9 / fleet.mission.radio.broadcast_hz))
-        ticker = fleet.ticker(period_ns)
+        broadcast_ns = period_ns(fleet.mission.radio.broadcast_hz)
+        ticker = fleet.ticker(broadcast_ns)
         while True:
             t = await ticker.tick()
             if tel.pos_ned_m is None:

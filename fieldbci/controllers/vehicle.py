@@ -1,10 +1,13 @@
 """One vehicle as a ground station sees it: a MAVSDK connection, its plugins, its telemetry.
 
-`VehicleLink` owns one `mavsdk.asyncio.Mavsdk` instance with one `udpin://` connection
-(one instance per vehicle: discovery, heartbeats and offboard streams stay independent, and
-a vehicle that stops answering takes nothing else down). Telemetry arrives as MAVSDK
-callbacks on its own thread; `start_streams()` keeps the newest value of each in a `TelemetrySnapshot`, which
-the controllers read at their control rate (what a GCS would show).
+`VehicleLink` owns one `mavsdk.Mavsdk` instance with one `udpin://` connection (one instance
+per vehicle: discovery, heartbeats and offboard streams stay independent, and a vehicle that
+stops answering takes nothing else down). It holds MAVSDK's synchronous `System` and the
+synchronous `Telemetry` and `Offboard` plugins (public API) and the asyncio `ActionAsync`
+for commands. Telemetry arrives as MAVSDK callbacks on its own thread; `start_streams()`
+keeps the newest value of each in a `TelemetrySnapshot`, which the controllers read at their
+control rate (what a GCS would show). Blocking offboard calls run on a worker thread of this
+vehicle's own, so they neither stall the event loop nor queue behind other vehicles.
 """
 
 from __future__ import annotations
@@ -18,11 +21,12 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
+from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk, System
 from mavsdk import logging as mavsdk_logging
-from mavsdk.asyncio import ComponentType, Configuration, Mavsdk, System
+from mavsdk.asyncio import System as AsyncSystem
 from mavsdk.asyncio.plugins.action import ActionAsync
-from mavsdk.asyncio.plugins.offboard import OffboardAsync, PositionNedYaw, VelocityNedYaw
-from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+from mavsdk.plugins.offboard import Offboard, PositionNedYaw, VelocityNedYaw
+from mavsdk.plugins.telemetry import Telemetry
 
 from fieldbci.controllers.clock import wall_s
 from fieldbci.core.frames import Geodetic, geodetic_to_ned
@@ -30,12 +34,6 @@ from fieldbci.core.rates import GPS_AVG_FIXES  # raw fixes the GCS averages (1 s
 
 log = logging.getLogger(__name__)
 
-# PX4 flight modes as MAVSDK numbers them (mavsdk.plugins.telemetry.FlightMode).
-MODE_HOLD = 3
-MODE_RTL = 5
-MODE_LAND = 6
-MODE_OFFBOARD = 7
-LANDED_ON_GROUND = 1
 WAIT_POLL_S = 0.01
 
 
@@ -71,7 +69,7 @@ class TelemetrySnapshot:
     yaw_rad: float = 0.0
     attitude_t_us: int = 0  # vehicle's time_boot of the last ATTITUDE (sim time in the shim)
     armed: bool = False
-    flight_mode: int = 0
+    flight_mode: int = 0  # mavsdk.plugins.telemetry.FlightMode (an IntEnum) as its number
     in_air: bool = False
     saw_in_air: bool = False  # in_air was reported True at least once
     landed_state: int = 0
@@ -132,8 +130,8 @@ class VehicleLink:
         self._mavsdk: Mavsdk | None = None
         self.system: System | None = None
         self.action: ActionAsync | None = None
-        self.offboard: OffboardAsync | None = None
-        self.telemetry: TelemetryAsync | None = None
+        self.offboard: Offboard | None = None
+        self.telemetry: Telemetry | None = None
         self._mode_listeners: list[Callable[[int, int], None]] = []
         self._subscriptions: list[tuple[Callable[[Any], None], Any]] = []
         self._setpoints = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"uav{k}-setpoints")
@@ -142,19 +140,38 @@ class VehicleLink:
         """Open the connection and wait for the vehicle's autopilot heartbeat."""
         route_mavsdk_logs()
         cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
-        self._mavsdk = Mavsdk(cfg)
-        try:
-            await self._mavsdk.add_any_connection(self.url)
-        except Exception as exc:  # MavsdkConnectionError: BIND_ERROR when the port is taken
-            raise ConnectionError(f"vehicle {self.k}: cannot listen on {self.url}: {exc} (port in use?)") from None
-        system = await self._mavsdk.first_autopilot(timeout_s=timeout_s)
+        self._mavsdk = sdk = Mavsdk(cfg)
+        loop = asyncio.get_running_loop()
+        result = await loop.run_in_executor(None, sdk.add_any_connection, self.url)
+        if result != ConnectionResult.SUCCESS:  # BIND_ERROR when the port is taken
+            raise ConnectionError(f"vehicle {self.k}: cannot listen on {self.url}: {result.name} (port in use?)")
+        system = await self._first_autopilot(sdk, timeout_s)
         if system is None:
             raise TimeoutError(f"vehicle {self.k}: no autopilot heartbeat on {self.url} within {timeout_s:g} s")
         self.system = system
-        self.action = ActionAsync(system)
-        self.offboard = OffboardAsync(system)
-        self.telemetry = TelemetryAsync(system)
+        self.action = ActionAsync(AsyncSystem(system))
+        self.offboard = Offboard(system)
+        self.telemetry = Telemetry(system)
         self.tel.connected = True
+
+    @staticmethod
+    async def _first_autopilot(sdk: Mavsdk, timeout_s: float) -> System | None:
+        """MAVSDK's first autopilot within `timeout_s`, awaited without holding a thread (cancellable)."""
+        loop = asyncio.get_running_loop()
+        found: asyncio.Future[System | None] = loop.create_future()
+
+        def deliver(system: System | None) -> None:
+            if not found.done():
+                found.set_result(system)
+
+        def on_result(system: System | None) -> None:  # on MAVSDK's callback thread
+            loop.call_soon_threadsafe(deliver, system)
+
+        handle = sdk.first_autopilot_async(timeout_s, on_result)
+        try:
+            return await found
+        finally:
+            sdk.cancel_first_autopilot(handle)  # releases the handle; stops the wait if cancelled
 
     def on_mode_change(self, callback: Callable[[int, int], None]) -> None:
         """`callback(k, flight_mode)` on every flight-mode change the telemetry reports."""
@@ -170,7 +187,7 @@ class VehicleLink:
         Controllers read the snapshot at their own rate; `wait_for` polls it.
         """
         assert self.telemetry is not None and self.system is not None, "connect() first"
-        tel = self.telemetry._plugin  # the sync plugin the asyncio wrapper holds
+        tel = self.telemetry
         streams: list[tuple[Callable[..., Any], Callable[[Any], None], Callable[[Any], None]]] = [
             (tel.subscribe_position_velocity_ned, tel.unsubscribe_position_velocity_ned, self._on_pv),
             (tel.subscribe_attitude_euler, tel.unsubscribe_attitude_euler, self._on_att),
@@ -182,8 +199,7 @@ class VehicleLink:
         ]
         if self.home is not None:
             streams.append((tel.subscribe_raw_gps, tel.unsubscribe_raw_gps, self._on_raw_gps))
-        raw_system = self.system._system
-        streams.append((raw_system.subscribe_is_connected, raw_system.unsubscribe_is_connected,
+        streams.append((self.system.subscribe_is_connected, self.system.unsubscribe_is_connected,
                         self._on_connected))
         for subscribe, unsubscribe, handler in streams:
             handle = subscribe(self._guarded(handler))
@@ -251,20 +267,26 @@ class VehicleLink:
     # Setpoints: MAVSDK's C++ set_velocity_ned takes about a millisecond (measured: 0.9 ms,
     # set_position_ned 0.13 ms); at 20 Hz x speed x vehicles that would stall the event loop
     # if called on it, and the asyncio wrapper's shared thread pool is sized for occasional
-    # requests. Each vehicle sends its setpoints from its own single worker thread, in order
-    # (`_plugin` is the sync plugin the asyncio wrapper holds).
+    # requests. Each vehicle sends its setpoints (and starts offboard) from its own single
+    # worker thread, in order, through MAVSDK's synchronous Offboard plugin.
+
+    async def _offboard_call(self, fn: Callable[..., Any], *args: Any) -> Any:
+        return await asyncio.get_running_loop().run_in_executor(self._setpoints, fn, *args)
 
     async def set_velocity_ned(self, vel_ned_mps: tuple[float, float, float], yaw_rad: float) -> None:
         assert self.offboard is not None
         n, e, d = vel_ned_mps
-        sp = VelocityNedYaw(n, e, d, math.degrees(yaw_rad))
-        await asyncio.get_running_loop().run_in_executor(self._setpoints, self.offboard._plugin.set_velocity_ned, sp)
+        await self._offboard_call(self.offboard.set_velocity_ned, VelocityNedYaw(n, e, d, math.degrees(yaw_rad)))
 
     async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
         assert self.offboard is not None
         n, e, d = pos_ned_m
-        sp = PositionNedYaw(n, e, d, math.degrees(yaw_rad))
-        await asyncio.get_running_loop().run_in_executor(self._setpoints, self.offboard._plugin.set_position_ned, sp)
+        await self._offboard_call(self.offboard.set_position_ned, PositionNedYaw(n, e, d, math.degrees(yaw_rad)))
+
+    async def start_offboard(self) -> None:
+        """Offboard start (after a first setpoint, as PX4 requires); raises MAVSDK's OffboardError."""
+        assert self.offboard is not None
+        await self._offboard_call(self.offboard.start)
 
     async def wait_for(self, predicate: Callable[[TelemetrySnapshot], bool], timeout_s: float,
                        what: str, poll_s: float = WAIT_POLL_S) -> None:

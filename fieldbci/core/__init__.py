@@ -1,3 +1,3 @@
-"""Units, frames, frozen state records and the simulation clock."""
+"""Units, frames, rates and frozen state records (the sim-time clock controllers wait on is `controllers.clock`)."""
 
 from __future__ import annotations

@@ -69,17 +69,28 @@ def yaw_rotation(yaw_rad: ArrayLike) -> NDArray[np.float64]:
     )
 
 
-def euler_to_quaternion(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, float, float, float]:
-    """ZYX Euler angles (FRD body in NED) to a unit quaternion (w, x, y, z)."""
-    cr, sr = math.cos(roll_rad / 2), math.sin(roll_rad / 2)
-    cp, sp = math.cos(pitch_rad / 2), math.sin(pitch_rad / 2)
-    cy, sy = math.cos(yaw_rad / 2), math.sin(yaw_rad / 2)
-    return (
+def euler_to_quaternion(rpy_rad: ArrayLike) -> NDArray[np.float64]:
+    """ZYX Euler angles (..., 3) [roll, pitch, yaw] of the FRD body in NED -> unit quaternions (..., 4) (w, x, y, z)."""
+    h = 0.5 * np.asarray(rpy_rad, dtype=np.float64)
+    cr, sr = np.cos(h[..., 0]), np.sin(h[..., 0])
+    cp, sp = np.cos(h[..., 1]), np.sin(h[..., 1])
+    cy, sy = np.cos(h[..., 2]), np.sin(h[..., 2])
+    return np.stack([
         cr * cp * cy + sr * sp * sy,
         sr * cp * cy - cr * sp * sy,
         cr * sp * cy + sr * cp * sy,
         cr * cp * sy - sr * sp * cy,
-    )
+    ], axis=-1)
+
+
+def quaternion_to_euler(q: ArrayLike) -> NDArray[np.float64]:
+    """Unit quaternions (..., 4) (w, x, y, z) -> ZYX Euler angles (..., 3) (yaw in [-pi, pi))."""
+    qa = np.asarray(q, dtype=np.float64)
+    w, x, y, z = qa[..., 0], qa[..., 1], qa[..., 2], qa[..., 3]
+    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    pitch = np.arcsin(np.minimum(np.maximum(2.0 * (w * y - z * x), -1.0), 1.0))
+    yaw = wrap_pi(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+    return np.stack([roll, pitch, yaw], axis=-1)
 
 
 def wrap_pi(angle_rad: ArrayLike) -> NDArray[np.float64]:

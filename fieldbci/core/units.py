@@ -16,4 +16,10 @@ def s_to_ns(t_s: float) -> int:
 
 
 def ns_to_s(t_ns: int) -> float:
+    """Integer nanoseconds to seconds."""
     return t_ns / NS_PER_S
+
+
+def period_ns(rate_hz: float) -> int:
+    """The period of a rate, in integer nanoseconds (rounded)."""
+    return int(round(NS_PER_S / rate_hz))

@@ -24,6 +24,7 @@ from enum import IntEnum
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from fieldbci.core.frames import wrap_pi
 from fieldbci.dynamics import airframe as af
 
 RATE_LOOP_HZ = 200
@@ -352,7 +353,7 @@ class FlightController:
         # Attitude -> Euler-rate demands (P, limited), then through the Euler kinematics to
         # body rates: p = phi' - psi' s th, q = th' c ph + psi' s ph c th, r = -th' s ph + psi' c ph c th.
         e = self.att_sp - rpy_rad
-        e[:, 2] = (e[:, 2] + np.pi) % (2.0 * np.pi) - np.pi
+        e[:, 2] = wrap_pi(e[:, 2])
         d = np.minimum(np.maximum(e * self._k_att, -self._rate_lim), self._rate_lim)
         s = np.sin(rpy_rad[:, :2])
         c = np.cos(rpy_rad[:, :2])

@@ -17,10 +17,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fieldbci.core.frames import Geodetic
+from fieldbci.core.units import FT_TO_M
 
 log = logging.getLogger(__name__)
 
-FT_M = 0.3048
 LBF_N = 4.4482216152605
 HP_W = 745.69987158227022
 MODEL = "F450"
@@ -103,8 +103,8 @@ class JSBSimVehicle:
         lat, lon = _offset_latlon(home, float(offset_ned_m[0]), float(offset_ned_m[1]))
         fdm["ic/lat-geod-deg"] = lat
         fdm["ic/long-gc-deg"] = lon
-        fdm["ic/terrain-elevation-ft"] = home.alt_m / FT_M
-        fdm["ic/h-agl-ft"] = GROUND_CG_HEIGHT_M / FT_M
+        fdm["ic/terrain-elevation-ft"] = home.alt_m / FT_TO_M
+        fdm["ic/h-agl-ft"] = GROUND_CG_HEIGHT_M / FT_TO_M
         fdm["ic/psi-true-rad"] = yaw_rad % (2.0 * math.pi)
         for p in ("ic/u-fps", "ic/v-fps", "ic/w-fps", "ic/p-rad_sec", "ic/q-rad_sec", "ic/r-rad_sec"):
             fdm[p] = 0.0
@@ -133,13 +133,13 @@ class JSBSimVehicle:
 
     def set_wind_ned(self, wind_ned_mps: NDArray[np.float64]) -> None:
         for node, v in zip(self._wind_nodes, wind_ned_mps, strict=True):
-            node.set_double_value(float(v) / FT_M)
+            node.set_double_value(float(v) / FT_TO_M)
 
     def set_gust_ned(self, g_n: float, g_e: float, g_d: float) -> None:
         n = self._gust_nodes
-        n[0].set_double_value(g_n / FT_M)
-        n[1].set_double_value(g_e / FT_M)
-        n[2].set_double_value(g_d / FT_M)
+        n[0].set_double_value(g_n / FT_TO_M)
+        n[1].set_double_value(g_e / FT_TO_M)
+        n[2].set_double_value(g_d / FT_TO_M)
 
     def set_motor_cmd(self, fr: float, al: float, fl: float, ar: float) -> None:
         c = self._cmd_nodes

@@ -27,6 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fieldbci.core.rates import PHYSICS_DT_NS, PHYSICS_HZ
+from fieldbci.core.units import ns_to_s
 from fieldbci.dynamics.controller import RATE_LOOP_HZ, FlightController
 from fieldbci.dynamics.jsbsim_vehicle import N_STATE
 from fieldbci.dynamics.state import SwarmState
@@ -120,7 +121,7 @@ class ParallelJSBSimSwarm:
         self.mission = mission
         self.n_vehicles = n
         self.dt_ns = PHYSICS_DT_NS
-        self.dt_s = self.dt_ns * 1e-9
+        self.dt_s = ns_to_s(self.dt_ns)
         self.t_ns = 0
         self.home = mission.home
         offsets = (default_ground_offsets(n, mission.swarm.slot_spacing_m)

@@ -20,7 +20,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fieldbci.core.frames import Geodetic, ned_to_geodetic
+from fieldbci.core.frames import Geodetic, euler_to_quaternion, ned_to_geodetic, quaternion_to_euler
+from fieldbci.core.units import s_to_ns
 from fieldbci.dynamics import airframe as af
 from fieldbci.dynamics.controller import ControllerGains, ControllerLimits, FlightController, Mode
 from fieldbci.dynamics.gusts import GaussMarkovGusts
@@ -29,30 +30,6 @@ from fieldbci.dynamics.propeller import propeller_tables
 from fieldbci.dynamics.state import SwarmState
 
 DEFAULT_HOME = Geodetic(47.397742, 8.545594, 488.0)
-
-
-def quat_from_euler(rpy_rad: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(B, 3) ZYX roll, pitch, yaw -> (B, 4) unit quaternions (w, x, y, z), FRD in NED."""
-    h = 0.5 * rpy_rad
-    cr, sr = np.cos(h[:, 0]), np.sin(h[:, 0])
-    cp, sp = np.cos(h[:, 1]), np.sin(h[:, 1])
-    cy, sy = np.cos(h[:, 2]), np.sin(h[:, 2])
-    return np.stack([
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    ], axis=1)
-
-
-def euler_from_quat(q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """(B, 4) -> (B, 3) roll, pitch, yaw (yaw in [-pi, pi))."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    roll = np.arctan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    pitch = np.arcsin(np.minimum(np.maximum(2.0 * (w * y - z * x), -1.0), 1.0))
-    yaw = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    yaw = (yaw + np.pi) % (2.0 * np.pi) - np.pi
-    return np.stack([roll, pitch, yaw], axis=1)
 
 
 class Surrogate:
@@ -64,7 +41,7 @@ class Surrogate:
                  control_every: int = 2) -> None:
         self.n = n
         self.dt_s = dt_s
-        self.dt_ns = round(dt_s * 1e9)
+        self.dt_ns = s_to_ns(dt_s)
         self.home = home
         self.wind_ned_mps = np.broadcast_to(np.asarray(wind_ned_mps, dtype=np.float64), (n, 3)).copy()
         self.gusts = GaussMarkovGusts(n, gust_std_mps, seed=seed)
@@ -115,7 +92,7 @@ class Surrogate:
         self.pos[sel] = b(pos_ned_m, (n, 3))[sel]
         self.vel[sel] = 0.0 if vel_ned_mps is None else b(vel_ned_mps, (n, 3))[sel]
         rpy = np.zeros((n, 3)) if rpy_rad is None else b(rpy_rad, (n, 3)).copy()
-        self.q[sel] = quat_from_euler(rpy)[sel]
+        self.q[sel] = euler_to_quaternion(rpy)[sel]
         self.omega[sel] = 0.0 if rates_frd_radps is None else b(rates_frd_radps, (n, 3))[sel]
         hover_rps = float(np.sqrt(af.HOVER_THRUST_N / (self._ct[0] * self._rho0() * self._d4)))
         self.rotor_rps[sel] = hover_rps if rotor_rps is None else b(rotor_rps, (n, 4))[sel]
@@ -132,7 +109,7 @@ class Surrogate:
         return float(af.isa_density_kgm3(self.home.alt_m))
 
     def _update_derived(self) -> None:
-        self.rpy = euler_from_quat(self.q)
+        self.rpy = quaternion_to_euler(self.q)
         self.on_ground = self.pos[:, 2] >= self.ground_down_m - 1e-3
 
     # --- dynamics ----------------------------------------------------------------------

@@ -13,11 +13,12 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from fieldbci.core.frames import Geodetic
+from fieldbci.core.frames import Geodetic, wrap_pi
 from fieldbci.core.rates import PHYSICS_DT_NS, PHYSICS_HZ
+from fieldbci.core.units import FT_TO_M, ns_to_s
 from fieldbci.dynamics.controller import RATE_LOOP_HZ, FlightController
 from fieldbci.dynamics.gusts import GaussMarkovGusts
-from fieldbci.dynamics.jsbsim_vehicle import FT_M, N_STATE, JSBSimVehicle
+from fieldbci.dynamics.jsbsim_vehicle import N_STATE, JSBSimVehicle
 from fieldbci.dynamics.state import SwarmState
 from fieldbci.mission.loader import Mission
 from fieldbci.mission.slots import ground_offsets_ned_m as default_ground_offsets
@@ -43,9 +44,9 @@ def raw_to_si(raw: NDArray[np.float64], geo0: NDArray[np.float64], geo_scale: ND
     """The (n, 16) STATE_PROPS matrix -> pos NED m, vel NED m/s, rpy rad (yaw in [-pi, pi)),
     body rates rad/s, weight on wheels."""
     pos = (raw[:, 0:3] - geo0) * geo_scale
-    vel = raw[:, 3:6] * FT_M
+    vel = raw[:, 3:6] * FT_TO_M
     rpy = raw[:, 6:9].copy()
-    rpy[:, 2] = (rpy[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+    rpy[:, 2] = wrap_pi(rpy[:, 2])
     return pos, vel, rpy, raw[:, 9:12], raw[:, 15] > 0.5
 
 
@@ -64,7 +65,7 @@ class JSBSimSwarm:
         self._rows = slice(a, b)
         self.n_vehicles = b - a
         self.dt_ns = PHYSICS_DT_NS
-        self.dt_s = self.dt_ns * 1e-9
+        self.dt_s = ns_to_s(self.dt_ns)
         self.t_ns = 0
         home = mission.home
         self.home = home

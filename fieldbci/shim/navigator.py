@@ -257,18 +257,25 @@ def _takeoff_first(v: VehicleState) -> None:
     v.nav.takeoff_target = v.clamp_to_geofence(t)
 
 
-def _tick_mission(v: VehicleState, out: Outbox) -> ModeRequest | None:
-    if v.mission.complete or not v.mission.items:
-        return None
+def _climbing_first(v: VehicleState, out: Outbox) -> bool:
+    """True while a mission started on the ground is still climbing before its first item."""
     if v.nav.phase is NavPhase.START:
         v.nav.phase = NavPhase.RUN
         if v.on_ground and not v.has_taken_off:
             _takeoff_first(v)
     takeoff = v.nav.takeoff_target
-    if takeoff is not None:
-        out.fc.set_position(takeoff, None)
-        if abs(float(v.pos_ned_m[2] - takeoff[2])) < ALT_ACCEPT_M:
-            v.nav.takeoff_target = None
+    if takeoff is None:
+        return False
+    out.fc.set_position(takeoff, None)
+    if abs(float(v.pos_ned_m[2] - takeoff[2])) < ALT_ACCEPT_M:
+        v.nav.takeoff_target = None
+    return True
+
+
+def _tick_mission(v: VehicleState, out: Outbox) -> ModeRequest | None:
+    if v.mission.complete or not v.mission.items:
+        return None
+    if _climbing_first(v, out):
         return None
     item = v.mission.items[v.mission.current]
     cmd = item.command

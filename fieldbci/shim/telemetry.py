@@ -127,9 +127,9 @@ def attitude(v: VehicleState, mav: Any) -> MAVLinkMessage:
 
 def attitude_quaternion(v: VehicleState, mav: Any) -> MAVLinkMessage:
     r, w = v.rpy_rad, v.rates_frd_radps
-    q = euler_to_quaternion(float(r[0]), float(r[1]), float(r[2]))
+    q = euler_to_quaternion(r)
     return mav.attitude_quaternion_encode(
-        _boot_ms(v), q[0], q[1], q[2], q[3], float(w[0]), float(w[1]), float(w[2])
+        _boot_ms(v), float(q[0]), float(q[1]), float(q[2]), float(q[3]), float(w[0]), float(w[1]), float(w[2])
     )
 
 
@@ -193,7 +193,7 @@ def mission_current(v: VehicleState, mav: Any) -> MAVLinkMessage:
 
 def odometry(v: VehicleState, mav: Any) -> MAVLinkMessage:
     p, vel, r, w = v.est_pos_ned_m, v.est_vel_ned_mps, v.rpy_rad, v.rates_frd_radps
-    q = euler_to_quaternion(float(r[0]), float(r[1]), float(r[2]))
+    q = [float(c) for c in euler_to_quaternion(r)]
     # Velocity in the heading frame (the body frame without roll and pitch), as BODY_FRD asks here.
     vb = yaw_rotation(float(r[2])).T @ vel
     nan21 = [float("nan")] * 21

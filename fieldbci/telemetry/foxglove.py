@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from fieldbci.core.units import NS_PER_S
 from fieldbci.mission.loader import Mission
 from fieldbci.mission.slots import slot_positions_ned
 from fieldbci.telemetry.schemas import ENU_FRAME_ID, GEODETIC_FRAME_ID
@@ -21,7 +22,7 @@ _IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
 
 
 def _time(t_ns: int) -> dict[str, int]:
-    return {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}
+    return {"sec": t_ns // NS_PER_S, "nsec": t_ns % NS_PER_S}
 
 
 def _enu(p_ned: Any) -> dict[str, float]:

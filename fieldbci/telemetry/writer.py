@@ -31,6 +31,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 
 from fieldbci import __version__
 from fieldbci.core.frames import ned_to_geodetic
+from fieldbci.core.units import period_ns, s_to_ns
 from fieldbci.errors import FieldbciError
 from fieldbci.mission.loader import Mission
 from fieldbci.telemetry import foxglove
@@ -165,10 +166,10 @@ class FlightLog:
         self._event_ch = self._channels["/events"]
         self._scene_ch = self._channels["/formation"]
 
-        self._flush_sim_ns = int(flush_sim_s * 1e9)
+        self._flush_sim_ns = s_to_ns(flush_sim_s)
         self._flush_wall_s = flush_wall_s
-        self._loc_period_ns = int(1e9 / location_hz) if location_hz > 0 else 0
-        self._scene_period_ns = int(1e9 / scene_hz) if scene_hz > 0 else 0
+        self._loc_period_ns = period_ns(location_hz) if location_hz > 0 else 0
+        self._scene_period_ns = period_ns(scene_hz) if scene_hz > 0 else 0
         self._next_loc_ns = [0] * self.n_vehicles
         self._next_scene_ns = 0
         self._scene = foxglove.FormationScene(mission)

@@ -3,32 +3,42 @@
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable
 
 from fieldbci.controllers.clock import ManualClock, Ticker
+
+
+async def _until(cond: Callable[[], bool]) -> None:
+    """Yield to the loop until `cond()` holds (the caller bounds it with a timeout)."""
+    while not cond():
+        await asyncio.sleep(0)
 
 
 def test_ticker_follows_sim_time_and_skips_missed_ticks() -> None:
     async def main() -> tuple[list[int], int]:
         clock = ManualClock(speed=100.0, t_ns=0)
         ticker = Ticker(clock, 50_000_000, t0_ns=0)
+        seen: list[int] = []
+
+        async def collect() -> None:
+            while len(seen) < 10:
+                seen.append(await ticker.tick())
 
         async def advance() -> None:
-            for _ in range(40):
-                await asyncio.sleep(0.001)
-                clock.t_ns += 10_000_000
-            await asyncio.sleep(0.05)  # let the ticker see 400 ms before the stall
-            clock.t_ns += 170_000_000  # a stall: the 450 ms tick comes late, 500 and 550 are skipped
-            for _ in range(20):
-                await asyncio.sleep(0.001)
-                clock.t_ns += 10_000_000
+            # The world moves in 10 ms steps; each step waits until the ticker has seen it.
+            step = 0
+            while len(seen) < 10:
+                clock.t_ns += 170_000_000 if step == 40 else 10_000_000  # a stall: 450 late, 500, 550 skipped
+                step += 1
+                await _until(lambda: ticker.next_ns > clock.t_ns or len(seen) >= 10)
 
         async with asyncio.timeout(5.0), asyncio.TaskGroup() as tg:
+            tg.create_task(collect())
             tg.create_task(advance())
-            seen = [await ticker.tick() for _ in range(10)]
         return seen, ticker.missed
 
     seen, missed = asyncio.run(main())
     assert seen[:8] == [50_000_000 * i for i in range(1, 9)]
-    assert seen[8] >= 570_000_000  # after the stall
+    assert seen[8] == 570_000_000  # after the stall, at the sim time it woke to
     assert missed == 2
-    assert seen[9] > seen[8]
+    assert seen[9] == 600_000_000  # back on the grid

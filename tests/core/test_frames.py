@@ -13,6 +13,7 @@ from fieldbci.core.frames import (
     geodetic_to_ned,
     ned_to_enu,
     ned_to_geodetic,
+    quaternion_to_euler,
     wrap_pi,
     yaw_rotation,
 )
@@ -42,10 +43,16 @@ def test_enu_and_yaw_rotation() -> None:
 
 
 def test_quaternion_of_pure_yaw_and_unit_norm() -> None:
-    w, x, y, z = euler_to_quaternion(0.0, 0.0, math.pi / 2)
+    w, x, y, z = euler_to_quaternion([0.0, 0.0, math.pi / 2])
     assert (w, x, y, z) == pytest.approx((math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)))
-    q = euler_to_quaternion(0.3, -0.2, 2.0)
-    assert sum(c * c for c in q) == pytest.approx(1.0)
+    q = euler_to_quaternion([0.3, -0.2, 2.0])
+    assert float(np.sum(q * q)) == pytest.approx(1.0)
+    # Batched: (B, 3) -> (B, 4), each row the scalar call's.
+    rpy = np.array([[0.1, -0.2, 3.0], [-0.5, 0.3, -1.0], [0.0, 0.0, 0.0]])
+    qs = euler_to_quaternion(rpy)
+    assert qs.shape == (3, 4) and np.array_equal(qs[1], euler_to_quaternion(rpy[1]))
+    np.testing.assert_allclose(quaternion_to_euler(qs), rpy, atol=1e-12)
+    assert quaternion_to_euler(euler_to_quaternion([0.0, 0.0, math.pi]))[2] == pytest.approx(-math.pi)
 
 
 def test_seconds_to_ns_is_exact_for_physics_step() -> None:

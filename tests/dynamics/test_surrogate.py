@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fieldbci.core.frames import euler_to_quaternion, quaternion_to_euler
 from fieldbci.dynamics.controller import Mode
-from fieldbci.dynamics.surrogate import Surrogate, euler_from_quat, quat_from_euler
+from fieldbci.dynamics.surrogate import Surrogate
 from fieldbci.dynamics.swarm import JSBSimSwarm
 from fieldbci.mission import parse_mission
 from fieldbci.mission.guidance import MasterGuidance
@@ -18,7 +19,7 @@ REPO = Path(__file__).resolve().parents[2]
 
 def test_quaternion_round_trip() -> None:
     rpy = np.array([[0.1, -0.2, 3.0], [-0.5, 0.3, -1.0], [0.0, 0.0, 0.0]])
-    np.testing.assert_allclose(euler_from_quat(quat_from_euler(rpy)), rpy, atol=1e-12)
+    np.testing.assert_allclose(quaternion_to_euler(euler_to_quaternion(rpy)), rpy, atol=1e-12)
 
 
 def test_hover_is_an_equilibrium_and_freefall_is_g() -> None:

@@ -12,14 +12,21 @@ import pytest
 from pymavlink import mavutil
 from shim_helpers import mission, served
 
+from fieldbci.core.units import s_to_ns
+from fieldbci.shim import SitlServer
 from fieldbci.shim.params import param_specs
 
+WALL_CAP_S = 120.0  # bound of a sim-time wait on a machine so loaded the world barely moves
 SEEN_MODES: list[str] = []  # every mode any heartbeat of sysid 2 showed, in order
 
 
-def _recv(conn, msg_type: str, timeout_s: float, pred=lambda m: True):  # type: ignore[no-untyped-def]
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
+def _recv(conn, msg_type: str, timeout_s: float, pred=lambda m: True, *,  # type: ignore[no-untyped-def]
+          srv: SitlServer | None = None, sim_s: float | None = None):
+    """The first `msg_type` from sysid 2 that satisfies `pred`, within `timeout_s` of wall time,
+    or (with `srv` and `sim_s`) within `sim_s` of the server's sim time, however slow the machine."""
+    sim_end = None if srv is None or sim_s is None else srv.now_ns() + s_to_ns(sim_s)
+    end = time.monotonic() + (timeout_s if sim_end is None else WALL_CAP_S)  # a frozen world still ends
+    while time.monotonic() < end and (sim_end is None or (srv is not None and srv.now_ns() < sim_end)):
         conn.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
         m = conn.recv_match(type=[msg_type, "HEARTBEAT"], blocking=True, timeout=0.2)
         if m is None or m.get_srcSystem() != 2:
@@ -30,11 +37,11 @@ def _recv(conn, msg_type: str, timeout_s: float, pred=lambda m: True):  # type: 
                 SEEN_MODES.append(mode)
         if m.get_type() == msg_type and pred(m):
             return m
-    raise AssertionError(f"no {msg_type} within {timeout_s} s")
+    raise AssertionError(f"no {msg_type} within {timeout_s if sim_end is None else sim_s} s")
 
 
-def _wait_mode(conn, name: str, timeout_s: float) -> None:  # type: ignore[no-untyped-def]
-    _recv(conn, "HEARTBEAT", timeout_s, lambda m: mavutil.interpret_px4_mode(m.base_mode, m.custom_mode) == name)
+def _wait_mode(conn, name: str, timeout_s: float, **sim: object) -> None:  # type: ignore[no-untyped-def]
+    _recv(conn, "HEARTBEAT", timeout_s, lambda m: mavutil.interpret_px4_mode(m.base_mode, m.custom_mode) == name, **sim)
 
 
 @pytest.mark.parametrize("speed", [1.0, 5.0])
@@ -76,14 +83,15 @@ def test_mavutil_gcs_arms_changes_modes_reads_params(speed: float) -> None:
 
             conn.set_mode("TAKEOFF")
             assert _recv(conn, "COMMAND_ACK", 3.0).result == mavutil.mavlink.MAV_RESULT_ACCEPTED
-            _wait_mode(conn, "LOITER", 5.0 + 10.0 / speed)  # PX4 holds after takeoff
+            _wait_mode(conn, "LOITER", 0.0, srv=srv, sim_s=10.0)  # PX4 holds after takeoff
             assert SEEN_MODES[-2:] == ["TAKEOFF", "LOITER"], SEEN_MODES
             pos = _recv(conn, "GLOBAL_POSITION_INT", 2.0)
             assert pos.relative_alt / 1000.0 == pytest.approx(3.0, abs=1.0)
 
             conn.set_mode("LAND")
             assert _recv(conn, "COMMAND_ACK", 3.0).result == mavutil.mavlink.MAV_RESULT_ACCEPTED
-            _recv(conn, "HEARTBEAT", 5.0 + 15.0 / speed, lambda h: not h.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            _recv(conn, "HEARTBEAT", 0.0, lambda h: not h.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+                  srv=srv, sim_s=15.0)  # lands and disarms within 15 s of sim time
             assert "LAND" in SEEN_MODES[-2:], SEEN_MODES  # after landing and disarming PX4 shows hold
             assert abs(srv.vehicles[1].state.alt_above_ground_m()) < 0.1
             assert not srv.vehicles[0].state.armed  # the others were never touched
