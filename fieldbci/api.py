@@ -47,6 +47,28 @@ def score(log_path: str | os.PathLike[str] | None) -> dict[str, Any]:
     return dict(score_log(log_path))
 
 
+def run_campaign(
+    campaign_file: str | os.PathLike[str], out_dir: str | os.PathLike[str], *, workers: int | None = None,
+    ray: bool | str = False, runs: int | None = None, retry_failed: bool = False, progress: bool = True,
+) -> Any:
+    """Fly every run of a campaign file that `out_dir` does not hold yet (resumable); see
+    `fieldbci campaign run`. `ray`: True for a local Ray instance of `workers` CPUs, or a
+    cluster's address. Returns a `CampaignOutcome` (counts of runs flown and failed)."""
+    from fieldbci.campaign.driver import run_campaign as _run
+
+    address = ray if isinstance(ray, str) and ray else None
+    return _run(campaign_file, out_dir, workers=workers, ray=bool(ray), ray_address=address, runs=runs,
+                retry_failed=retry_failed, progress=progress)
+
+
+def load_results(out_dir: str | os.PathLike[str]) -> Any:
+    """A campaign's results as a `pyarrow.Table`, one row per run (pandas: `.to_pandas()`,
+    polars: `polars.from_arrow(t)`, DuckDB: `duckdb.sql("select * from t")`)."""
+    from fieldbci.campaign.store import read_results
+
+    return read_results(out_dir)
+
+
 __all__ = [
     "ControllerTimeouts",
     "Mission",
@@ -55,5 +77,7 @@ __all__ = [
     "TrialResult",
     "load_mission",
     "load_policy",
+    "load_results",
+    "run_campaign",
     "score",
 ]

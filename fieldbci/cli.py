@@ -20,6 +20,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "demos",
     "train",
     "eval",
+    "campaign",
     "score",
     "log",
     "bench",

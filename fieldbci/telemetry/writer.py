@@ -48,7 +48,7 @@ from fieldbci.telemetry.schemas import (
 
 log = logging.getLogger(__name__)
 
-SOURCES = ("sim", "eval", "fly", "sitl", "test", "bench")
+SOURCES = ("sim", "eval", "fly", "sitl", "test", "bench", "campaign")
 _TRUTH_FIELDS = (
     "pos_ned_m", "vel_ned_mps", "rpy_rad", "rates_frd_radps", "motor_cmd",
     "propulsion_power_w", "on_ground",

@@ -1,0 +1,132 @@
+"""One campaign run: a pure function of its task (a plain dict, so it crosses process and
+Ray boundaries as is). Same task, same result, whichever executor or machine runs it.
+
+The task's keys: runner ("headless" | "sitl"), mission_yaml, mission_source, policy (a
+builtin name or an absolute checkpoint path), seed, log_path, max_sim_s, speed.
+The result: status, error, score (the dict of `fieldbci score --json`, or None), wall_s,
+cpu_s, log_path, host.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import random
+import socket
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+# Every run is single-threaded: a worker is one core, and torch's own threads would only
+# fight the other workers for the same cores (and make timings depend on the neighbours).
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+
+def _single_thread_torch() -> None:
+    import torch
+
+    if torch.get_num_threads() != 1:
+        torch.set_num_threads(1)
+
+
+def _headless(mission: Any, policy_name: str, seed: int, log_path: Path, max_sim_s: float | None) -> dict[str, Any]:
+    from fieldbci.controllers.policies import policy_algo, policy_sha256
+    from fieldbci.headless.runner import run_headless
+    from fieldbci.scoring import score_log
+    from fieldbci.telemetry import FlightLog
+    from fieldbci.trial.trial import resolve_policy
+
+    if policy_name == "hover":
+        follower: Any = "hover"
+        algo, sha = "hover", ""
+    else:
+        pol = resolve_policy(policy_name)
+        # Experts go by name: the runner's privileged ("expert") or noisy-GPS law.
+        follower = policy_name if policy_name in ("expert", "expert-telemetry") else pol
+        algo, sha = policy_algo(pol), policy_sha256(pol)
+    partial = log_path.with_name(f".{log_path.name}.{os.getpid()}.partial")
+    flog = FlightLog.create(partial, mission=mission, seed=seed, speed=0.0, source="campaign",
+                            policy_algo=algo, policy_sha256=sha)
+    try:
+        run_headless(mission, follower_policy=follower, seed=seed, log=flog, max_sim_s=max_sim_s)
+    finally:
+        flog.close()
+    os.replace(partial, log_path)  # a log under its final name is a whole one
+    return dict(score_log(log_path))
+
+
+def free_udp_base(n_ports: int, *, tries: int = 200) -> int:
+    """A base port with `n_ports` consecutive free UDP ports on 127.0.0.1 (probed, released)."""
+    rng = random.Random()
+    for _ in range(tries):
+        base = rng.randrange(20000, 60000 - n_ports)
+        socks: list[socket.socket] = []
+        try:
+            for k in range(n_ports):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError(f"no block of {n_ports} free UDP ports found")
+
+
+def _sitl(mission: Any, policy_name: str, seed: int, log_path: Path, speed: float) -> tuple[dict[str, Any], float]:
+    from fieldbci.api import Trial
+
+    partial = log_path.with_name(f".{log_path.name}.{os.getpid()}.partial")
+
+    async def fly() -> Any:
+        trial = Trial(mission, policy=policy_name, speed=speed, seed=seed, log_path=partial,
+                      base_port=free_udp_base(mission.n_vehicles), allow_other_mission=True, score=False)
+        async with trial:
+            return await trial.run()
+
+    result = asyncio.run(fly())
+    os.replace(partial, log_path)
+    from fieldbci.scoring import score_log
+
+    return dict(score_log(log_path)), float(result.vehicles_cpu_s)
+
+
+def run_one(task: dict[str, Any]) -> dict[str, Any]:
+    """Fly one run; never raises for a failure of the run itself (it is a result)."""
+    t0, c0 = time.perf_counter(), time.process_time()
+    log_path = Path(task["log_path"])
+    score: dict[str, Any] | None = None
+    extra_cpu = 0.0
+    status, error = "failed", ""
+    try:
+        _single_thread_torch()
+        from fieldbci.mission.loader import parse_mission
+
+        mission = parse_mission(task["mission_yaml"], source=task["mission_source"])
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        if task["runner"] == "sitl":
+            score, extra_cpu = _sitl(mission, task["policy"], int(task["seed"]), log_path, float(task["speed"]))
+        else:
+            score = _headless(mission, task["policy"], int(task["seed"]), log_path, task.get("max_sim_s"))
+        if score.get("completed") and not score.get("truncated"):
+            status = "ok"
+        else:
+            status = "incomplete"
+            error = "the mission did not complete" + (
+                f" within max_sim_s={task['max_sim_s']:g}" if task.get("max_sim_s") else "")
+    except Exception as exc:  # a run's failure is a row, never a crashed campaign
+        frames = traceback.extract_tb(exc.__traceback__)
+        where = f" (at {Path(frames[-1].filename).name}:{frames[-1].lineno})" if frames else ""
+        status, error = "failed", f"{type(exc).__name__}: {exc}{where}"
+    return {
+        "status": status,
+        "error": error,
+        "score": score,
+        "wall_s": time.perf_counter() - t0,
+        "cpu_s": time.process_time() - c0 + extra_cpu,
+        "log_path": str(log_path) if log_path.exists() else "",
+        "host": socket.gethostname(),
+    }

@@ -1,0 +1,125 @@
+"""The campaign file: a sweep in one YAML file, validated with field paths like a mission.
+
+    name: hover-points
+    runner: headless          # headless (JSBSim in-process) or sitl (the full MAVLink stack)
+    runs: 100                 # independent runs per cell; run k of a cell uses seed + k
+    seed: 1000
+    timeout_s: 1800           # wall-clock limit of one run; past it the run is a failed row
+    max_sim_s: null           # optional: stop each flight after this much sim time
+    speed: 5.0                # sitl only: x real time
+    grid:
+      mission: [missions/spiral_5.yaml, {family: missions/families/f.yaml, n: 4, seed: 7}]
+      policy: [missions/policies/bci_spiral5.pt, expert-telemetry]
+      vary: {compute.workload_cycles_per_bit: [500, 1000, 2000]}
+
+Paths in `grid` are relative to the current directory (as on the command line) or, failing
+that, to the campaign file's directory.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from fieldbci.errors import FieldbciError
+
+# The loader's formatter turns pydantic errors into "field.path: problem" lines; reused so
+# campaign and mission errors read the same.
+from fieldbci.mission.loader import _format_validation
+
+BUILTIN_POLICIES: tuple[str, ...] = ("expert", "expert-telemetry", "hover")
+NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+
+
+class CampaignError(FieldbciError):
+    """A campaign file that cannot be run; `details` holds one line per problem."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class FamilyEntry(_Strict):
+    """Missions generated from a family file by seed (`fieldbci.api.generate_missions`)."""
+
+    family: Annotated[str, Field(min_length=1)]
+    n: Annotated[int, Field(ge=1, le=10_000)]
+    seed: Annotated[int, Field(ge=0)] = 0
+
+
+MissionEntry = Annotated[str, Field(min_length=1)] | FamilyEntry
+
+
+class Grid(_Strict):
+    mission: Annotated[tuple[MissionEntry, ...], Field(min_length=1)]
+    policy: Annotated[tuple[Annotated[str, Field(min_length=1)], ...], Field(min_length=1)]
+    vary: dict[str, Annotated[tuple[Any, ...], Field(min_length=1)]] = {}
+
+
+class CampaignModel(_Strict):
+    name: Annotated[str, Field(min_length=1, max_length=100, pattern=NAME_PATTERN)]
+    runner: Literal["headless", "sitl"] = "headless"
+    runs: Annotated[int, Field(ge=1, le=100_000)]
+    seed: Annotated[int, Field(ge=0)] = 0
+    timeout_s: Annotated[float, Field(gt=0)] = 1800.0
+    max_sim_s: Annotated[float, Field(gt=0)] | None = None
+    speed: Annotated[float, Field(gt=0, le=20)] | None = None
+    grid: Grid
+
+    @model_validator(mode="after")
+    def _speed_only_for_sitl(self) -> CampaignModel:
+        if self.speed is not None and self.runner != "sitl":
+            raise ValueError("speed: only for runner: sitl (headless runs fly as fast as the CPU allows)")
+        return self
+
+    @property
+    def sitl_speed(self) -> float:
+        return 5.0 if self.speed is None else self.speed
+
+
+def parse_campaign_text(text: str, source: str = "<string>") -> CampaignModel:
+    """YAML text -> validated model (structure only; files and paths are checked by `cells`)."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        raise CampaignError(f"{source}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+    if data is None:
+        raise CampaignError(f"{source}: empty campaign file")
+    if not isinstance(data, dict):
+        raise CampaignError(f"{source}: a campaign must be a YAML mapping, got {type(data).__name__}")
+    grid = data.get("grid")
+    if isinstance(grid, dict) and not grid:
+        raise CampaignError(f"{source}: invalid campaign", details=["grid: empty: give grid.mission and grid.policy"])
+    try:
+        return CampaignModel.model_validate(data)
+    except ValidationError as exc:
+        lines = [_friendlier(line) for line in _format_validation(exc)]
+        raise CampaignError(f"{source}: invalid campaign", details=lines) from None
+
+
+def _friendlier(line: str) -> str:
+    # A bad mission entry fails both union branches; pydantic then names them "str" and
+    # "FamilyEntry", which means nothing to a user.
+    return line.replace(".str:", ":").replace(".FamilyEntry.", ".")
+
+
+def read_campaign(path: str | os.PathLike[str]) -> tuple[CampaignModel, str]:
+    """Read and structurally validate a campaign file; returns (model, YAML text)."""
+    p = Path(path)
+    if p.is_dir():
+        raise CampaignError(f"{p}: is a directory, not a campaign file")
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise CampaignError(f"{p}: no such file") from None
+    except UnicodeDecodeError:
+        raise CampaignError(f"{p}: not a text file (not UTF-8)") from None
+    except OSError as exc:
+        raise CampaignError(f"{p}: cannot read: {exc.strerror}") from None
+    return parse_campaign_text(text, source=str(p)), text
