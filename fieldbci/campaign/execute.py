@@ -30,7 +30,9 @@ def _single_thread_torch() -> None:
         torch.set_num_threads(1)
 
 
-def _headless(mission: Any, policy_name: str, seed: int, log_path: Path, max_sim_s: float | None) -> dict[str, Any]:
+def _headless(mission: Any, policy_name: str, seed: int, log_path: Path,
+              max_sim_s: float | None) -> tuple[dict[str, Any], bool]:
+    """Score of one headless flight, and whether the runner saw it through (landed)."""
     from fieldbci.controllers.policies import policy_algo, policy_sha256
     from fieldbci.headless.runner import run_headless
     from fieldbci.scoring import score_log
@@ -49,11 +51,11 @@ def _headless(mission: Any, policy_name: str, seed: int, log_path: Path, max_sim
     flog = FlightLog.create(partial, mission=mission, seed=seed, speed=0.0, source="campaign",
                             policy_algo=algo, policy_sha256=sha)
     try:
-        run_headless(mission, follower_policy=follower, seed=seed, log=flog, max_sim_s=max_sim_s)
+        result = run_headless(mission, follower_policy=follower, seed=seed, log=flog, max_sim_s=max_sim_s)
     finally:
         flog.close()
     os.replace(partial, log_path)  # a log under its final name is a whole one
-    return dict(score_log(log_path))
+    return dict(score_log(log_path)), bool(result.completed)
 
 
 def free_udp_base(n_ports: int, *, tries: int = 200) -> int:
@@ -76,7 +78,8 @@ def free_udp_base(n_ports: int, *, tries: int = 200) -> int:
     raise RuntimeError(f"no block of {n_ports} free UDP ports found")
 
 
-def _sitl(mission: Any, policy_name: str, seed: int, log_path: Path, speed: float) -> tuple[dict[str, Any], float]:
+def _sitl(mission: Any, policy_name: str, seed: int, log_path: Path,
+          speed: float) -> tuple[dict[str, Any], bool, float]:
     from fieldbci.api import Trial
 
     partial = log_path.with_name(f".{log_path.name}.{os.getpid()}.partial")
@@ -91,7 +94,8 @@ def _sitl(mission: Any, policy_name: str, seed: int, log_path: Path, speed: floa
     os.replace(partial, log_path)
     from fieldbci.scoring import score_log
 
-    return dict(score_log(log_path)), float(result.vehicles_cpu_s)
+    ok = bool(result.completed) and not result.aborted and not result.failures
+    return dict(score_log(log_path)), ok, float(result.vehicles_cpu_s)
 
 
 def run_one(task: dict[str, Any]) -> dict[str, Any]:
@@ -108,15 +112,17 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
         mission = parse_mission(task["mission_yaml"], source=task["mission_source"])
         log_path.parent.mkdir(parents=True, exist_ok=True)
         if task["runner"] == "sitl":
-            score, extra_cpu = _sitl(mission, task["policy"], int(task["seed"]), log_path, float(task["speed"]))
+            score, flown, extra_cpu = _sitl(mission, task["policy"], int(task["seed"]), log_path,
+                                            float(task["speed"]))
         else:
-            score = _headless(mission, task["policy"], int(task["seed"]), log_path, task.get("max_sim_s"))
-        if score.get("completed") and not score.get("truncated"):
+            score, flown = _headless(mission, task["policy"], int(task["seed"]), log_path, task.get("max_sim_s"))
+        if flown and score.get("completed") and not score.get("truncated"):
             status = "ok"
         else:
+            # Flown, scored, kept, but never averaged in as a good run (report.py).
             status = "incomplete"
-            error = "the mission did not complete" + (
-                f" within max_sim_s={task['max_sim_s']:g}" if task.get("max_sim_s") else "")
+            error = "the trial did not finish (mission and landing)" + (
+                f"; max_sim_s={task['max_sim_s']:g}" if task.get("max_sim_s") else "")
     except Exception as exc:  # a run's failure is a row, never a crashed campaign
         frames = traceback.extract_tb(exc.__traceback__)
         where = f" (at {Path(frames[-1].filename).name}:{frames[-1].lineno})" if frames else ""

@@ -99,14 +99,27 @@ def parse_campaign_text(text: str, source: str = "<string>") -> CampaignModel:
     try:
         return CampaignModel.model_validate(data)
     except ValidationError as exc:
-        lines = [_friendlier(line) for line in _format_validation(exc)]
-        raise CampaignError(f"{source}: invalid campaign", details=lines) from None
+        raise CampaignError(f"{source}: invalid campaign", details=_friendlier(_format_validation(exc))) from None
 
 
-def _friendlier(line: str) -> str:
-    # A bad mission entry fails both union branches; pydantic then names them "str" and
-    # "FamilyEntry", which means nothing to a user.
-    return line.replace(".str:", ":").replace(".FamilyEntry.", ".")
+def _friendlier(lines: list[str]) -> list[str]:
+    """A bad mission entry fails both branches of `file | {family, n, seed}`; pydantic names
+    them after their types. Keep the branch the entry meant (a mapping meant a family)."""
+    out: list[str] = []
+    for line in lines:
+        if ".constrained-str:" in line:
+            entry = line.split(".constrained-str:")[0]
+            if any(other.startswith(entry + ".FamilyEntry.") for other in lines):
+                continue  # a mapping: its family errors say what is wrong
+            out.append(f"{entry}: must be a mission file name or {{family: FILE, n: N, seed: S}}")
+            continue
+        if ".FamilyEntry:" in line:
+            continue  # said by the line above
+        field, _, msg = line.partition(": ")
+        if "should have at least 1 item" in msg and any(o.startswith(field + ".") for o in lines):
+            continue  # pydantic's echo of the bad items above, not an empty list
+        out.append(line.replace(".FamilyEntry.", "."))
+    return out
 
 
 def read_campaign(path: str | os.PathLike[str]) -> tuple[CampaignModel, str]:
