@@ -3,6 +3,7 @@ DuckDB), the rerun flies only the missing runs, and ends with every run once."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import subprocess
@@ -39,10 +40,8 @@ def test_sigkill_of_the_driver_loses_no_row_and_the_rerun_completes_without_dupl
         while len(_parts(out)) < 2:
             assert proc.poll() is None, f"driver ended before the kill: {proc.stderr.read() if proc.stderr else ''}"
             assert time.monotonic() < deadline, "no 2 runs written in 240 s"
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 proc.wait(timeout=0.1)  # a bounded wait on the driver, not a sleep
-            except subprocess.TimeoutExpired:
-                pass
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
     finally:
