@@ -21,6 +21,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "train",
     "eval",
     "campaign",
+    "report",
     "score",
     "log",
     "bench",

@@ -3,4 +3,4 @@ not in timed tests. Each module has `add_arguments(parser)` and `run(args) -> in
 
 from __future__ import annotations
 
-BENCHES: tuple[str, ...] = ("dynamics", "sitl", "scoring", "learning", "trial", "gap")
+BENCHES: tuple[str, ...] = ("dynamics", "sitl", "scoring", "learning", "trial", "gap", "campaign")

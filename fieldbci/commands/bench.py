@@ -10,7 +10,7 @@ from fieldbci.bench import BENCHES
 
 
 def register(subparsers: Any) -> None:
-    p = subparsers.add_parser("bench", help="run a benchmark (dynamics, sitl, scoring, learning, trial, gap)")
+    p = subparsers.add_parser("bench", help="run a benchmark (dynamics, sitl, scoring, learning, trial, gap, campaign)")
     sub = p.add_subparsers(dest="bench", metavar="NAME", required=True)
     for name in BENCHES:
         try:
