@@ -41,7 +41,7 @@ def read_curve(path: str | os.PathLike[str]) -> TrainingCurve:
     FieldbciError if it holds no training history)."""
     from fieldbci.learning.checkpoint import load_checkpoint
 
-    header, _ = load_checkpoint(path)
+    header, _ = load_checkpoint(Path(path))
     figs = header.get("figures")
     if not isinstance(figs, dict) or not (figs.get("evals") or figs.get("history")):
         raise FieldbciError(f"checkpoint {path}: its header has no training history (figures.evals / figures.history)")
