@@ -179,7 +179,7 @@ def plot_against(st: Status, rows: list[dict[str, Any]], path: str, out: Path) -
     written: list[Path] = []
     x_label = path + (" (number of items)" if any(str(r.get(f"vary.{path}", "")).startswith("[") for r in rows) else "")
     for key, label in REPORT_METRICS:
-        fig, axes = plt.subplots(1, len(sizes), figsize=(4.6 * len(sizes), 3.8), squeeze=False, sharey=True)
+        fig, axes = plt.subplots(1, len(sizes), figsize=(max(6.4, 4.6 * len(sizes)), 4.0), squeeze=False, sharey=True)
         for ax, n in zip(axes[0], sizes, strict=True):
             groups: dict[tuple[str, str], dict[float, list[float]]] = defaultdict(lambda: defaultdict(list))
             for r in ok:
@@ -206,7 +206,7 @@ def plot_against(st: Status, rows: list[dict[str, Any]], path: str, out: Path) -
         axes[0][0].set_ylabel(label)
         runs = f"{st.runs_per_cell} runs per point" + (
             f" (reduced from {st.runs_in_file})" if st.runs_per_cell < st.runs_in_file else "")
-        fig.suptitle(f"{st.campaign}: {label}, mean and 95 % CI, {runs}", fontsize=10)
+        fig.suptitle(f"{st.campaign}: {label}\nmean and 95 % CI (Student t), {runs}", fontsize=10)
         fig.tight_layout()
         stem = f"{st.campaign}-{key.replace('.', '_')}-vs-{path.replace('.', '_')}"
         for ext in ("png", "svg"):
@@ -227,7 +227,7 @@ def plot_by_policy(st: Status, rows: list[dict[str, Any]], out: Path) -> list[Pa
     ok = [r for r in rows if r["status"] == "ok"]
     sizes = sorted({int(r["n_followers"]) for r in rows})
     colours = _colours([_policy_name(r) for r in rows])
-    fig, axes = plt.subplots(len(REPORT_METRICS), len(sizes), figsize=(4.6 * len(sizes), 2.6 * len(REPORT_METRICS)),
+    fig, axes = plt.subplots(len(REPORT_METRICS), len(sizes), figsize=(max(6.4, 4.6 * len(sizes)), 2.6 * len(REPORT_METRICS)),
                              squeeze=False)
     for j, n in enumerate(sizes):
         pols = sorted({_policy_name(r) for r in rows if int(r["n_followers"]) == n})
@@ -242,7 +242,9 @@ def plot_by_policy(st: Status, rows: list[dict[str, Any]], out: Path) -> list[Pa
             ax.grid(alpha=0.3)
             if i == 0:
                 ax.set_title(f"{n} followers", fontsize=10)
-    fig.suptitle(f"{st.campaign}: mean and 95 % CI, {st.runs_per_cell} runs per cell", fontsize=10)
+    runs = f"{st.runs_per_cell} runs per cell" + (
+        f" (reduced from {st.runs_in_file})" if st.runs_per_cell < st.runs_in_file else "")
+    fig.suptitle(f"{st.campaign}: mean and 95 % CI (Student t), {runs}", fontsize=10)
     fig.tight_layout()
     written = []
     for ext in ("png", "svg"):
