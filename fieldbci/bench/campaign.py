@@ -104,6 +104,9 @@ def run(args: argparse.Namespace) -> int:
     out["spiral_5_workers2"] = two = _fly(c5, root / "s5-w2", workers=2, ray=False)
     one = out["spiral_5_workers1"]
     out["scaling_efficiency_1_to_2"] = two["runs_per_hour"] / (2.0 * one["runs_per_hour"])
+    # The CPU a run needs alone / with a neighbour: what the wall-clock efficiency would be on
+    # two otherwise idle cores (memory and cache contention included, the other jobs not).
+    out["scaling_efficiency_1_to_2_cpu"] = one["run_cpu_s_mean"] / two["run_cpu_s_mean"]
     out["startup_local_2_s"] = _startup_s(2, ray=False)
     if not args.no_ray:
         out["spiral_5_ray2"] = ray = _fly(c5, root / "s5-ray2", workers=2, ray=True)
@@ -113,6 +116,7 @@ def run(args: argparse.Namespace) -> int:
         out["ray_overhead_per_run_s"] = extra / ray["runs"] * 2  # 2 runs fly at once
         out["ray_overhead_share_of_run"] = out["ray_overhead_per_run_s"] / two["run_wall_s_mean"]
         out["ray_run_wall_vs_local"] = ray["run_wall_s_mean"] / two["run_wall_s_mean"] - 1.0
+        out["ray_run_cpu_vs_local"] = ray["run_cpu_s_mean"] / two["run_cpu_s_mean"] - 1.0
     out["load_avg_1min_end"] = os.getloadavg()[0]
     if args.json:
         print(json.dumps(out, indent=1))
@@ -133,9 +137,11 @@ def _print(out: dict[str, Any]) -> None:
         print(f"{key:18s} {r['runs']} runs in {r['campaign_wall_s']:7.1f} s: {r['runs_per_hour_per_core']:6.1f} runs/h/core "
               f"(wall), {r['runs_per_cpu_hour']:6.1f} runs per CPU-hour; a run {r['run_wall_s_mean']:.1f} s wall, "
               f"{r['run_cpu_s_mean']:.1f} s CPU, {sum(r['sim_s']) / len(r['sim_s']):.0f} s sim")
-    print(f"scaling efficiency 1 -> 2 workers (spiral_5): {100 * out['scaling_efficiency_1_to_2']:.1f} % (aim >= 90 %)")
+    print(f"scaling efficiency 1 -> 2 workers (spiral_5): {100 * out['scaling_efficiency_1_to_2']:.1f} % by wall clock "
+          f"(aim >= 90 %), {100 * out['scaling_efficiency_1_to_2_cpu']:.1f} % by CPU per run")
     print(f"start-up: local pool of 2 {out['startup_local_2_s']:.1f} s" + (
         f", Ray local instance of 2 {out['startup_ray_2_s']:.1f} s" if "startup_ray_2_s" in out else ""))
     if "ray_overhead_per_run_s" in out:
         print(f"Ray overhead per run: {out['ray_overhead_per_run_s']:.2f} s = {100 * out['ray_overhead_share_of_run']:.1f} % "
-              f"of a run (aim < 5 %); a run's own wall time through Ray {100 * out['ray_run_wall_vs_local']:+.1f} %")
+              f"of a run (aim < 5 %); a run's own wall time through Ray {100 * out['ray_run_wall_vs_local']:+.1f} %, "
+              f"its CPU time {100 * out['ray_run_cpu_vs_local']:+.1f} %")
