@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -32,6 +32,10 @@ class TrialSeries:
     radio_t_ns: NDArray[np.int64]
     radio_delivered: NDArray[np.bool_]
     radio_receiver: NDArray[np.int64]
+    # Per transmission, for the radio figure: SINR (dB), delay (s, NaN when lost), distance (m).
+    radio_sinr_db: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    radio_delay_s: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    radio_distance_m: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
 
 def _r(x: float | None, nd: int = 6) -> float | None:
@@ -251,6 +255,9 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
             t_ns=t, pos_ned_m=pos, slot_ned_m=slots, error_m=err, separation=sep,
             phases=list(zip((int(x) for x in mtopic.t_ns), phases, hidx, strict=True)),
             mission_times=times, radio_t_ns=radio.t_ns, radio_delivered=delivered, radio_receiver=receiver,
+            radio_sinr_db=radio.scalars("sinr_db") if len(radio) else np.zeros(0),
+            radio_delay_s=np.where(delivered, delay, np.nan) if len(radio) else np.zeros(0),
+            radio_distance_m=radio.scalars("distance_m") if len(radio) else np.zeros(0),
         )
     return scores, series
 
