@@ -123,6 +123,11 @@ class LocalPool:
                         pool[i] = _Worker(ctx)
                         on_result(key, failed_result(f"timeout: run exceeded timeout_s={self.timeout_s:g} s (killed)",
                                                      time.monotonic() - w.started))
+        except BaseException:
+            # Interrupted (SIGINT) or the driver failed: the runs in flight are lost anyway.
+            for w in pool:
+                w.kill()
+            raise
         finally:
             for w in pool:
                 if w.proc.is_alive():
