@@ -21,6 +21,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "demos",
     "train",
     "eval",
+    "campaign",
+    "report",
     "score",
     "log",
     "bench",
