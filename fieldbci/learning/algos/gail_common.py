@@ -102,6 +102,9 @@ def build_config(cls: type[C], overrides: Mapping[str, Any] | None) -> C:
         raise FieldbciError(f"{cls.__name__}: {exc}") from exc
 
 
+REWARD_FORMS = ("neg_log_d", "logit")
+
+
 @dataclass(frozen=True)
 class GailConfig:
     """Fields shared by the adversarial trainers (BCI, MAGAIL)."""
@@ -114,16 +117,21 @@ class GailConfig:
     """Initial log-std of the Gaussian policy (log m/s); ~0.37 m/s."""
     disc_hidden: int = 64
     """Hidden units of each follower's discriminator (two tanh layers)."""
-    disc_lr: float = 3e-4
-    """Adam learning rate of the discriminators."""
-    disc_steps: int = 5
-    """Discriminator Adam steps per iteration (MAGAIL's code uses 1 on bigger batches)."""
+    disc_lr: float = 1e-3
+    """Adam learning rate of the discriminators. 3e-4 with 5 steps (the earlier default) left
+    the discriminators at chance even against an untrained policy 10 m off its slots
+    (accuracy 0.44-0.54 over 6 iterations on tiny.yaml); 1e-3 with 10 steps reaches 0.84."""
+    disc_steps: int = 10
+    """Discriminator Adam steps per iteration (MAGAIL's code uses 1 on far bigger batches)."""
     disc_batch: int = 2048
     """Samples per follower and side in each discriminator step."""
     soft_labels: bool = True
     """Soft labels: agent ~ U(0.8, 1), expert ~ U(0, 0.2) (against overfitting)."""
-    gp_weight: float = 10.0
-    """Weight of the gradient penalty on expert/agent interpolates; 0 disables it."""
+    gp_weight: float = 0.0
+    """Weight of the gradient penalty ``(||grad logit|| - 1)^2`` on expert/agent interpolates;
+    0 disables it (the default). This one-centred (WGAN-GP) form asks the logit to change by
+    about 1 per unit of normalised input, so expert and agent samples a fraction of a unit
+    apart cannot get logits far apart: at weight 10 it held D near 0.5 on both sides."""
     value_hidden: int = 64
     """Hidden units of the (shared) value network."""
     bc_warmstart_steps: int = 500
@@ -153,7 +161,13 @@ class GailConfig:
     entropy_coef: float = 0.0
     """Entropy bonus in the TRPO surrogate."""
     reward_clip: float = 10.0
-    """Rewards -log D are clipped to [0, reward_clip]."""
+    """Rewards are clipped to [-reward_clip, reward_clip] (``-log D``: to [0, reward_clip])."""
+    reward_form: str = "neg_log_d"
+    """``neg_log_d``: r = -log D (eq. 15, >= 0, saturates at 0 once D is sure a sample is the
+    agent's); ``logit``: r = log(1 - D) - log D = -logit (does not saturate on either side)."""
+    reward_sign: float = 1.0
+    """+1: the policy ascends the discriminator's reward; -1 flips it (the control experiment
+    of the adversarial-path test: the policy is then pushed AWAY from the expert)."""
     bc_reg_steps: int = 0
     """BC Adam steps on the demonstrations after every policy step (a GAIL+BC hybrid that
     anchors the policy to the expert while the discriminator is uninformative); 0 = off,
@@ -171,6 +185,10 @@ class GailConfig:
             raise ValueError(f"max_kl must be in (0, 1), got {self.max_kl}")
         if not 0.0 < self.fvp_fraction <= 1.0:
             raise ValueError(f"fvp_fraction must be in (0, 1], got {self.fvp_fraction}")
+        if self.reward_form not in REWARD_FORMS:
+            raise ValueError(f"reward_form must be one of {', '.join(REWARD_FORMS)}, got {self.reward_form!r}")
+        if self.reward_sign not in (1.0, -1.0):
+            raise ValueError(f"reward_sign must be 1 or -1, got {self.reward_sign}")
 
     def trpo(self) -> TrpoConfig:
         """The TRPO step's own config."""
@@ -244,10 +262,16 @@ class Discriminators(nn.Module):
         """``(N, S, F), (N, S, A) -> (N, S)``; sigmoid of it is P(agent)."""
         return self.net(torch.cat([feats, actions], dim=-1)).squeeze(-1)
 
-    def reward(self, feats: torch.Tensor, actions: torch.Tensor, clip: float) -> torch.Tensor:
-        """Policy reward ``-log D = softplus(-logit)``, clipped to ``[0, clip]``, ``(N, S)``."""
+    def reward(
+        self, feats: torch.Tensor, actions: torch.Tensor, clip: float, form: str = "neg_log_d"
+    ) -> torch.Tensor:
+        """Policy reward ``(N, S)``: ``-log D = softplus(-logit)`` clipped to ``[0, clip]``
+        (``form="neg_log_d"``) or ``-logit`` clipped to ``[-clip, clip]`` (``"logit"``)."""
         with torch.no_grad():
-            return F.softplus(-self.logits(feats, actions)).clamp(0.0, clip)
+            logit = self.logits(feats, actions)
+            if form == "logit":
+                return (-logit).clamp(-clip, clip)
+            return F.softplus(-logit).clamp(0.0, clip)
 
     def objective(
         self,
@@ -611,8 +635,9 @@ class AdversarialTrainer:
     def rewards(self, ro: Rollout) -> torch.Tensor:
         """``(T, B)`` policy rewards ``-log D_i`` from each follower's own discriminator."""
         feats, act = self._agent_disc_inputs(ro)
-        r = self.disc.reward(feats.detach(), act.detach(), self.config.reward_clip)
-        return followers_to_columns(r, ro.obs.shape[0])
+        cfg = self.config
+        r = self.disc.reward(feats.detach(), act.detach(), cfg.reward_clip, cfg.reward_form)
+        return cfg.reward_sign * followers_to_columns(r, ro.obs.shape[0])
 
     def policy_step(
         self, ro: Rollout, rewards: torch.Tensor, *, update_policy: bool = True
