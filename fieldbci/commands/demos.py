@@ -20,6 +20,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--extra-loss", type=float, default=0.0, help="extra broadcast loss probability")
     p.add_argument("--noise", type=float, default=0.0,
                    help="std (m/s) of DART noise on the executed action, Gauss-Markov with a 1 s correlation time; labels stay clean")
+    p.add_argument("--obs", choices=("engineered", "raw"), default="engineered", help="observation layout to record")
     p.add_argument("--out", required=True, help="output .npz path")
     p.set_defaults(func=run)
 
@@ -33,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.extra_loss <= 1.0:
         raise FieldbciError(f"--extra-loss must be in [0, 1], got {args.extra_loss}")
     t0 = time.perf_counter()
-    cfg = EnvConfig(horizon_steps=args.horizon, extra_loss_prob=args.extra_loss)
+    cfg = EnvConfig(horizon_steps=args.horizon, extra_loss_prob=args.extra_loss, obs=args.obs)
     demos = generate_demos(mission, args.episodes, env_config=cfg, seed=args.seed, noise_std_mps=args.noise)
     path = demos.save(args.out)
     print(

@@ -29,6 +29,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--envs", type=int, default=EnvConfig.n_envs, help="parallel training environments")
     p.add_argument("--horizon", type=int, default=EnvConfig.horizon_steps, help="control steps per episode")
     p.add_argument("--extra-loss", type=float, default=0.0, help="extra broadcast loss probability")
+    p.add_argument("--obs", choices=("engineered", "raw"), default="engineered",
+                   help="observation layout, stored in the checkpoint (raw: the broadcast as delivered, no dead-reckoning, command or phase)")
     p.add_argument("--config", metavar="JSON", default="{}", help='algorithm overrides, e.g. \'{"lr": 3e-4}\'')
     p.add_argument("--eval-every", type=int, default=5, help="evaluate every N iterations (0: only at the end)")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
@@ -56,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
     demos = Demos.load(args.demos, mission=mission) if args.demos else None
     opts = TrainOptions(
         algo=args.algo, total_env_steps=args.steps, seed=args.seed,
-        env=EnvConfig(n_envs=args.envs, horizon_steps=args.horizon, extra_loss_prob=args.extra_loss),
+        env=EnvConfig(n_envs=args.envs, horizon_steps=args.horizon, extra_loss_prob=args.extra_loss, obs=args.obs),
         demo_episodes=args.demo_episodes, demo_noise_mps=args.demo_noise, algo_config=algo_config, eval_every_iters=args.eval_every,
         threads=args.threads,
     )

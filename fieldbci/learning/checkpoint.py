@@ -21,7 +21,7 @@ from torch import nn
 from fieldbci import __version__
 from fieldbci.errors import FieldbciError
 from fieldbci.learning.nets import build_actor
-from fieldbci.learning.obs import OBS_DIM, OBS_LAYOUT, OBS_VERSION
+from fieldbci.learning.obs import DEFAULT_OBS_KIND, OBS_KINDS, OBS_VERSION, obs_dim, obs_layout
 
 REQUIRED_HEADER = ("algorithm", "mission_sha256", "obs_version")
 
@@ -35,9 +35,11 @@ def save_checkpoint(path: str | Path, actor: nn.Module, header: dict[str, Any]) 
     filled in when missing. Returns the path."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
+    kind = str(header.get("obs", DEFAULT_OBS_KIND))
     full = {
         "obs_version": OBS_VERSION,
-        "obs_layout": list(OBS_LAYOUT),
+        "obs": kind,
+        "obs_layout": list(obs_layout(kind)),
         "fieldbci_version": __version__,
         "created_utc": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         **header,
@@ -94,8 +96,14 @@ def load_checkpoint(
     problems = [f"header lacks {k!r}" for k in REQUIRED_HEADER if k not in header]
     if "obs_version" in header and header["obs_version"] != OBS_VERSION:
         problems.append(f"observation version {header['obs_version']}, this fieldbci uses {OBS_VERSION}")
-    if spec.get("obs_dim") != OBS_DIM:
-        problems.append(f"actor observation size {spec.get('obs_dim')}, expected {OBS_DIM}")
+    # A header without `obs` predates the choice of layout: it is the engineered one.
+    kind = header.get("obs", DEFAULT_OBS_KIND)
+    if kind not in OBS_KINDS:
+        problems.append(f"observation layout {kind!r}, this fieldbci knows {', '.join(OBS_KINDS)}")
+    elif spec.get("obs_dim") != obs_dim(kind):
+        problems.append(f"actor observation size {spec.get('obs_dim')}, expected {obs_dim(kind)} ({kind} layout)")
+    elif "obs_layout" in header and list(header["obs_layout"]) != list(obs_layout(kind)):
+        problems.append(f"observation layout {header['obs_layout']} differs from this fieldbci's {kind} layout")
     if spec.get("act_dim", 3) != 3:
         problems.append(f"actor action size {spec.get('act_dim')}, expected 3")
     if mission_sha256 is not None and header.get("mission_sha256") != mission_sha256:

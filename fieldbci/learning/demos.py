@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from fieldbci.errors import FieldbciError
 from fieldbci.learning.env import EnvConfig, FormationEnv
 from fieldbci.learning.expert import DART_NOISE_TAU_S, rollout_expert
-from fieldbci.learning.obs import OBS_DIM, OBS_LAYOUT, OBS_VERSION
+from fieldbci.learning.obs import DEFAULT_OBS_KIND, OBS_KINDS, OBS_VERSION, obs_dim, obs_layout
 from fieldbci.mission.loader import Mission
 
 
@@ -57,6 +57,11 @@ class Demos:
     @property
     def obs_dim(self) -> int:
         return int(self.obs.shape[2])
+
+    @property
+    def obs_kind(self) -> str:
+        """Observation layout the sequences were recorded in (`fieldbci.learning.obs.OBS_KINDS`)."""
+        return str(self.meta.get("obs", DEFAULT_OBS_KIND))
 
     @property
     def n_followers(self) -> int:
@@ -103,8 +108,12 @@ class Demos:
         problems: list[str] = []
         if version != OBS_VERSION:
             problems.append(f"observation version {version}, this fieldbci uses {OBS_VERSION}")
-        if obs.ndim != 3 or obs.shape[-1] != OBS_DIM:
-            problems.append(f"obs has shape {obs.shape}, expected (M, T, {OBS_DIM})")
+        kind = str(meta.get("obs", DEFAULT_OBS_KIND))
+        if kind not in OBS_KINDS:
+            problems.append(f"observation layout {kind!r}, known: {', '.join(OBS_KINDS)}")
+            kind = DEFAULT_OBS_KIND
+        if obs.ndim != 3 or obs.shape[-1] != obs_dim(kind):
+            problems.append(f"obs has shape {obs.shape}, expected (M, T, {obs_dim(kind)}) for the {kind} layout")
         if act.ndim != 3 or act.shape[-1] != 3 or act.shape[:2] != obs.shape[:2]:
             problems.append(f"act has shape {act.shape}, expected {(*obs.shape[:2], 3)}")
         if fidx.shape != obs.shape[:1]:
@@ -151,7 +160,7 @@ def generate_demos(
     n = mission.n_followers
     meta = {
         "mission_name": mission.name, "n_followers": n, "n_episodes": n_episodes, "seed": seed,
-        "obs_layout": list(OBS_LAYOUT), "env_config": asdict(base), "noise_std_mps": noise_std_mps,
+        "obs": base.obs, "obs_layout": list(obs_layout(base.obs)), "env_config": asdict(base), "noise_std_mps": noise_std_mps,
         "noise_tau_s": noise_tau_s,
         "expert_imitation_hit": float(np.mean(hits)), "expert_slot_error_m": float(np.mean(errs)),
     }

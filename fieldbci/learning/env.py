@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 from fieldbci.core.frames import wrap_pi
 from fieldbci.core.rates import CONTROL_HZ
 from fieldbci.dynamics.sensors import NavErrorModel
-from fieldbci.learning.obs import OBS_DIM, obs_from_arrays
+from fieldbci.learning.obs import DEFAULT_OBS_KIND, OBS_KINDS, build_obs, obs_dim
 from fieldbci.mission.formation import expert_follower_velocity, formation_settled, slot_errors_m
 from fieldbci.mission.guidance import MasterGuidance
 from fieldbci.mission.loader import Mission
@@ -93,25 +93,29 @@ class EnvConfig:
     """Climb speed limit of the flight controller (m/s)."""
     max_descent_mps: float = 2.0
     """Descent speed limit of the flight controller (m/s)."""
+    obs: str = DEFAULT_OBS_KIND
+    """Observation layout (`fieldbci.learning.obs.OBS_KINDS`): `engineered` or `raw`."""
 
     def __post_init__(self) -> None:
         if self.n_envs < 1 or self.horizon_steps < 1:
             raise ValueError("EnvConfig: n_envs and horizon_steps must be >= 1")
         if not 0.0 <= self.extra_loss_prob <= 1.0:
             raise ValueError("EnvConfig: extra_loss_prob must be in [0, 1]")
+        if self.obs not in OBS_KINDS:
+            raise ValueError(f"EnvConfig: obs must be one of {', '.join(OBS_KINDS)}, got {self.obs!r}")
 
 
 @dataclass(frozen=True)
 class StepResult:
     """One vectorised step. Shapes: E envs, N followers."""
 
-    obs: F32  # (E, N, OBS_DIM) after the step (first obs of the next episode where done)
+    obs: F32  # (E, N, obs_dim) after the step (first obs of the next episode where done)
     expert_action: F32  # (E, N, 3) privileged expert's action for `obs`
     master_cmd: F32  # (E, 3) master commanded velocity for the state of `obs`
     slot_error_m: F32  # (E, N) true distance to the slot after the step
     done: NDArray[np.bool_]  # (E,) the horizon was reached (and the env was reset)
     imitation_hit: NDArray[np.bool_]  # (E, N) the action just taken scored +1 (scorer's rule)
-    final_obs: F32  # (E, N, OBS_DIM) last obs of the finished episode where done, else == obs
+    final_obs: F32  # (E, N, obs_dim) last obs of the finished episode where done, else == obs
 
 
 @dataclass
@@ -177,7 +181,7 @@ class FormationEnv:
         c = self.config
         self.n_envs = c.n_envs
         self.n_followers = mission.n_followers
-        self.obs_dim = OBS_DIM
+        self.obs_dim = obs_dim(c.obs)
         self.act_dim = 3
         self.dt_s = 1.0 / CONTROL_HZ
         self.offsets_frd_m = mission.slot_offsets_frd_m()
@@ -215,7 +219,7 @@ class FormationEnv:
             tau_s=sens.pos_error_tau_s, rng=self.rng,
         )
         self.last_action = np.zeros((e, n, 3), dtype=np.float32)
-        self._obs = np.zeros((e, n, OBS_DIM), dtype=np.float32)
+        self._obs = np.zeros((e, n, self.obs_dim), dtype=np.float32)
         self._expert = np.zeros((e, n, 3), dtype=np.float32)
         # Counters for tests and figures: broadcasts sent per link, delivered by the radio.
         self.n_sent = np.zeros((e, n), dtype=np.int64)
@@ -226,7 +230,7 @@ class FormationEnv:
 
     # ------------------------------------------------------------------ reset
     def reset(self) -> F32:
-        """Reset every environment; returns the first observations (E, N, OBS_DIM)."""
+        """Reset every environment; returns the first observations (E, N, obs_dim)."""
         self._reset_mask(np.ones(self.n_envs, dtype=bool))
         return self._obs.copy()
 
@@ -411,8 +415,8 @@ class FormationEnv:
         gps = self.f_pos + nav.pos_err_m[:, 1:]
         vel = self.f_vel + nav.vel_err_mps[:, 1:]
         age = self.t_s[:, None] - links.t_sent
-        obs = obs_from_arrays(
-            gps, vel, links.pos, links.vel, links.yaw, links.cmd, links.phase, links.has, age,
+        obs = build_obs(
+            self.config.obs, gps, vel, links.pos, links.vel, links.yaw, links.cmd, links.phase, links.has, age,
             self.offsets_frd_m,
         )
         expert = expert_follower_velocity(

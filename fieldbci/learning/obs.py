@@ -20,6 +20,28 @@ so one actor serves every point of the spiral and every follower:
 Without any broadcast, every master-derived feature is 0. Values are float32. Bump
 `OBS_VERSION` whenever this layout or its meaning changes: checkpoints store it and refuse
 to load under another version.
+
+Two layouts, chosen at train time (`fieldbci train --obs`) and stored in the checkpoint header
+(`obs`; a header without it is `engineered`, every checkpoint written before the choice existed):
+
+* `engineered` (the table above): the slot error is already dead-reckoned over the message's
+  age and the master's command and phase are given, so `master_cmd + 1.2 * slot_err` nearly
+  solves the task without memory;
+* `raw` (`RAW_LAYOUT`): what the radio delivered as it was sent, nothing predicted:
+
+| index | name | meaning | clip |
+|---|---|---|---|
+| 0-2 | `rel_master_{n,e,d}_m` | broadcast master position minus own GPS position, NED (m), NOT moved over the age | +-POS_CLIP_M |
+| 3-5 | `master_vel_{n,e,d}_mps` | master velocity from the broadcast, NED | +-15 |
+| 6-8 | `own_vel_{n,e,d}_mps` | own velocity estimate (noisy), NED | +-15 |
+| 9 | `age_s` | age of the newest delivered broadcast (s); `AGE_CLIP_S` when none | 0..5 |
+| 10 | `has_broadcast` | 1 once any broadcast arrived | |
+| 11-12 | `yaw_cos`, `yaw_sin` | master heading from the broadcast | |
+| 13-15 | `slot_{f,r,d}_m` | slot offset in the master's heading frame (FRD, m) | |
+
+Own state enters relative to the broadcast master position (an absolute NED position means
+nothing on another mission); there is no master command, no phase and no slot prediction, so a
+policy must carry what it needs between messages itself.
 """
 
 from __future__ import annotations
@@ -45,6 +67,16 @@ OBS_LAYOUT: tuple[str, ...] = (
 )
 OBS_DIM = len(OBS_LAYOUT)
 N_PHASES = 3
+
+RAW_LAYOUT: tuple[str, ...] = (
+    "rel_master_n_m", "rel_master_e_m", "rel_master_d_m",
+    "master_vel_n_mps", "master_vel_e_mps", "master_vel_d_mps",
+    "own_vel_n_mps", "own_vel_e_mps", "own_vel_d_mps",
+    "age_s", "has_broadcast", "yaw_cos", "yaw_sin",
+    "slot_f_m", "slot_r_m", "slot_d_m",
+)
+OBS_KINDS: tuple[str, ...] = ("engineered", "raw")
+DEFAULT_OBS_KIND = "engineered"
 
 POS_CLIP_M = 20.0
 VEL_CLIP_MPS = 15.0
@@ -119,8 +151,77 @@ def obs_from_arrays(
     return out
 
 
-def obs_from_views(views: Sequence[FollowerView]) -> NDArray[np.float32]:
-    """Observations (N, OBS_DIM) for one control step of N followers (the policy runtime)."""
+def obs_layout(kind: str) -> tuple[str, ...]:
+    """The feature names of observation layout `kind` (`OBS_KINDS`)."""
+    if kind == "engineered":
+        return OBS_LAYOUT
+    if kind == "raw":
+        return RAW_LAYOUT
+    raise ValueError(f"unknown observation layout {kind!r} (known: {', '.join(OBS_KINDS)})")
+
+
+def obs_dim(kind: str) -> int:
+    return len(obs_layout(kind))
+
+
+def raw_obs_from_arrays(
+    own_pos_ned_m: ArrayLike,
+    own_vel_ned_mps: ArrayLike,
+    bc_pos_ned_m: ArrayLike,
+    bc_vel_ned_mps: ArrayLike,
+    bc_yaw_rad: ArrayLike,
+    has_broadcast: ArrayLike,
+    age_s: ArrayLike,
+    slot_offset_frd_m: ArrayLike,
+) -> NDArray[np.float32]:
+    """Raw observations (..., len(RAW_LAYOUT)) float32; arguments as `obs_from_arrays`."""
+    own_pos = np.asarray(own_pos_ned_m, dtype=np.float64)
+    own_vel = np.asarray(own_vel_ned_mps, dtype=np.float64)
+    has = np.asarray(has_broadcast, dtype=bool)
+    yaw = np.asarray(bc_yaw_rad, dtype=np.float64)
+    offset = np.asarray(slot_offset_frd_m, dtype=np.float64)
+    bc_pos = np.asarray(bc_pos_ned_m, dtype=np.float64)
+    bc_vel = np.asarray(bc_vel_ned_mps, dtype=np.float64)
+    age_a = np.asarray(age_s, dtype=np.float64)
+    lead = np.broadcast_shapes(
+        own_pos.shape[:-1], own_vel.shape[:-1], bc_pos.shape[:-1], bc_vel.shape[:-1],
+        offset.shape[:-1], has.shape, yaw.shape, age_a.shape,
+    )
+    has = np.broadcast_to(has, lead)
+    hf = has.astype(np.float64)
+    out = np.zeros((*lead, len(RAW_LAYOUT)), dtype=np.float32)
+    rel = np.where(has[..., None], bc_pos - own_pos, 0.0)
+    out[..., 0:3] = np.clip(rel, -POS_CLIP_M, POS_CLIP_M)
+    out[..., 3:6] = np.where(has[..., None], np.clip(bc_vel, -VEL_CLIP_MPS, VEL_CLIP_MPS), 0.0)
+    out[..., 6:9] = np.clip(own_vel, -VEL_CLIP_MPS, VEL_CLIP_MPS)
+    out[..., 9] = np.where(has, np.minimum(age_a, AGE_CLIP_S), AGE_CLIP_S)
+    out[..., 10] = hf
+    out[..., 11] = np.where(has, np.cos(yaw), 0.0)
+    out[..., 12] = np.where(has, np.sin(yaw), 0.0)
+    out[..., 13:16] = offset
+    return out
+
+
+def build_obs(
+    kind: str, own_pos_ned_m: ArrayLike, own_vel_ned_mps: ArrayLike, bc_pos_ned_m: ArrayLike,
+    bc_vel_ned_mps: ArrayLike, bc_yaw_rad: ArrayLike, bc_cmd_ned_mps: ArrayLike, bc_phase: ArrayLike,
+    has_broadcast: ArrayLike, age_s: ArrayLike, slot_offset_frd_m: ArrayLike,
+) -> NDArray[np.float32]:
+    """Observations of layout `kind` from the same inputs (the raw layout ignores command and phase)."""
+    if kind == "raw":
+        return raw_obs_from_arrays(
+            own_pos_ned_m, own_vel_ned_mps, bc_pos_ned_m, bc_vel_ned_mps, bc_yaw_rad, has_broadcast,
+            age_s, slot_offset_frd_m,
+        )
+    obs_layout(kind)  # raises on an unknown kind
+    return obs_from_arrays(
+        own_pos_ned_m, own_vel_ned_mps, bc_pos_ned_m, bc_vel_ned_mps, bc_yaw_rad, bc_cmd_ned_mps,
+        bc_phase, has_broadcast, age_s, slot_offset_frd_m,
+    )
+
+
+def obs_from_views(views: Sequence[FollowerView], kind: str = DEFAULT_OBS_KIND) -> NDArray[np.float32]:
+    """Observations (N, dim of `kind`) for one control step of N followers (the policy runtime)."""
     n = len(views)
     own_pos = np.zeros((n, 3))
     own_vel = np.zeros((n, 3))
@@ -145,4 +246,4 @@ def obs_from_views(views: Sequence[FollowerView]) -> NDArray[np.float32]:
             bc_yaw[i] = b.yaw_rad
             bc_phase[i] = b.phase
             age[i] = v.broadcast_age_s if math.isfinite(v.broadcast_age_s) else AGE_CLIP_S
-    return obs_from_arrays(own_pos, own_vel, bc_pos, bc_vel, bc_yaw, bc_cmd, bc_phase, has, age, offset)
+    return build_obs(kind, own_pos, own_vel, bc_pos, bc_vel, bc_yaw, bc_cmd, bc_phase, has, age, offset)

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from fieldbci.core.records import FollowerView
 from fieldbci.learning.checkpoint import load_checkpoint
 from fieldbci.learning.env import FormationEnv
-from fieldbci.learning.obs import obs_from_views
+from fieldbci.learning.obs import DEFAULT_OBS_KIND, obs_from_views
 
 MAX_SPEED_MPS = 12.0
 
@@ -38,6 +38,8 @@ class LearnedPolicy:
         self.actor = actor
         self.header = header
         self.algo = str(header.get("algorithm", "?"))
+        # The layout the actor was trained on (headers from before the choice: engineered).
+        self.obs_kind = str(header.get("obs", DEFAULT_OBS_KIND))
         self.sha256 = sha256
         self.deterministic = deterministic
         self.recurrent = bool(getattr(actor, "recurrent", False))
@@ -63,7 +65,7 @@ class LearnedPolicy:
         """Velocity setpoints (N, 3) NED m/s for the N followers' views of this step."""
         if len(views) != self.n_followers:
             self.reset(len(views))
-        obs = torch.from_numpy(obs_from_views(views))
+        obs = torch.from_numpy(obs_from_views(views, self.obs_kind))
         with torch.inference_mode():
             if self.recurrent:
                 prev = torch.tensor([v.prev_action_ned_mps for v in views], dtype=torch.float32)

@@ -23,7 +23,7 @@ from fieldbci.learning.algos import TRAINERS
 from fieldbci.learning.checkpoint import save_checkpoint
 from fieldbci.learning.demos import Demos, generate_demos
 from fieldbci.learning.env import EnvConfig, FormationEnv
-from fieldbci.learning.obs import OBS_LAYOUT, OBS_VERSION
+from fieldbci.learning.obs import OBS_VERSION, obs_layout
 from fieldbci.learning.policy import evaluate_actor
 from fieldbci.mission.loader import Mission
 
@@ -99,6 +99,10 @@ def train_policy(
     env_cfg = EnvConfig(**{**asdict(opts.env), "seed": opts.seed})
     if demos is None:
         demos = record_demos(mission, opts)
+    if demos.obs_kind != env_cfg.obs:
+        raise FieldbciError(
+            f"demonstrations were recorded in the {demos.obs_kind} observation layout, training uses {env_cfg.obs}"
+        )
     if demos.mission_sha256 != mission.sha256:
         raise FieldbciError(
             f"demonstrations were recorded on mission {demos.meta.get('mission_name', '?')}, not {mission.name}"
@@ -135,7 +139,8 @@ def train_policy(
         "mission_name": mission.name,
         "n_followers": mission.n_followers,
         "obs_version": OBS_VERSION,
-        "obs_layout": list(OBS_LAYOUT),
+        "obs": env_cfg.obs,
+        "obs_layout": list(obs_layout(env_cfg.obs)),
         "config": {
             "total_env_steps": opts.total_env_steps, "seed": opts.seed, "env": asdict(env_cfg),
             "algo": algo_cfg, "demo_sequences": demos.n_sequences, "demo_steps": demos.horizon_steps,
@@ -176,7 +181,9 @@ class ProgressBar:
         parts = [f"[{'#' * fill}{'.' * (self.width - fill)}] {int(steps):>9d}/{self.total}"]
         parts.append(f"reward {figs.get('normalized_reward', float('nan')):.3f}")
         if "disc_acc" in figs:
+            # The adversary: its accuracy and the mean reward the policy got from it.
             parts.append(f"disc_acc {figs['disc_acc']:.2f}")
+            parts.append(f"d_reward {figs.get('reward', float('nan')):.3f}")
         if "eval_normalized_reward" in figs:
             parts.append(f"eval {figs['eval_normalized_reward']:.3f}/{figs.get('eval_slot_error_m', 0):.2f}m")
         for k, v in figs.items():

@@ -34,6 +34,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from fieldbci.errors import FieldbciError
 from fieldbci.learning.algos import register_trainer
 from fieldbci.learning.algos.gail_common import build_config
 from fieldbci.learning.nets import ObsNormalizer, register_actor
@@ -186,6 +187,10 @@ class IlpoTrainer:
         self.env = env
         self.config = build_config(IlpoConfig, config)
         cfg = self.config
+        if getattr(env.config, "obs", "engineered") != "engineered":
+            # Its primitives are offsets from the broadcast master command, which only the
+            # engineered layout carries.
+            raise FieldbciError(f"ilpo needs the engineered observation layout, not {env.config.obs!r}")
         torch.manual_seed(seed)
         self.gen = torch.Generator().manual_seed(seed)
         self.np_rng = np.random.default_rng(seed)
