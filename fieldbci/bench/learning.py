@@ -251,7 +251,7 @@ def _map(fn: Any, jobs: list[dict[str, Any]], workers: int) -> list[Any]:
 
 def compare(missions: list[Mission], args: argparse.Namespace, per_algo: dict[str, Any]) -> dict[str, Any]:
     from fieldbci.learning.algos import TRAINERS
-    from fieldbci.learning.train import TrainOptions, record_demos
+    from fieldbci.learning.train import OBSERVATION_ONLY_ALGOS, TrainOptions, record_demos
     from fieldbci.scoring import score_logs
     from fieldbci.scoring.aggregate import comparison_table, mean_ci95
 
@@ -279,12 +279,20 @@ def compare(missions: list[Mission], args: argparse.Namespace, per_algo: dict[st
                 demo_noise_mps=args.demo_noise,
                 env=EnvConfig(n_envs=args.envs, horizon_steps=args.horizon, extra_loss_prob=args.extra_loss),
             )).save(demos_path)
+            clean_path = mdir / f"demos-seed{seed}-clean.npz"
+            if any(a in OBSERVATION_ONLY_ALGOS for a in algos) and args.demo_noise > 0.0:
+                # Observation-only learners imitate the clean expert's flight (see demo_noise_for).
+                record_demos(mission, TrainOptions(
+                    algo="ilpo", total_env_steps=args.steps, seed=seed, demo_episodes=args.demo_episodes,
+                    env=EnvConfig(n_envs=args.envs, horizon_steps=args.horizon, extra_loss_prob=args.extra_loss),
+                )).save(clean_path)
             for algo in algos:
                 train_jobs.append({
                     "mission_path": mission.source, "algo": algo, "seed": seed, "steps": args.steps,
                     "envs": args.envs, "horizon": args.horizon, "extra_loss": args.extra_loss,
                     "config": per_algo.get(algo, {}),
-                    "demos": str(demos_path), "ckpt": str(mdir / f"{algo}-seed{seed}.pt"),
+                    "demos": str(clean_path if algo in OBSERVATION_ONLY_ALGOS and args.demo_noise > 0.0 else demos_path),
+                    "ckpt": str(mdir / f"{algo}-seed{seed}.pt"),
                 })
         trained = _map(_train_job, train_jobs, args.workers)
         eval_jobs = [

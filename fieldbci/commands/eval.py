@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--max-sim-s", type=float, default=None, help="stop a run after this much sim time")
     p.add_argument("--json", metavar="PATH", default=None, help="also write the scores as JSON")
     p.add_argument("--allow-other-mission", action="store_true",
-                   help="fly a checkpoint trained on another mission (same swarm size)")
+                   help="fly a checkpoint on a mission outside what it can fly (another swarm size, an unknown slot,"
+                        " or, for a checkpoint without a trained envelope, any mission but its own)")
     p.set_defaults(func=run)
 
 
@@ -36,12 +38,15 @@ def evaluate_checkpoint(
     mission = load_mission(mission_path)
     if runs < 1:
         raise FieldbciError(f"--runs must be >= 1, got {runs}")
+    from fieldbci.learning.envelope import check_policy_for_mission
     from fieldbci.learning.policy import load_policy
 
-    policy = load_policy(policy_path, mission_sha256=None if allow_other_mission else mission.sha256)
-    n_trained = policy.header.get("n_followers")
-    if n_trained is not None and int(n_trained) != mission.n_followers and not allow_other_mission:
-        raise FieldbciError(f"checkpoint {policy_path}: trained for {n_trained} followers, mission has {mission.n_followers}")
+    policy = load_policy(policy_path)
+    # Inside the trained envelope: no flag; outside a range: a warning; another swarm size or
+    # an unknown slot: refused (naming --allow-other-mission).
+    for warning in check_policy_for_mission(policy.header, mission, allow_other_mission=allow_other_mission,
+                                            source=f"checkpoint {policy_path}"):
+        print(f"warning: checkpoint {policy_path}: {warning}", file=sys.stderr)
     # Imported here: the JSBSim stack is heavy and not needed to reject a bad checkpoint.
     from fieldbci.headless.runner import run_headless
     from fieldbci.scoring import score_logs

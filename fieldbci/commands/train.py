@@ -10,14 +10,18 @@ from typing import Any
 
 from fieldbci.errors import FieldbciError
 from fieldbci.learning.env import EnvConfig
-from fieldbci.mission import load_mission
 
 ALGOS = ("bci", "magail", "ilpo", "bc", "bc_rnn")
 
 
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser("train", help="train a follower policy (bci, magail, ilpo, bc, bc_rnn)")
-    p.add_argument("mission", metavar="MISSION", help="mission YAML file")
+    p.add_argument("mission", metavar="MISSION",
+                   help="mission YAML, a directory of mission YAMLs, or a mission family file (one swarm size);"
+                        " over several missions every episode draws one")
+    p.add_argument("--family-missions", type=int, default=50, metavar="N",
+                   help="missions to draw from a family file (default 50)")
+    p.add_argument("--family-seed", type=int, default=0, metavar="S", help="seed of those draws (default 0)")
     p.add_argument("--algo", required=True, choices=ALGOS)
     p.add_argument("--steps", type=int, default=200_000, help="environment steps budget (default 200000)")
     p.add_argument("--seed", type=int, default=0)
@@ -41,9 +45,12 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     # torch loads here, not when the CLI's parser is built: every other command starts faster.
     from fieldbci.learning.demos import Demos
+    from fieldbci.learning.envelope import describe
+    from fieldbci.learning.mission_set import load_training_missions, set_sha256
     from fieldbci.learning.train import ProgressBar, TrainOptions, train_and_save
 
-    mission = load_mission(args.mission)
+    missions = load_training_missions(args.mission, n_family=args.family_missions, family_seed=args.family_seed)
+    mission = missions[0]
     try:
         algo_config = json.loads(args.config)
     except ValueError as exc:
@@ -55,7 +62,9 @@ def run(args: argparse.Namespace) -> int:
             raise FieldbciError(f"{name} must be >= 1, got {val}")
     if not 0.0 <= args.extra_loss <= 1.0:
         raise FieldbciError(f"--extra-loss must be in [0, 1], got {args.extra_loss}")
-    demos = Demos.load(args.demos, mission=mission) if args.demos else None
+    demos = Demos.load(args.demos, mission=mission if len(missions) == 1 else None) if args.demos else None
+    if demos is not None and demos.mission_sha256 != set_sha256(missions):
+        raise FieldbciError(f"--demos {args.demos}: recorded on {demos.meta.get('mission_name', '?')}, not on {args.mission}")
     opts = TrainOptions(
         algo=args.algo, total_env_steps=args.steps, seed=args.seed,
         env=EnvConfig(n_envs=args.envs, horizon_steps=args.horizon, extra_loss_prob=args.extra_loss, obs=args.obs),
@@ -64,12 +73,13 @@ def run(args: argparse.Namespace) -> int:
     )
     bar = ProgressBar(args.steps)
     command = "fieldbci " + " ".join(shlex.quote(a) for a in sys.argv[1:])
-    res = train_and_save(mission, opts, args.out, demos=demos, progress=bar, command=command)
+    res = train_and_save(missions if len(missions) > 1 else mission, opts, args.out, demos=demos, progress=bar, command=command)
     bar.close()
     fin = res.header["figures"]["final_eval"]
     print(
-        f"{args.out}: {args.algo} on {mission.name}, {int(res.history[-1]['env_steps']) if res.history else 0} env steps"
+        f"{args.out}: {args.algo} on {res.header['mission_name']}, {int(res.history[-1]['env_steps']) if res.history else 0} env steps"
         f" in {res.wall_s:.1f} s; eval normalized reward {fin['normalized_reward']:.3f},"
         f" slot error {fin['slot_error_m']:.2f} m"
     )
+    print("trained envelope: " + "\n".join(describe(res.header["envelope"])))
     return 0

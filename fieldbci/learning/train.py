@@ -23,12 +23,16 @@ from fieldbci.learning.algos import TRAINERS
 from fieldbci.learning.checkpoint import save_checkpoint
 from fieldbci.learning.demos import Demos, generate_demos
 from fieldbci.learning.env import EnvConfig, FormationEnv
+from fieldbci.learning.envelope import build_envelope
+from fieldbci.learning.mission_set import MissionSetEnv, record_set_demos, set_sha256
 from fieldbci.learning.obs import OBS_VERSION, obs_layout
 from fieldbci.learning.policy import evaluate_actor
 from fieldbci.mission.loader import Mission
 
 log = logging.getLogger(__name__)
 
+OBSERVATION_ONLY_ALGOS = ("ilpo",)
+"""Learners that imitate the expert's observed behaviour, not its action labels."""
 EVAL_SEED_OFFSET = 100_003  # evaluation envs never share the training envs' random stream
 
 
@@ -68,28 +72,54 @@ class TrainResult:
     wall_s: float
 
 
-def evaluate(actor: nn.Module, mission: Mission, env_cfg: EnvConfig, seed: int, n_envs: int) -> dict[str, float]:
-    """Deterministic rollout of one horizon in fresh envs seeded apart from training."""
+def evaluate(actor: nn.Module, mission: Mission | list[Mission], env_cfg: EnvConfig, seed: int,
+             n_envs: int) -> dict[str, float]:
+    """Deterministic rollout of one horizon in fresh envs seeded apart from training (over a
+    mission set: sub-batches on missions drawn from it with the evaluation seed)."""
     cfg = EnvConfig(**{**asdict(env_cfg), "n_envs": n_envs, "seed": seed + EVAL_SEED_OFFSET})
-    env = FormationEnv(mission, cfg)
-    return evaluate_actor(actor, env, cfg.horizon_steps)
+    env = _make_env(mission, cfg)
+    return evaluate_actor(actor, env, cfg.horizon_steps)  # type: ignore[arg-type]
 
 
-def record_demos(mission: Mission, opts: TrainOptions) -> Demos:
+def _as_list(mission: Mission | list[Mission]) -> list[Mission]:
+    return list(mission) if isinstance(mission, list) else [mission]
+
+
+def _make_env(mission: Mission | list[Mission], cfg: EnvConfig) -> FormationEnv | MissionSetEnv:
+    missions = _as_list(mission)
+    return FormationEnv(missions[0], cfg) if len(missions) == 1 else MissionSetEnv(missions, cfg)
+
+
+def record_demos(mission: Mission | list[Mission], opts: TrainOptions) -> Demos:
     """The demonstrations `train_policy` records when none are given: `opts.demo_episodes`
     expert episodes in the training env's configuration (one env per batch, seeded from
     `opts.seed`). `fieldbci bench learning` records the same, so its checkpoints can be remade
     with `fieldbci train`."""
     env_cfg = EnvConfig(**{**asdict(opts.env), "seed": opts.seed, "n_envs": 1})
-    return generate_demos(mission, opts.demo_episodes, seed=opts.seed + 7, noise_std_mps=opts.demo_noise_mps,
-                          env_config=env_cfg)
+    missions = _as_list(mission)
+    if len(missions) == 1:
+        return generate_demos(missions[0], opts.demo_episodes, seed=opts.seed + 7,
+                              noise_std_mps=demo_noise_for(opts), env_config=env_cfg)
+    return record_set_demos(missions, opts.demo_episodes, env_config=env_cfg, seed=opts.seed + 7,
+                            noise_std_mps=demo_noise_for(opts))
+
+
+def demo_noise_for(opts: TrainOptions) -> float:
+    """DART noise of the demonstrations `opts.algo` learns from. ILPO learns from what an
+    observer of the expert sees, so it gets the clean expert's flight whatever
+    `demo_noise_mps` says (the DART-noised expert's executed behaviour scores 0.44 hit)."""
+    return 0.0 if opts.algo in OBSERVATION_ONLY_ALGOS else opts.demo_noise_mps
 
 
 def train_policy(
-    mission: Mission, opts: TrainOptions, *, demos: Demos | None = None,
+    mission: Mission | list[Mission], opts: TrainOptions, *, demos: Demos | None = None,
     progress: Callable[[dict[str, float]], None] | None = None, command: str = "",
 ) -> TrainResult:
-    """Train `opts.algo` on `mission`; returns the actor and its checkpoint header."""
+    """Train `opts.algo` on `mission` (or over a list of missions of one swarm size, a new
+    draw for every episode); returns the actor and its checkpoint header."""
+    missions = _as_list(mission)
+    envelope = build_envelope(missions, opts.env.extra_loss_prob)
+    pool_sha = set_sha256(missions)
     if opts.algo not in TRAINERS:
         raise FieldbciError(f"unknown algorithm {opts.algo!r} (available: {', '.join(sorted(TRAINERS))})")
     if opts.total_env_steps < 1:
@@ -99,15 +129,21 @@ def train_policy(
     env_cfg = EnvConfig(**{**asdict(opts.env), "seed": opts.seed})
     if demos is None:
         demos = record_demos(mission, opts)
+    if opts.algo in OBSERVATION_ONLY_ALGOS and float(demos.meta.get("noise_std_mps", 0.0)) > 0.0:
+        raise FieldbciError(
+            f"{opts.algo} learns from the expert's observed flight, but these demonstrations were flown with"
+            f" DART noise {demos.meta['noise_std_mps']} m/s; record clean ones (fieldbci demos ... --noise 0)"
+        )
     if demos.obs_kind != env_cfg.obs:
         raise FieldbciError(
             f"demonstrations were recorded in the {demos.obs_kind} observation layout, training uses {env_cfg.obs}"
         )
-    if demos.mission_sha256 != mission.sha256:
+    if demos.mission_sha256 != pool_sha:
         raise FieldbciError(
-            f"demonstrations were recorded on mission {demos.meta.get('mission_name', '?')}, not {mission.name}"
+            f"demonstrations were recorded on mission {demos.meta.get('mission_name', '?')}, not on"
+            f" {missions[0].name if len(missions) == 1 else f'these {len(missions)} missions'}"
         )
-    env = FormationEnv(mission, env_cfg)
+    env = _make_env(missions, env_cfg)
     try:
         trainer = TRAINERS[opts.algo](env=env, demos=demos, config=dict(opts.algo_config), seed=opts.seed)
     except ValueError as exc:  # unknown or bad config keys
@@ -135,9 +171,11 @@ def train_policy(
     algo_cfg = trainer.config_dict() if hasattr(trainer, "config_dict") else dict(opts.algo_config)
     header: dict[str, Any] = {
         "algorithm": opts.algo,
-        "mission_sha256": mission.sha256,
-        "mission_name": mission.name,
-        "n_followers": mission.n_followers,
+        "mission_sha256": pool_sha,
+        "mission_name": missions[0].name if len(missions) == 1 else f"{len(missions)} missions ({missions[0].name}, ...)",
+        "n_followers": missions[0].n_followers,
+        "missions": [m.name for m in missions],
+        "envelope": envelope,
         "obs_version": OBS_VERSION,
         "obs": env_cfg.obs,
         "obs_layout": list(obs_layout(env_cfg.obs)),
@@ -157,7 +195,7 @@ def train_policy(
 
 
 def train_and_save(
-    mission: Mission, opts: TrainOptions, out: str | Path, *, demos: Demos | None = None,
+    mission: Mission | list[Mission], opts: TrainOptions, out: str | Path, *, demos: Demos | None = None,
     progress: Callable[[dict[str, float]], None] | None = None, command: str = "",
 ) -> TrainResult:
     res = train_policy(mission, opts, demos=demos, progress=progress, command=command)

@@ -73,15 +73,11 @@ def _check_policy_fits(policy: object, mission: Mission, allow_other_mission: bo
     header = getattr(policy, "header", None)
     if not isinstance(header, dict):
         return
-    n = header.get("n_followers")
-    if n is not None and int(n) != mission.n_followers and not allow_other_mission:
-        raise FieldbciError(f"policy: trained for {n} followers, mission {mission.name} has {mission.n_followers}")
-    sha = header.get("mission_sha256")
-    if sha and sha != mission.sha256 and not allow_other_mission:
-        raise FieldbciError(
-            f"policy: trained on mission {header.get('mission_name', '?')}, not {mission.name} "
-            "(allow_other_mission / --allow-other-mission to fly it anyway)"
-        )
+    from fieldbci.learning.envelope import check_policy_for_mission
+
+    # The checkpoint's trained envelope decides (fieldbci.learning.envelope): accept, warn, refuse.
+    for warning in check_policy_for_mission(header, mission, allow_other_mission=allow_other_mission):
+        log.warning("policy: %s", warning)
 
 
 def default_log_path(mission: Mission, directory: str | os.PathLike[str] = "flightlogs") -> Path:

@@ -52,5 +52,7 @@ def test_eval_refuses_checkpoint_of_another_mission(tiny: Mission, tmp_path: Pat
          "--log-dir", str(tmp_path / "l")],
         capture_output=True, text=True, timeout=120,
     )
-    assert r.returncode == 2 and "trained on mission tiny" in r.stderr and "Traceback" not in r.stderr
+    # A 3-follower policy cannot fly 5 followers: refused, naming the flag that overrides it.
+    assert r.returncode == 2 and "trained for 3 followers" in r.stderr and "Traceback" not in r.stderr
+    assert "--allow-other-mission" in r.stderr
     assert not (tmp_path / "l").exists()

@@ -53,6 +53,9 @@ CONTROLLED = tuple(
 )
 
 
+REMAP_KINDS = ("continuous", "primitives")
+
+
 def primitive_deltas(delta_mps: float) -> torch.Tensor:
     """``(7, 3)`` velocity increments NED (m/s): zero, then +-delta along north, east, down."""
     eye = torch.eye(3) * delta_mps
@@ -84,9 +87,12 @@ class IlpoActor(nn.Module):
 
     def __init__(
         self, obs_dim: int, act_dim: int = 3, n_latent: int = 7, hidden: int = 128,
-        delta_mps: float = 1.0, init_log_std: float = -1.0,
+        delta_mps: float = 1.0, init_log_std: float = -1.0, remap: str = "primitives",
     ) -> None:
         super().__init__()
+        if remap not in REMAP_KINDS:
+            raise ValueError(f"remap must be one of {', '.join(REMAP_KINDS)}, got {remap!r}")
+        self.remap_kind = remap
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
         self.n_latent, self.hidden = int(n_latent), int(hidden)
         self.delta_mps, self.init_log_std = float(delta_mps), float(init_log_std)
@@ -99,7 +105,12 @@ class IlpoActor(nn.Module):
         self.latent_policy = _mlp([self.obs_dim, hidden, hidden, self.n_latent])
         self.delta_dim = len(CONTROLLED)
         self.generator = _mlp([self.obs_dim, hidden, hidden, self.n_latent * self.delta_dim])
-        self.remap = _mlp([self.obs_dim + self.n_latent, hidden, n_prim])
+        if remap == "continuous":
+            # (s, z) -> velocity offset from the broadcast command (m/s), regressed on what
+            # was flown; a spec without `remap` (older checkpoints) keeps the primitives.
+            self.remap = _mlp([self.obs_dim + self.n_latent, hidden, hidden, self.act_dim])
+        else:
+            self.remap = _mlp([self.obs_dim + self.n_latent, hidden, n_prim])
         self.log_std = nn.Parameter(torch.full((self.act_dim,), self.init_log_std))
 
     def latent_logits(self, obs: torch.Tensor) -> torch.Tensor:
@@ -123,8 +134,13 @@ class IlpoActor(nn.Module):
     def primitive_action(self, obs: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
         return obs[..., MASTER_CMD : MASTER_CMD + 3] + self.primitives[k]
 
+    def offset_action(self, obs: torch.Tensor, offset: torch.Tensor) -> torch.Tensor:
+        return obs[..., MASTER_CMD : MASTER_CMD + 3] + offset
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         z = self.latent_logits(obs).argmax(-1)
+        if self.remap_kind == "continuous":
+            return self.offset_action(obs, self.remap_logits(obs, z))
         k = self.remap_logits(obs, z).argmax(-1)
         return self.primitive_action(obs, k)
 
@@ -132,7 +148,7 @@ class IlpoActor(nn.Module):
         return {
             "kind": "ilpo", "obs_dim": self.obs_dim, "act_dim": self.act_dim,
             "n_latent": self.n_latent, "hidden": self.hidden, "delta_mps": self.delta_mps,
-            "init_log_std": self.init_log_std,
+            "init_log_std": self.init_log_std, "remap": self.remap_kind,
         }
 
 
@@ -166,7 +182,14 @@ class IlpoConfig:
     """Transitions per remapping step."""
     epsilon: float = 0.3
     """Probability of a uniformly random primitive while interacting (after the first round,
-    which is fully random)."""
+    which is fully random); `primitives` remapping only."""
+    remap: str = "continuous"
+    """Action remapping: `continuous` regresses a velocity offset from the broadcast command on
+    (s, z*) from what was flown (MSE); `primitives` classifies one of 7 axis-aligned
+    `delta_mps` steps (the first version: too coarse to catch up after a speed ramp)."""
+    explore_std_mps: float = 0.5
+    """Continuous remapping: std of the Gaussian exploration offset added to the greedy one,
+    held for `action_repeat` steps (the first round explores around 0)."""
 
     def __post_init__(self) -> None:
         if self.action_repeat < 1:
@@ -175,6 +198,10 @@ class IlpoConfig:
             raise ValueError(f"n_latent must be >= 2, got {self.n_latent}")
         if not 0.0 <= self.epsilon <= 1.0:
             raise ValueError(f"epsilon must be in [0, 1], got {self.epsilon}")
+        if self.remap not in REMAP_KINDS:
+            raise ValueError(f"remap must be one of {', '.join(REMAP_KINDS)}, got {self.remap!r}")
+        if self.explore_std_mps < 0.0:
+            raise ValueError(f"explore_std_mps must be >= 0, got {self.explore_std_mps}")
 
 
 @register_trainer("ilpo")
@@ -195,7 +222,7 @@ class IlpoTrainer:
         self.gen = torch.Generator().manual_seed(seed)
         self.np_rng = np.random.default_rng(seed)
         self.actor = IlpoActor(env.obs_dim, 3, n_latent=cfg.n_latent, hidden=cfg.hidden,
-                               delta_mps=cfg.delta_mps)
+                               delta_mps=cfg.delta_mps, remap=cfg.remap)
         obs = torch.from_numpy(np.asarray(demos.obs, dtype=np.float32))
         # Expert transitions (s, s') within each sequence: observations only.
         k = cfg.action_repeat
@@ -247,8 +274,13 @@ class IlpoTrainer:
 
     @torch.no_grad()
     def _act(self, obs: torch.Tensor, epsilon: float) -> torch.Tensor:
-        """Primitive index per row: greedy from the current mapping, else uniform."""
+        """Primitive index per row: greedy from the current mapping, else uniform; with the
+        continuous remapping, the greedy offset (m/s) plus Gaussian exploration."""
         a = self.actor
+        if a.remap_kind == "continuous":
+            z = a.latent_logits(obs).argmax(-1)
+            greedy = a.remap_logits(obs, z) if epsilon < 1.0 else torch.zeros(obs.shape[0], 3)
+            return greedy + self.config.explore_std_mps * torch.randn(greedy.shape, generator=self.gen)
         z = a.latent_logits(obs).argmax(-1)
         k = a.remap_logits(obs, z).argmax(-1)
         n_prim = a.primitives.shape[0]
@@ -273,7 +305,7 @@ class IlpoTrainer:
             for _ in range(rep):
                 # Hold primitive k (relative to the command as broadcast now) for `rep` steps.
                 cur = torch.from_numpy(np.ascontiguousarray(self._obs)).reshape(e * n, -1)
-                action = a.primitive_action(cur, k)
+                action = a.offset_action(cur, k) if a.remap_kind == "continuous" else a.primitive_action(cur, k)
                 res = env.step(action.reshape(e, n, 3).numpy())
                 ended |= torch.from_numpy(res.done).repeat_interleave(n)
                 hits += float(res.imitation_hit.mean())
@@ -302,7 +334,11 @@ class IlpoTrainer:
         loss_value = float("nan")
         for _ in range(cfg.remap_steps):
             idx = torch.randint(0, s.shape[0], (min(cfg.remap_batch, s.shape[0]),), generator=self.gen)
-            loss = F.cross_entropy(a.remap_logits(s[idx], z_star[idx]), k_all[idx])
+            out = a.remap_logits(s[idx], z_star[idx])
+            if a.remap_kind == "continuous":
+                loss = (out - k_all[idx]).pow(2).sum(-1).mean()
+            else:
+                loss = F.cross_entropy(out, k_all[idx])
             opt.zero_grad()
             loss.backward()
             opt.step()
