@@ -30,17 +30,34 @@ def test_ilpo_trains_end_to_end_and_improves() -> None:
         ev = FormationEnv(mission, EnvConfig(n_envs=16, horizon_steps=HORIZON, seed=99))
         return evaluate_actor(tr.actor, ev, HORIZON)
 
+    assert tr.actor.remap_kind == "continuous"
     untrained = evaluate()
-    hist = tr.train(8000)
+    hist = tr.train(16000)
     trained = evaluate()
     stage1 = hist[0]
     assert stage1["latent_min_loss"] < 0.5 * stage1["latent_min_loss_first"], stage1
     assert stage1["latent_exp_loss"] < stage1["latent_exp_loss_first"], stage1
-    assert hist[-1]["env_steps"] >= 8000
-    # (an untrained actor already scores ~0.89 on tiny's slow legs; measured +0.047 at 8000 steps)
-    assert trained["normalized_reward"] > untrained["normalized_reward"] + 0.03, (untrained, trained)
-    # (the correlated navigation error of the world puts a floor under every slot error)
-    assert trained["slot_error_m"] < untrained["slot_error_m"] - 0.3, (untrained, trained)
+    assert hist[-1]["env_steps"] >= 16000
+    # The untrained continuous remap outputs about 0 m/s offset, i.e. the broadcast command
+    # itself (normalized reward 1.0 by the master-command rule, slot error 2.42 m): only the
+    # slot error can show learning. Measured 2.42 -> 1.73 m at 16000 steps (seed 0); the
+    # world's correlated navigation error puts a floor under every slot error.
+    assert trained["slot_error_m"] < untrained["slot_error_m"] - 0.4, (untrained, trained)
+    assert trained["normalized_reward"] > 0.85, trained
+
+
+def test_continuous_remap_round_trips_and_old_specs_keep_primitives() -> None:
+    torch.manual_seed(0)
+    actor = IlpoActor(25, n_latent=5, hidden=16, remap="continuous")
+    clone = build_actor(actor.spec())
+    clone.load_state_dict(actor.state_dict())
+    obs = torch.randn(7, 25)
+    assert torch.equal(actor(obs), clone(obs))
+    z = actor.latent_logits(obs).argmax(-1)
+    assert torch.allclose(actor(obs), obs[:, 6:9] + actor.remap_logits(obs, z))
+    old = IlpoActor(25, n_latent=5, hidden=16).spec()
+    old.pop("remap")  # a checkpoint written before the continuous remap
+    assert build_actor(old).remap_kind == "primitives"
 
 
 def test_ilpo_actor_round_trips_through_its_spec() -> None:
