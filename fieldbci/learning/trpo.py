@@ -17,11 +17,13 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import torch
+from pydantic import model_validator
 from torch import nn
+
+from fieldbci.learning.config import LearnerConfig
 
 logger = logging.getLogger(__name__)
 
@@ -29,8 +31,7 @@ DistFn = Callable[[], tuple[torch.Tensor, torch.Tensor]]
 """Recomputes ``(mean (..., A), log_std (A,) or (..., A))`` of every stored sample."""
 
 
-@dataclass(frozen=True)
-class TrpoConfig:
+class TrpoConfig(LearnerConfig):
     """Hyper-parameters of the TRPO policy step and its value function."""
 
     max_kl: float = 0.01
@@ -63,6 +64,18 @@ class TrpoConfig:
     """Entropy bonus added to the surrogate (0 = plain TRPO)."""
     normalize_advantages: bool = True
     """Standardise advantages over the batch before the step."""
+
+    @model_validator(mode="after")
+    def _check_trpo(self) -> TrpoConfig:
+        if not 0.0 < self.max_kl < 1.0:
+            raise ValueError(f"max_kl must be in (0, 1), got {self.max_kl}")
+        if not 0.0 < self.fvp_fraction <= 1.0:
+            raise ValueError(f"fvp_fraction must be in (0, 1], got {self.fvp_fraction}")
+        if not (0.0 <= self.gamma <= 1.0 and 0.0 <= self.gae_lambda <= 1.0):
+            raise ValueError("gamma and gae_lambda must be in [0, 1]")
+        if self.cg_iters < 1 or self.vf_epochs < 0 or self.vf_minibatch < 1:
+            raise ValueError("cg_iters and vf_minibatch must be >= 1, vf_epochs >= 0")
+        return self
 
 
 class TrpoStats(NamedTuple):

@@ -23,7 +23,7 @@ from fieldbci.mission import Mission, load_mission
 HORIZON = 200
 ITERS = 50
 FROM_SCRATCH = {
-    "bc_warmstart_steps": 0, "bc_reg_steps": 0, "init_log_std": 0.0, "max_kl": 0.05,
+    "bc_warmstart_steps": 0, "bc_reg_steps": 0, "init_log_std": 0.0, "trpo": {"max_kl": 0.05},
     "soft_labels": False, "reward_form": "logit",
 }
 

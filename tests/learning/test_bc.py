@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import pytest
 
+from fieldbci.errors import FieldbciError
 from fieldbci.learning.algos import TRAINERS
 from fieldbci.learning.demos import Demos, generate_demos
 from fieldbci.learning.env import EnvConfig, FormationEnv
@@ -38,5 +39,5 @@ def test_bc_learns(algo: str, cfg: dict[str, object], factor: float, tiny: Missi
 
 def test_unknown_config_key(tiny: Mission, demos: Demos) -> None:
     env = FormationEnv(tiny, EnvConfig(n_envs=2, horizon_steps=H))
-    with pytest.raises(ValueError, match="unknown BCConfig keys"):
+    with pytest.raises(FieldbciError, match="learning_rate: unknown key"):
         TRAINERS["bc"](env=env, demos=demos, config={"learning_rate": 1.0}, seed=0)

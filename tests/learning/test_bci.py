@@ -37,7 +37,7 @@ def _env(mission: Mission, seed: int, n_envs: int = 8, loss: float = 0.0) -> For
 
 def test_registered_and_unknown_config_key_is_a_clear_error(mission: Mission, demos: Demos) -> None:
     assert TRAINERS["bci"] is BciTrainer
-    with pytest.raises(FieldbciError, match="unknown config key.*zeta_fwd"):
+    with pytest.raises(FieldbciError, match="bad config(.|\n)*zeta_fwd: unknown key"):
         BciTrainer(env=_env(mission, 2), demos=demos, config={"zeta_fwd": 1.0}, seed=0)
     with pytest.raises(FieldbciError, match="bptt_chunk"):
         BciTrainer(env=_env(mission, 2), demos=demos, config={"bptt_chunk": 7}, seed=0)
@@ -115,7 +115,7 @@ def test_discriminator_learns_and_trpo_keeps_its_bound(mission: Mission, demos: 
     # An untrained agent is easy to tell from the expert: the discriminators learn it.
     assert last["disc_loss"] < first["disc_loss"] - 0.02, (first, last)
     assert last["disc_acc"] > 0.6, last
-    assert all(h["kl"] <= tr.config.max_kl + 1e-6 for h in hist)
+    assert all(h["kl"] <= tr.config.trpo.max_kl + 1e-6 for h in hist)
     assert sum(h["trpo_accepted"] for h in hist[1:]) >= 3
 
 

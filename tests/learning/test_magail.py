@@ -36,11 +36,11 @@ def test_magail_trains_end_to_end_and_improves() -> None:
     trained = evaluate_actor(tr.actor, eval_env, HORIZON)
     assert len(seen) == 3 and seen[-1]["env_steps"] == 3 * HORIZON * 8
     assert {"normalized_reward", "disc_acc", "disc_loss", "kl"} <= set(seen[-1])
-    assert all(f["kl"] <= tr.config.max_kl + 1e-6 for f in seen)
+    assert all(f["kl"] <= tr.config.trpo.max_kl + 1e-6 for f in seen)
     assert trained["normalized_reward"] > untrained["normalized_reward"] + 0.1, (untrained, trained)
     assert trained["slot_error_m"] < 0.5 * untrained["slot_error_m"], (untrained, trained)
-    with pytest.raises(FieldbciError, match="max_kl"):
-        MagailTrainer(env=env, demos=demos, config={"max_kl": 2.0}, seed=0)
+    with pytest.raises(FieldbciError, match="trpo.max_kl: max_kl must be in"):
+        MagailTrainer(env=env, demos=demos, config={"trpo": {"max_kl": 2.0}}, seed=0)
 
 
 def test_per_follower_discriminators_are_independent() -> None:

@@ -38,4 +38,4 @@ def test_train_bad_input_is_a_clear_error(tmp_path: Path) -> None:
     assert r.returncode == 2 and f"demonstrations file {bad}" in r.stderr and "Traceback" not in r.stderr
     r = _fieldbci("train", str(MISSIONS / "tiny.yaml"), "--algo", "bc", "--config", '{"nope": 1}', "--out", str(tmp_path / "x.pt"),
                   "--demo-episodes", "1", "--horizon", "10")
-    assert r.returncode == 2 and "unknown BCConfig keys ['nope']" in r.stderr and "Traceback" not in r.stderr
+    assert r.returncode == 2 and "nope: unknown key" in r.stderr and "Traceback" not in r.stderr

@@ -11,14 +11,15 @@ which is what `total_env_steps` budgets.
 from __future__ import annotations
 
 import logging
-from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 import numpy as np
 import torch
+from pydantic import Field, model_validator
 from torch import nn
 
 from fieldbci.learning.algos import Callback, register_trainer
+from fieldbci.learning.config import LearnerConfig, parse_config
 from fieldbci.learning.demos import Demos
 from fieldbci.learning.env import FormationEnv
 from fieldbci.learning.nets import BeliefActor, MlpActor
@@ -27,8 +28,7 @@ from fieldbci.learning.policy import evaluate_actor
 log = logging.getLogger(__name__)
 
 
-@dataclass(frozen=True)
-class BCConfig:
+class BCConfig(LearnerConfig):
     """Behaviour-cloning hyper-parameters (override any field through `config`)."""
 
     lr: float = 1e-3
@@ -37,7 +37,7 @@ class BCConfig:
     """Samples per update (bc) or sequences per update (bc_rnn)."""
     updates_per_iter: int = 200
     """Gradient updates between two evaluation rollouts."""
-    hidden: tuple[int, ...] = (128, 128)
+    hidden: tuple[int, ...] = Field((128, 128), strict=False)
     """Hidden layer sizes of the MLP actor (bc)."""
     belief_dim: int = 128
     """GRU belief size (bc_rnn)."""
@@ -61,22 +61,21 @@ class BCConfig:
     max_iters: int = 1_000_000
     """Hard cap on iterations."""
 
-
-def make_config(overrides: dict[str, Any], cls: type[Any] = BCConfig) -> Any:
-    """A frozen config from field overrides; an unknown key is a ValueError naming it."""
-    names = {f.name for f in fields(cls)}
-    unknown = sorted(set(overrides) - names)
-    if unknown:
-        raise ValueError(f"unknown {cls.__name__} keys {unknown} (known: {sorted(names)})")
-    vals = dict(overrides)
-    if "hidden" in vals:
-        vals["hidden"] = tuple(int(h) for h in vals["hidden"])
-    return cls(**vals)
+    @model_validator(mode="after")
+    def _check_bc(self) -> BCConfig:
+        if self.lr <= 0.0 or self.batch_size < 1 or self.updates_per_iter < 1 or self.tbptt_steps < 1:
+            raise ValueError("lr must be > 0; batch_size, updates_per_iter and tbptt_steps >= 1")
+        if self.rnn_batch_sequences < 1 or self.rnn_window_steps < 0 or self.rnn_burn_in_steps < 0:
+            raise ValueError("rnn_batch_sequences must be >= 1, rnn_window_steps and rnn_burn_in_steps >= 0")
+        if not self.hidden or any(h < 1 for h in self.hidden):
+            raise ValueError("hidden must list positive layer sizes")
+        return self
 
 
 class _BCBase:
     """Shared loop: updates on the demonstrations, then an evaluation rollout."""
 
+    algo = "bc"
     recurrent = False
     actor: Any
 
@@ -84,7 +83,7 @@ class _BCBase:
         if demos.obs_dim != env.obs_dim:
             raise ValueError(f"demos obs_dim {demos.obs_dim} != env obs_dim {env.obs_dim}")
         self.env, self.demos, self.seed = env, demos, seed
-        self.cfg: BCConfig = make_config(config)
+        self.cfg: BCConfig = parse_config(BCConfig, config, name=f"{self.algo} config")
         torch.manual_seed(seed)
         self.gen = torch.Generator().manual_seed(seed)
         self.actor = self._make_actor()
@@ -102,7 +101,7 @@ class _BCBase:
         raise NotImplementedError
 
     def config_dict(self) -> dict[str, Any]:
-        return asdict(self.cfg)
+        return self.cfg.model_dump()
 
     def train(self, total_env_steps: int, callback: Callback | None = None) -> None:
         c, env = self.cfg, self.env
@@ -145,6 +144,7 @@ class BCTrainer(_BCBase):
 
 @register_trainer("bc_rnn")
 class BCRNNTrainer(_BCBase):
+    algo = "bc_rnn"
     """Recurrent BC: the belief actor unrolled over whole demonstration sequences."""
 
     recurrent = True

@@ -45,11 +45,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import ClassVar
 
 import torch
 import torch.nn.functional as F
+from pydantic import model_validator
 from torch import nn
 
 from fieldbci.learning.algos import register_trainer
@@ -64,7 +64,6 @@ from fieldbci.learning.nets import BeliefActor
 from fieldbci.learning.trpo import gaussian_log_prob
 
 
-@dataclass(frozen=True)
 class BciConfig(GailConfig):
     """BCI's fields on top of `GailConfig` (TRPO, discriminator, BC warm start)."""
 
@@ -103,8 +102,8 @@ class BciConfig(GailConfig):
     bc_prev_action_noise_mps: float = 1.0
     """Std of noise on the previous-action input during behaviour cloning (m/s; 0 = none)."""
 
-    def __post_init__(self) -> None:
-        super().__post_init__()
+    @model_validator(mode="after")
+    def _check_bci(self) -> BciConfig:
         if self.k_steps < 1:
             raise ValueError(f"k_steps must be >= 1, got {self.k_steps}")
         for name in ("zeta_forward", "zeta_backward", "zeta_mi", "adv_belief_weight"):
@@ -112,6 +111,7 @@ class BciConfig(GailConfig):
                 raise ValueError(f"{name} must be >= 0")
         if not 0.0 < self.aux_env_fraction <= 1.0:
             raise ValueError("aux_env_fraction must be in (0, 1]")
+        return self
 
 
 def chunked_unroll(
@@ -404,7 +404,7 @@ class BciTrainer(AdversarialTrainer):
         from fieldbci.learning.trpo import flat_params, gaussian_kl, set_flat_params
 
         b = ro.obs.shape[1]
-        ref_cols = torch.randperm(b, generator=self.gen)[: max(1, int(round(b * cfg.fvp_fraction)))]
+        ref_cols = torch.randperm(b, generator=self.gen)[: max(1, int(round(b * cfg.trpo.fvp_fraction)))]
         with torch.no_grad():
             ref_means = self._policy_means(ro, ref_cols)
         log_std = self.actor.log_std.detach()

@@ -29,362 +29,47 @@ Against discriminator overfitting: soft labels (agent ~ U(0.8, 1), expert ~ U(0,
 a gradient penalty ``gp_weight * (||grad_{x,a} logit||_2 - 1)^2`` on random interpolates of
 expert and agent samples; both switchable.
 
+Modules: `gail_config` (the config), `gail_nets` (discriminators, value net), `rollout`
+(storage, reshapes); this one holds the loop.
+
 Shapes: the rollout is time-major ``(T, B, ...)`` with ``B = E * N`` and column ``e * N + n``
 for environment ``e`` and follower ``n``. Per-follower tensors are ``(N, S, ...)``.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
-from typing import Any, ClassVar, NamedTuple, TypeVar
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from fieldbci.errors import FieldbciError
-from fieldbci.learning.trpo import TrpoConfig, TrpoStats, fit_value, trpo_step
+from fieldbci.learning.algos.gail_config import REWARD_FORMS, GailConfig
+from fieldbci.learning.algos.gail_nets import Discriminators, DiscStats, PerFollowerMlp, ValueNet
+from fieldbci.learning.algos.rollout import (
+    IterationStats,
+    Rollout,
+    act_clip,
+    columns_to_followers,
+    followers_to_columns,
+)
+from fieldbci.learning.config import parse_config
+from fieldbci.learning.trpo import TrpoStats, fit_value, trpo_step
+
+__all__ = [
+    "REWARD_FORMS", "AdversarialTrainer", "DiscStats", "Discriminators", "GailConfig", "IterationStats",
+    "PerFollowerMlp", "Rollout", "ValueNet", "act_clip", "columns_to_followers", "followers_to_columns",
+]
 
 logger = logging.getLogger(__name__)
 
-C = TypeVar("C")
-
 Callback = Callable[[dict[str, float]], Any]
 """Called after every iteration with that iteration's figures (see `IterationStats`)."""
-
-
-def build_config(cls: type[C], overrides: Mapping[str, Any] | None) -> C:
-    """Instantiate the frozen config dataclass ``cls`` with ``overrides``.
-
-    Raises:
-        FieldbciError: an unknown key (naming it and the known ones) or a wrong value.
-    """
-    if not dataclasses.is_dataclass(cls):
-        raise TypeError(f"{cls!r} is not a dataclass")
-    overrides = dict(overrides or {})
-    known = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = sorted(set(overrides) - set(known))
-    if unknown:
-        raise FieldbciError(
-            f"{cls.__name__}: unknown config key(s) {', '.join(unknown)}",
-            details=[f"known keys: {', '.join(sorted(known))}"],
-        )
-    coerced: dict[str, Any] = {}
-    for key, value in overrides.items():
-        default = getattr(cls, key, None)
-        # JSON gives ints for float fields and so on; coerce to the default's type.
-        if isinstance(default, bool):
-            if not isinstance(value, bool):
-                raise FieldbciError(f"{cls.__name__}.{key}: expected true/false, got {value!r}")
-        elif isinstance(default, int) and not isinstance(value, int | float):
-            raise FieldbciError(f"{cls.__name__}.{key}: expected an integer, got {value!r}")
-        elif isinstance(default, float) and not isinstance(value, int | float):
-            raise FieldbciError(f"{cls.__name__}.{key}: expected a number, got {value!r}")
-        if isinstance(default, bool):
-            coerced[key] = value
-        elif isinstance(default, int):
-            if float(value) != int(value):
-                raise FieldbciError(f"{cls.__name__}.{key}: expected an integer, got {value!r}")
-            coerced[key] = int(value)
-        elif isinstance(default, float):
-            coerced[key] = float(value)
-        else:
-            coerced[key] = value
-    try:
-        return cls(**coerced)
-    except (ValueError, TypeError) as exc:
-        raise FieldbciError(f"{cls.__name__}: {exc}") from exc
-
-
-REWARD_FORMS = ("neg_log_d", "logit")
-
-
-@dataclass(frozen=True)
-class GailConfig:
-    """Fields shared by the adversarial trainers (BCI, MAGAIL)."""
-
-    rollout_steps: int = 0
-    """Control steps per environment per iteration; 0 = the env's horizon (one episode)."""
-    bptt_chunk: int = 25
-    """Truncated-BPTT chunk (steps) when recomputing a recurrent actor; divides rollout_steps."""
-    init_log_std: float = -1.0
-    """Initial log-std of the Gaussian policy (log m/s); ~0.37 m/s."""
-    disc_hidden: int = 64
-    """Hidden units of each follower's discriminator (two tanh layers)."""
-    disc_lr: float = 1e-3
-    """Adam learning rate of the discriminators. 3e-4 with 5 steps (the earlier default) left
-    the discriminators at chance even against an untrained policy 10 m off its slots
-    (accuracy 0.44-0.54 over 6 iterations on tiny.yaml); 1e-3 with 10 steps reaches 0.84."""
-    disc_steps: int = 10
-    """Discriminator Adam steps per iteration (MAGAIL's code uses 1 on far bigger batches)."""
-    disc_batch: int = 2048
-    """Samples per follower and side in each discriminator step."""
-    soft_labels: bool = True
-    """Soft labels: agent ~ U(0.8, 1), expert ~ U(0, 0.2) (against overfitting)."""
-    gp_weight: float = 0.0
-    """Weight of the gradient penalty ``(||grad logit|| - 1)^2`` on expert/agent interpolates;
-    0 disables it (the default). This one-centred (WGAN-GP) form asks the logit to change by
-    about 1 per unit of normalised input, so expert and agent samples a fraction of a unit
-    apart cannot get logits far apart: at weight 10 it held D near 0.5 on both sides."""
-    value_hidden: int = 64
-    """Hidden units of the (shared) value network."""
-    bc_warmstart_steps: int = 500
-    """Behaviour-cloning Adam steps on the demonstrations before adversarial training; 0 = off."""
-    bc_lr: float = 1e-3
-    """Learning rate of the BC warm start."""
-    bc_batch: int = 32
-    """Demonstration windows (recurrent) per BC step; x 64 samples for a feed-forward actor."""
-    bc_window: int = 100
-    """Window length (steps) of a recurrent BC sample."""
-    max_kl: float = 0.01
-    """TRPO trust region (mean KL per sample, nats)."""
-    cg_iters: int = 10
-    """Conjugate-gradient iterations of the TRPO step."""
-    cg_damping: float = 0.1
-    """Damping of the Fisher matrix."""
-    fvp_fraction: float = 0.25
-    """Fraction of the rollout's columns used for Fisher-vector products."""
-    gamma: float = 0.99
-    """Discount factor."""
-    gae_lambda: float = 0.95
-    """GAE lambda."""
-    vf_lr: float = 1e-3
-    """Adam learning rate of the value network."""
-    vf_epochs: int = 5
-    """Value regression epochs per iteration."""
-    entropy_coef: float = 0.0
-    """Entropy bonus in the TRPO surrogate."""
-    reward_clip: float = 10.0
-    """Rewards are clipped to [-reward_clip, reward_clip] (``-log D``: to [0, reward_clip])."""
-    reward_form: str = "neg_log_d"
-    """``neg_log_d``: r = -log D (eq. 15, >= 0, saturates at 0 once D is sure a sample is the
-    agent's); ``logit``: r = log(1 - D) - log D = -logit (does not saturate on either side)."""
-    reward_sign: float = 1.0
-    """+1: the policy ascends the discriminator's reward; -1 flips it (the control experiment
-    of the adversarial-path test: the policy is then pushed AWAY from the expert)."""
-    bc_reg_steps: int = 0
-    """BC Adam steps on the demonstrations after every policy step (a GAIL+BC hybrid that
-    anchors the policy to the expert while the discriminator is uninformative); 0 = off,
-    the pure adversarial objective of the paper."""
-    bc_reg_lr: float = 1e-4
-    """Learning rate of those BC steps."""
-    policy_warmup_iters: int = 1
-    """First iterations train only the discriminators and the value function (no TRPO step),
-    so that a warm-started policy is not pushed around by an untrained critic."""
-
-    def __post_init__(self) -> None:
-        if self.rollout_steps < 0 or self.bptt_chunk < 1:
-            raise ValueError("rollout_steps must be >= 0 and bptt_chunk >= 1")
-        if not 0.0 < self.max_kl < 1.0:
-            raise ValueError(f"max_kl must be in (0, 1), got {self.max_kl}")
-        if not 0.0 < self.fvp_fraction <= 1.0:
-            raise ValueError(f"fvp_fraction must be in (0, 1], got {self.fvp_fraction}")
-        if self.reward_form not in REWARD_FORMS:
-            raise ValueError(f"reward_form must be one of {', '.join(REWARD_FORMS)}, got {self.reward_form!r}")
-        if self.reward_sign not in (1.0, -1.0):
-            raise ValueError(f"reward_sign must be 1 or -1, got {self.reward_sign}")
-
-    def trpo(self) -> TrpoConfig:
-        """The TRPO step's own config."""
-        return TrpoConfig(
-            max_kl=self.max_kl,
-            cg_iters=self.cg_iters,
-            cg_damping=self.cg_damping,
-            fvp_fraction=self.fvp_fraction,
-            gamma=self.gamma,
-            gae_lambda=self.gae_lambda,
-            vf_lr=self.vf_lr,
-            vf_epochs=self.vf_epochs,
-            entropy_coef=self.entropy_coef,
-        )
-
-
-class PerFollowerMlp(nn.Module):
-    """N independent MLPs evaluated in one batched op: input ``(N, S, F)`` -> ``(N, S, out)``.
-
-    Follower i's samples only ever meet follower i's weights (decentralised).
-    """
-
-    def __init__(self, n_followers: int, in_dim: int, hidden: int, out_dim: int) -> None:
-        super().__init__()
-        dims = [in_dim, hidden, hidden, out_dim]
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
-        for d_in, d_out in zip(dims[:-1], dims[1:], strict=True):
-            w = torch.empty(n_followers, d_in, d_out)
-            for i in range(n_followers):
-                nn.init.orthogonal_(w[i], gain=math.sqrt(2.0) if d_out != out_dim else 1.0)
-            self.weights.append(nn.Parameter(w))
-            self.biases.append(nn.Parameter(torch.zeros(n_followers, 1, d_out)))
-        self.n_followers = n_followers
-        self.in_dim = in_dim
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if x.dim() != 3 or x.shape[0] != self.n_followers or x.shape[2] != self.in_dim:
-            raise ValueError(
-                f"PerFollowerMlp expects (N={self.n_followers}, S, {self.in_dim}), "
-                f"got {tuple(x.shape)}"
-            )
-        n_layers = len(self.weights)
-        for k, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
-            x = torch.baddbmm(b, x, w)
-            if k < n_layers - 1:
-                x = torch.tanh(x)
-        return x
-
-
-class DiscStats(NamedTuple):
-    loss: float
-    """Cross-entropy (with soft labels if on) of the last step, before the penalty."""
-    gp: float
-    accuracy: float
-    """Fraction classified right (agent D > 0.5, expert D < 0.5), mean over followers."""
-    d_agent: float
-    """Mean D on agent samples."""
-    d_expert: float
-
-
-class Discriminators(nn.Module):
-    """D_omega_i(x, a) for every follower i; see the module docstring for the convention."""
-
-    def __init__(self, n_followers: int, feat_dim: int, act_dim: int, hidden: int) -> None:
-        super().__init__()
-        self.net = PerFollowerMlp(n_followers, feat_dim + act_dim, hidden, 1)
-        self.n_followers = n_followers
-
-    def logits(self, feats: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
-        """``(N, S, F), (N, S, A) -> (N, S)``; sigmoid of it is P(agent)."""
-        return self.net(torch.cat([feats, actions], dim=-1)).squeeze(-1)
-
-    def reward(
-        self, feats: torch.Tensor, actions: torch.Tensor, clip: float, form: str = "neg_log_d"
-    ) -> torch.Tensor:
-        """Policy reward ``(N, S)``: ``-log D = softplus(-logit)`` clipped to ``[0, clip]``
-        (``form="neg_log_d"``) or ``-logit`` clipped to ``[-clip, clip]`` (``"logit"``)."""
-        with torch.no_grad():
-            logit = self.logits(feats, actions)
-            if form == "logit":
-                return (-logit).clamp(-clip, clip)
-            return F.softplus(-logit).clamp(0.0, clip)
-
-    def objective(
-        self,
-        agent: tuple[torch.Tensor, torch.Tensor],
-        expert: tuple[torch.Tensor, torch.Tensor],
-        *,
-        soft_labels: bool,
-        gp_weight: float,
-        generator: torch.Generator,
-    ) -> tuple[torch.Tensor, torch.Tensor, DiscStats]:
-        """Discriminator loss to minimise ``(bce, gp, stats)``; BCE keeps the graph of the
-        features, so a belief can receive the (negated) adversarial gradient."""
-        la = self.logits(*agent)
-        le = self.logits(*expert)
-        if soft_labels:
-            ya = 0.8 + 0.2 * torch.rand(la.shape, generator=generator)
-            ye = 0.2 * torch.rand(le.shape, generator=generator)
-        else:
-            ya, ye = torch.ones_like(la), torch.zeros_like(le)
-        bce = 0.5 * (
-            F.binary_cross_entropy_with_logits(la, ya)
-            + F.binary_cross_entropy_with_logits(le, ye)
-        )
-        gp = torch.zeros(())
-        if gp_weight > 0.0:
-            xa = torch.cat([agent[0], agent[1]], -1).detach()
-            xe = torch.cat([expert[0], expert[1]], -1).detach()
-            s = min(xa.shape[1], xe.shape[1])
-            eps = torch.rand(xa.shape[0], s, 1, generator=generator)
-            mix = (eps * xa[:, :s] + (1.0 - eps) * xe[:, :s]).requires_grad_(True)
-            out = self.net(mix).sum()
-            (g,) = torch.autograd.grad(out, mix, create_graph=True)
-            gp = gp_weight * (g.norm(dim=-1) - 1.0).pow(2).mean()
-        with torch.no_grad():
-            acc = 0.5 * ((la > 0).float().mean() + (le < 0).float().mean())
-            stats = DiscStats(
-                float(bce),
-                float(gp),
-                float(acc),
-                float(torch.sigmoid(la).mean()),
-                float(torch.sigmoid(le).mean()),
-            )
-        return bce, gp, stats
-
-
-class ValueNet(nn.Module):
-    """V(features) for every column; one network shared by the followers like the actor."""
-
-    def __init__(self, in_dim: int, hidden: int) -> None:
-        super().__init__()
-        self.net = nn.Sequential(
-            nn.Linear(in_dim, hidden), nn.Tanh(), nn.Linear(hidden, hidden), nn.Tanh(),
-            nn.Linear(hidden, 1),
-        )
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.net(x).squeeze(-1)
-
-
-class Rollout(NamedTuple):
-    """One iteration's samples, time-major ``(T, B, ...)``, ``B = E * N``."""
-
-    obs: torch.Tensor  # (T, B, D) raw observations
-    prev_action: torch.Tensor  # (T, B, 3) action applied before step t (0 at an episode start)
-    h_in: torch.Tensor | None  # (T, B, H) recurrent state fed at step t (0 at an episode start)
-    belief: torch.Tensor | None  # (T, B, H) belief after consuming obs t
-    starts: torch.Tensor  # (T, B) bool, step t is an episode's first
-    actions: torch.Tensor  # (T, B, 3) sampled actions
-    means: torch.Tensor  # (T, B, 3) policy means that sampled them
-    log_std: torch.Tensor  # (3,) log-std that sampled them
-    value_in: torch.Tensor  # (T, B, F) value-network inputs at step t
-    next_value_in: torch.Tensor  # (T, B, F) value-network inputs of the state after step t
-    ends: torch.Tensor  # (T, B) the trajectory is cut after step t (episode end, rollout end)
-    expert_action: torch.Tensor  # (T, B, 3) privileged expert at obs t (for figures only)
-    hit: torch.Tensor  # (T, B) scorer's imitation hit of the action at t
-    slot_error_m: torch.Tensor  # (T, B) distance to the slot after step t
-
-
-def columns_to_followers(x: torch.Tensor, n_followers: int) -> torch.Tensor:
-    """``(T, E*N, ...) -> (N, T*E, ...)``: every follower's samples in its own row."""
-    t, b = x.shape[:2]
-    e = b // n_followers
-    y = x.reshape(t, e, n_followers, *x.shape[2:])
-    y = y.movedim(2, 0)
-    return y.reshape(n_followers, t * e, *x.shape[2:])
-
-
-def followers_to_columns(x: torch.Tensor, t: int) -> torch.Tensor:
-    """Inverse of `columns_to_followers`: ``(N, T*E, ...) -> (T, E*N, ...)``."""
-    n, te = x.shape[:2]
-    e = te // t
-    y = x.reshape(n, t, e, *x.shape[2:]).movedim(0, 2)
-    return y.reshape(t, e * n, *x.shape[2:])
-
-
-class IterationStats(NamedTuple):
-    """Figures of one iteration (also passed to the callback as a dict)."""
-
-    iteration: int
-    env_steps: int
-    hit_rate: float
-    """Fraction of the rollout's follower steps that scored +1 (training-time normalized
-    reward, with exploration noise)."""
-    mean_hit_rate: float
-    """The same for the policy mean (what a deterministic policy would have scored)."""
-    slot_error_m: float
-    disc_loss: float
-    disc_accuracy: float
-    reward: float
-    kl: float
-    trpo_accepted: float
-    value_loss: float
-    seconds: float
 
 
 class AdversarialTrainer:
@@ -401,7 +86,7 @@ class AdversarialTrainer:
     def __init__(self, *, env: Any, demos: Any, config: Mapping[str, Any] | None, seed: int) -> None:
         self.env = env
         self.demos = demos
-        self.config = build_config(self.config_cls, config)
+        self.config = parse_config(self.config_cls, config, name=f"{self.algo} config")
         self.seed = seed
         torch.manual_seed(seed)
         self.gen = torch.Generator().manual_seed(seed)
@@ -442,7 +127,7 @@ class AdversarialTrainer:
             torch.from_numpy(np.flatnonzero(self.demo_follower == i)) for i in range(self.n_followers)
         ]
         self.value = ValueNet(self._value_dim(), self.config.value_hidden)
-        self.value_opt = torch.optim.Adam(self.value.parameters(), lr=self.config.vf_lr)
+        self.value_opt = torch.optim.Adam(self.value.parameters(), lr=self.config.trpo.vf_lr)
         self.disc = Discriminators(
             self.n_followers, self._disc_feat_dim(), 3, self.config.disc_hidden
         )
@@ -456,7 +141,7 @@ class AdversarialTrainer:
 
     def config_dict(self) -> dict[str, Any]:
         """The effective configuration (for the checkpoint header)."""
-        return dataclasses.asdict(self.config)
+        return self.config.model_dump()
 
     # ---------------------------------------------------------------- subclass hooks
     def _make_actor(self) -> Any:
@@ -643,7 +328,7 @@ class AdversarialTrainer:
         self, ro: Rollout, rewards: torch.Tensor, *, update_policy: bool = True
     ) -> tuple[TrpoStats, float]:
         """GAE, the TRPO step over the actor's parameters, value regression (line 9)."""
-        tcfg = self.config.trpo()
+        tcfg = self.config.trpo
         with torch.no_grad():
             values = self.value(ro.value_in)
             next_values = self.value(ro.next_value_in)
@@ -739,10 +424,3 @@ class AdversarialTrainer:
             if self.env_steps >= total_env_steps:
                 break
         return self.history
-
-
-def act_clip(action: torch.Tensor, env: Any) -> torch.Tensor:
-    """The action as the env applied it (speed-limited), the recurrent actor's next input."""
-    speed = action.norm(dim=-1, keepdim=True).clamp_min(1e-9)
-    return action * torch.clamp(env.config.max_speed_mps / speed, max=1.0)
-

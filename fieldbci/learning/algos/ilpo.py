@@ -22,21 +22,20 @@ The actor (`IlpoActor`, kind ``"ilpo"``) is shared by every follower like the ot
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
 import torch.nn.functional as F
+from pydantic import model_validator
 from torch import nn
 
 from fieldbci.errors import FieldbciError
 from fieldbci.learning.algos import register_trainer
-from fieldbci.learning.algos.gail_common import build_config
+from fieldbci.learning.config import LearnerConfig, parse_config
 from fieldbci.learning.nets import ObsNormalizer, register_actor
 from fieldbci.learning.obs import OBS_LAYOUT
 
@@ -152,8 +151,7 @@ class IlpoActor(nn.Module):
         }
 
 
-@dataclass(frozen=True)
-class IlpoConfig:
+class IlpoConfig(LearnerConfig):
     """ILPO's configuration."""
 
     n_latent: int = 7
@@ -183,7 +181,7 @@ class IlpoConfig:
     epsilon: float = 0.3
     """Probability of a uniformly random primitive while interacting (after the first round,
     which is fully random); `primitives` remapping only."""
-    remap: str = "continuous"
+    remap: Literal["continuous", "primitives"] = "continuous"
     """Action remapping: `continuous` regresses a velocity offset from the broadcast command on
     (s, z*) from what was flown (MSE); `primitives` classifies one of 7 axis-aligned
     `delta_mps` steps (the first version: too coarse to catch up after a speed ramp)."""
@@ -191,17 +189,17 @@ class IlpoConfig:
     """Continuous remapping: std of the Gaussian exploration offset added to the greedy one,
     held for `action_repeat` steps (the first round explores around 0)."""
 
-    def __post_init__(self) -> None:
+    @model_validator(mode="after")
+    def _check_ilpo(self) -> IlpoConfig:
         if self.action_repeat < 1:
             raise ValueError(f"action_repeat must be >= 1, got {self.action_repeat}")
         if self.n_latent < 2:
             raise ValueError(f"n_latent must be >= 2, got {self.n_latent}")
         if not 0.0 <= self.epsilon <= 1.0:
             raise ValueError(f"epsilon must be in [0, 1], got {self.epsilon}")
-        if self.remap not in REMAP_KINDS:
-            raise ValueError(f"remap must be one of {', '.join(REMAP_KINDS)}, got {self.remap!r}")
         if self.explore_std_mps < 0.0:
             raise ValueError(f"explore_std_mps must be >= 0, got {self.explore_std_mps}")
+        return self
 
 
 @register_trainer("ilpo")
@@ -212,7 +210,7 @@ class IlpoTrainer:
 
     def __init__(self, *, env: Any, demos: Any, config: Mapping[str, Any] | None, seed: int) -> None:
         self.env = env
-        self.config = build_config(IlpoConfig, config)
+        self.config = parse_config(IlpoConfig, config, name="ilpo config")
         cfg = self.config
         if getattr(env.config, "obs", "engineered") != "engineered":
             # Its primitives are offsets from the broadcast master command, which only the
@@ -241,7 +239,7 @@ class IlpoTrainer:
 
     def config_dict(self) -> dict[str, Any]:
         """The effective configuration (for the checkpoint header)."""
-        return dataclasses.asdict(self.config)
+        return self.config.model_dump()
 
     def train_latent(self) -> dict[str, float]:
         """Stage 1: generator on min_z error, latent policy on the expected prediction."""

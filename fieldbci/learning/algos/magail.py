@@ -14,7 +14,6 @@ Discriminator convention and reward: see `gail_common` (D = P(agent), r = -log D
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from typing import ClassVar
 
 import torch
@@ -29,7 +28,6 @@ from fieldbci.learning.algos.gail_common import (
 from fieldbci.learning.nets import MlpActor
 
 
-@dataclass(frozen=True)
 class MagailConfig(GailConfig):
     """MAGAIL's fields on top of `GailConfig`."""
 
