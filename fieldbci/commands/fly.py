@@ -1,6 +1,8 @@
 """`fieldbci fly MISSION`: a field trial through the full SITL stack, live, then its score.
 
-Ctrl-C lands the swarm, closes the log and exits 130; a second Ctrl-C stops at once.
+Ctrl-C lands the swarm, closes the log and exits 130 (SIGTERM the same, exit 143, the
+shell's 128 + signal); a second signal stops at once. A vehicle process that dies mid-trial
+is reported as it happens and the trial exits 1.
 """
 
 from __future__ import annotations
@@ -59,23 +61,27 @@ async def fly(args: argparse.Namespace) -> int:
     trial = Trial(mission, policy=args.policy, speed=args.speed, seed=args.seed, log_path=log_path,
                   base_port=args.base_port, progress=progress,
                   allow_other_mission=getattr(args, "allow_other_mission", False),
-                  vehicles=getattr(args, "vehicles", "process"), progress_period_s=0.5 if tty else 1.0)
+                  vehicles=getattr(args, "vehicles", "process"), progress_period_s=0.5 if tty else 1.0,
+                  notify=_notify)
     loop = asyncio.get_running_loop()
     main_task = asyncio.current_task()
     interrupts = 0
+    _SIGNALLED.clear()
 
-    def on_sigint() -> None:
+    def on_signal(signum: int) -> None:
         nonlocal interrupts
         interrupts += 1
+        _SIGNALLED.append(signum)
         if interrupts == 1:
-            print("\nfieldbci fly: interrupted: landing the swarm (Ctrl-C again to stop at once)",
+            name = signal.Signals(signum).name
+            print(f"\nfieldbci fly: interrupted ({name}): landing the swarm (again to stop at once)",
                   file=sys.stderr, flush=True)
-            trial.abort("interrupted (SIGINT)")
+            trial.abort(f"interrupted ({name})")
         elif main_task is not None:
             main_task.cancel()
 
-    loop.add_signal_handler(signal.SIGINT, on_sigint)
-    loop.add_signal_handler(signal.SIGTERM, on_sigint)
+    loop.add_signal_handler(signal.SIGINT, on_signal, signal.SIGINT)
+    loop.add_signal_handler(signal.SIGTERM, on_signal, signal.SIGTERM)
     try:
         async with trial:
             result = await trial.run()
@@ -94,9 +100,19 @@ async def fly(args: argparse.Namespace) -> int:
         if result.score is not None:
             print(score_table(result.score))
         print(f"log: {result.log_path}")
-    if result.aborted and "SIGINT" in result.abort_reason:
-        return 130
+    if result.vehicles_died:
+        return 1
+    if result.aborted and _SIGNALLED:
+        return 128 + _SIGNALLED[0]
     return 0 if result.completed else 1
+
+
+_SIGNALLED: list[int] = []  # signals received during this process's trial, first first
+
+
+def _notify(message: str) -> None:
+    """What the trial reports as it happens (a dead vehicle process), on its own line."""
+    print(f"\nfieldbci fly: {message}", file=sys.stderr, flush=True)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -104,6 +120,6 @@ def run(args: argparse.Namespace) -> int:
         return asyncio.run(fly(args))
     except asyncio.CancelledError:
         print("fieldbci fly: stopped", file=sys.stderr)
-        return 130
+        return 128 + (_SIGNALLED[0] if _SIGNALLED else signal.SIGINT)
     except OSError as exc:
         raise FieldbciError(f"fly: {exc}") from None

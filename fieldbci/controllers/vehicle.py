@@ -13,6 +13,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import threading
 from collections.abc import Awaitable, Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -48,18 +49,55 @@ def route_mavsdk_logs() -> None:
     """Send MAVSDK's C++ log lines to Python logging (logger "mavsdk") instead of stdout.
 
     Its "info" lines (one per discovered system and component) go to debug: a trial of nine
-    vehicles would otherwise open with forty lines of noise.
+    vehicles would otherwise open with forty lines of noise. A line repeated back to back
+    (MAVSDK logs "Sending message failed" once per datagram a dead vehicle refuses) is shown
+    once, then once more with its count when another line comes or `MAVSDK_REPEAT_S` passed.
     """
     global _logs_routed
     if _logs_routed:
         return
+    repeat = _Repeats()
 
     def handler(level: Any, message: str, file: str | None, line: int) -> bool:
-        _mavsdk_log.log(_LEVELS.get(int(level), logging.INFO), "%s", message)
+        lvl = _LEVELS.get(int(level), logging.INFO)
+        for out_lvl, text in repeat.lines(lvl, message, wall_s()):
+            _mavsdk_log.log(out_lvl, "%s", text)
         return True  # suppress MAVSDK's own printing
 
     mavsdk_logging.log_subscribe(handler)
     _logs_routed = True
+
+
+MAVSDK_REPEAT_S = 10.0
+
+
+class _Repeats:
+    """Collapse a MAVSDK log line repeated back to back into one line and a count."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()  # MAVSDK logs from several of its threads
+        self.last: tuple[int, str] | None = None
+        self.count = 0  # repeats of `last` not yet reported
+        self.since_s = 0.0
+
+    def lines(self, level: int, message: str, now_s: float) -> list[tuple[int, str]]:
+        with self._lock:
+            return self._lines(level, message, now_s)
+
+    def _lines(self, level: int, message: str, now_s: float) -> list[tuple[int, str]]:
+        out: list[tuple[int, str]] = []
+        if self.last == (level, message):
+            self.count += 1
+            if now_s - self.since_s < MAVSDK_REPEAT_S:
+                return out
+        if self.count and self.last is not None:
+            out.append((self.last[0], f"{self.last[1]} (repeated {self.count} times)"))
+            self.count = 0
+        if self.last != (level, message):
+            out.append((level, message))
+            self.last = (level, message)
+        self.since_s = now_s
+        return out
 
 
 @dataclass

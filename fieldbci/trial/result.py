@@ -51,6 +51,7 @@ class TrialResult:
     vehicles_cpu_s: float = 0.0  # the shim's thread alone (physics and MAVLink)
     clock_slips: int = 0  # times the vehicles' physics fell behind speed x wall
     missed_ticks: int = 0  # controller steps skipped because the event loop ran late
+    vehicles_died: str = ""  # "vehicle process died: signal 9 (SIGKILL)" when it did
 
     @property
     def realtime_factor(self) -> float:
@@ -85,4 +86,5 @@ class TrialResult:
             "vehicles_cpu_s": self.vehicles_cpu_s,
             "clock_slips": self.clock_slips,
             "missed_ticks": self.missed_ticks,
+            "vehicles_died": self.vehicles_died,
         }

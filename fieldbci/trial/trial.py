@@ -41,7 +41,7 @@ from fieldbci.errors import FieldbciError
 from fieldbci.mission.loader import Mission, load_mission
 from fieldbci.shim.server import MAX_SPEED, MIN_SPEED
 from fieldbci.trial.result import TrialProgress, TrialResult
-from fieldbci.trial.vehicles import SitlVehicles, SitlVehiclesProcess, Vehicles
+from fieldbci.trial.vehicles import SitlVehicles, SitlVehiclesProcess, Vehicles, describe_exit
 from fieldbci.trial.world import RadioWorld, TruthRecorder
 
 log = logging.getLogger(__name__)
@@ -108,11 +108,15 @@ class Trial:
         score: bool = True,
         allow_other_mission: bool = False,
         vehicles: str = "process",
+        notify: Callable[[str], None] | None = None,
     ) -> None:
         self.mission = mission if isinstance(mission, Mission) else load_mission(Path(mission))
         if not MIN_SPEED <= speed <= MAX_SPEED:
             raise FieldbciError(f"speed: must be within {MIN_SPEED:g}..{MAX_SPEED:g} x real time, got {speed:g}")
-        if not 1024 <= base_port <= 65535 - self.mission.n_vehicles:
+        if base_port != 0 and base_port < 1024:
+            raise FieldbciError(f"base port: {base_port} is below 1024 (ports below 1024 need root); "
+                                "use 1024..65535 or 0 for ports chosen by the OS")
+        if base_port > 65535 - self.mission.n_vehicles:
             raise FieldbciError(f"base port: {base_port} leaves no room for {self.mission.n_vehicles} UDP ports")
         if vehicles not in ("process", "thread"):
             raise FieldbciError(f"vehicles: 'process' or 'thread', got {vehicles!r}")
@@ -145,6 +149,9 @@ class Trial:
         self._t_wall0 = 0.0
         self._cpu0 = 0.0
         self._closed = False
+        # Where the trial tells its operator what went wrong as it happens (the CLI prints).
+        self._notify = notify or (lambda message: log.warning("%s", message))
+        self._vehicles_dead = ""  # why the vehicles' process is gone, once it is
 
     # ---- lifecycle ---------------------------------------------------------------------
     async def __aenter__(self) -> Trial:
@@ -171,9 +178,13 @@ class Trial:
                 metadata={"base_port": str(self.base_port)},
             )
         self.truth.log = self._flight_log
-        make = SitlVehiclesProcess if self.vehicles_mode == "process" else SitlVehicles
-        self._vehicles = make(m, speed=self.speed, base_port=self.base_port, bind=self.bind,
-                              seed=self.seed, on_step=self.truth.on_step, on_event=self._on_shim_event)
+        if self.vehicles_mode == "process":
+            self._vehicles = SitlVehiclesProcess(
+                m, speed=self.speed, base_port=self.base_port, bind=self.bind, seed=self.seed,
+                on_step=self.truth.on_step, on_event=self._on_shim_event, on_exit=self._on_vehicles_exit)
+        else:
+            self._vehicles = SitlVehicles(m, speed=self.speed, base_port=self.base_port, bind=self.bind,
+                                          seed=self.seed, on_step=self.truth.on_step, on_event=self._on_shim_event)
         await asyncio.to_thread(self._vehicles.start)
         self._links = [VehicleLink(k, url, m.home) for k, url in enumerate(self._vehicles.urls())]
         try:
@@ -209,6 +220,25 @@ class Trial:
         if self._flight_log is not None:
             self._flight_log.event(self.truth.now_ns(), k, f"vehicle:{kind}", message,
                                    "warning" if "failsafe" in kind else "info")
+
+    def _on_vehicles_exit(self, returncode: int) -> None:
+        """The vehicles' process ended on its own (reader thread): hand over to the loop."""
+        if self._loop is not None and not self._loop.is_closed():
+            with contextlib.suppress(RuntimeError):  # the loop closed in between
+                self._loop.call_soon_threadsafe(self._vehicles_died, returncode)
+
+    def _vehicles_died(self, returncode: int) -> None:
+        """Every vehicle is gone with its process: none can land, none answers any more.
+        Say so now, record it, and end the trial instead of waiting out each timeout."""
+        if self._vehicles_dead or self._closed:
+            return
+        self._vehicles_dead = f"vehicle process died: {describe_exit(returncode)}"
+        self._notify(self._vehicles_dead)
+        if self.fleet is not None:
+            self.fleet.log.event(self.fleet.now_ns(), None, "vehicle_process_died", self._vehicles_dead, "error")
+            for k in range(self.mission.n_vehicles):
+                self.fleet.fail(k, "vehicle_lost", self._vehicles_dead)
+        self.abort(self._vehicles_dead)
 
     def _on_mode_change(self, k: int, mode: int) -> None:
         if self.fleet is not None:
@@ -251,6 +281,8 @@ class Trial:
             landed = await self._land_all(fleet)
             fleet.progress.stage = "done"
             progress.cancel()
+        fleet.log.event(fleet.now_ns(), None, "trial_end", self._end_reason(fleet, landed),
+                        "info" if fleet.cruise_done.is_set() and not self._abort_reason else "error")
         for link in self._links:
             link.stop_streams()
         sim_s = (self.truth.now_ns() - t_sim0) / 1e9
@@ -275,8 +307,21 @@ class Trial:
             policy_latency_s=latency, radio_delivery_ratio=getattr(fleet.radio, "delivery_ratio", float("nan")),
             vehicles_cpu_s=self._vehicles.cpu_s if self._vehicles is not None else 0.0,
             clock_slips=self._vehicles.clock_slips if self._vehicles is not None else 0,
-            missed_ticks=fleet.missed_ticks,
+            missed_ticks=fleet.missed_ticks, vehicles_died=self._vehicles_dead,
         )
+
+    def _end_reason(self, fleet: Fleet, landed: dict[int, bool]) -> str:
+        """Why the trial ended, as the last /events record says it (read by `score`)."""
+        if self._vehicles_dead:
+            head = self._vehicles_dead
+        elif self._abort_reason:
+            head = f"aborted: {self._abort_reason}"
+        elif fleet.cruise_done.is_set():
+            head = "mission completed"
+        else:
+            head = "mission not completed"
+        down = sorted(k for k, ok in landed.items() if not ok)
+        return head + (f"; not landed: {down}" if down else "")
 
     async def _fly(self, fleet: Fleet) -> None:
         plan = assembly_plan(self.mission)
@@ -318,6 +363,10 @@ class Trial:
         plan = assembly_plan(self.mission)
 
         async def one(link: VehicleLink) -> None:
+            if self._vehicles_dead:  # nothing left to command: its autopilot died with the process
+                fleet.fail(link.k, "vehicle_lost", self._vehicles_dead)
+                results[link.k] = False
+                return
             lost = link.tel.age_s() > self.timeouts.link_loss_s or not link.tel.connected
             if lost:
                 fleet.fail(link.k, "vehicle_lost", "no telemetry at landing time")

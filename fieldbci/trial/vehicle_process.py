@@ -12,13 +12,17 @@ Protocol (no pickle; frames are `type:u8 length:u32 payload`):
 - child -> parent, stdout: 'R' ready (JSON: urls), 'S' state after each physics chunk
   (fixed binary layout of the SwarmState arrays, see `pack_state`), 'E' event (JSON),
   'X' exit (JSON: the server's summary), then the child exits.
+  A parent that vanished (killed) shows as a broken stdout pipe: the child then stops its
+  vehicles quietly, without a traceback per frame.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
+import os
 import signal
 import struct
 import sys
@@ -113,22 +117,23 @@ def main(argv: list[str] | None = None) -> int:
     if first is None or first[0] != b"M":
         return 2
     mission = parse_mission(first[1].decode())
-    out_lock = threading.Lock()
+    out = _Output(stdout)
 
     def on_step(state: Any) -> None:
-        write_frame(stdout, b"S", pack_state(state), out_lock)
+        if not out.send(b"S", pack_state(state)):
+            server.stop()  # nobody reads the states any more: the trial is gone
 
     def on_event(k: int, kind: str, message: str) -> None:
-        write_frame(stdout, b"E", json.dumps({"k": k, "kind": kind, "message": message}).encode(), out_lock)
+        out.send(b"E", json.dumps({"k": k, "kind": kind, "message": message}).encode())
 
     server = SitlServer(mission, speed=args.speed, base_port=args.base_port, bind=args.bind, seed=args.seed,
                         on_step=on_step, on_event=on_event)
     try:
         server.start_in_thread()
     except Exception as exc:
-        write_frame(stdout, b"X", json.dumps({"error": str(exc)}).encode(), out_lock)
+        out.send(b"X", json.dumps({"error": str(exc)}).encode())
         return 2
-    write_frame(stdout, b"R", json.dumps({"urls": server.urls()}).encode(), out_lock)
+    out.send(b"R", json.dumps({"urls": server.urls()}).encode())
     try:
         for line in stdin:  # commands until "stop" or end of input
             try:
@@ -142,8 +147,32 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         server.stop()
         server.join(10.0)
-        write_frame(stdout, b"X", json.dumps(server.summary()).encode(), out_lock)
+        out.send(b"X", json.dumps(server.summary()).encode())
     return 0
+
+
+class _Output:
+    """The child's stdout frames; after the first broken pipe every send is a no-op."""
+
+    def __init__(self, stream: IO[bytes]) -> None:
+        self.stream = stream
+        self.lock = threading.Lock()
+        self.broken = False
+
+    def send(self, kind: bytes, payload: bytes) -> bool:
+        if self.broken:
+            return False
+        try:
+            write_frame(self.stream, kind, payload, self.lock)
+            return True
+        except (BrokenPipeError, ValueError, OSError):
+            self.broken = True
+            # Point fd 1 at /dev/null so the interpreter's final flush cannot raise either.
+            with contextlib.suppress(OSError):
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, self.stream.fileno())
+                os.close(devnull)
+            return False
 
 
 if __name__ == "__main__":

@@ -4,15 +4,19 @@ Either way the server's per-step hook feeds the trial's `TruthRecorder` (which l
 /uav{k}/truth into the trial's MCAP file) and its events reach the trial's /events.
 - `SitlVehiclesProcess` (default): the server in `python -m fieldbci.trial.vehicle_process`,
   states streamed back over a pipe; the physics gets its own core and interpreter lock.
-  The child stops when its stdin closes, so it cannot outlive the trial.
+  The child stops when its stdin closes, so it cannot outlive the trial. Its stdout is the
+  trial's sentinel: end of that stream while the trial still runs means the child died
+  (killed, crashed), and `on_exit` reports it at once with the exit status.
 - `SitlVehicles`: the server on a thread of this process (simplest; shares one lock).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import os
+import signal
 import subprocess
 import sys
 import threading
@@ -79,12 +83,30 @@ class SitlVehicles:
         self.server.silence(k)
 
 
+def describe_exit(returncode: int | None) -> str:
+    """A child's exit as a user reads it: "signal 9 (SIGKILL)", "exit status 1"."""
+    if returncode is None:
+        return "still running"
+    if returncode < 0:
+        try:
+            name = signal.Signals(-returncode).name
+        except ValueError:
+            return f"signal {-returncode}"
+        return f"signal {-returncode} ({name})"
+    return f"exit status {returncode}"
+
+
 class SitlVehiclesProcess:
-    """The same as `SitlVehicles`, with the server in a child process (see module docstring)."""
+    """The same as `SitlVehicles`, with the server in a child process (see module docstring).
+
+    `on_exit(returncode)` runs on the reader thread when the child ends without having been
+    asked to stop (Popen's returncode: negative = killed by that signal)."""
 
     def __init__(self, mission: Mission, *, speed: float, base_port: int, bind: str, seed: int,
-                 on_step: Callable[[Any], None], on_event: Callable[[int, str, str], None]) -> None:
+                 on_step: Callable[[Any], None], on_event: Callable[[int, str, str], None],
+                 on_exit: Callable[[int], None] | None = None) -> None:
         self.mission = mission
+        self.on_exit = on_exit
         self.args = ["--speed", repr(float(speed)), "--base-port", str(base_port), "--bind", bind,
                      "--seed", str(seed)]
         self.on_step = on_step
@@ -97,6 +119,8 @@ class SitlVehiclesProcess:
         self._error = ""
         self._lock = threading.Lock()
         self._stopped = False
+        self.returncode: int | None = None  # set once the child has exited
+        self.died = False  # it exited without being asked to (killed, crashed)
 
     def urls(self) -> list[str]:
         return list(self._urls)
@@ -138,7 +162,15 @@ class SitlVehiclesProcess:
                     self._summary = info
             except Exception:  # a hook failing must not stop the stream of states
                 log.exception("vehicles: handling a %r frame", kind)
+        # End of the stream: the child closed its stdout, which it only does by exiting.
+        try:
+            self.returncode = self.proc.wait(JOIN_TIMEOUT_S)
+        except subprocess.TimeoutExpired:  # stdout closed but alive: not ours to judge further
+            self.returncode = None
+        self.died = self.returncode is not None and not self._stopped
         self._ready.set()
+        if self.died and self.on_exit is not None and self.returncode is not None:
+            self.on_exit(self.returncode)
 
     def _command(self, cmd: dict[str, Any]) -> None:
         if self.proc is None or self.proc.stdin is None or self.proc.stdin.closed:
@@ -153,6 +185,15 @@ class SitlVehiclesProcess:
     def stop(self) -> None:
         """Stop the vehicles, wait for the child and its last frames (idempotent)."""
         if self.proc is None or self._stopped:
+            return
+        if self.proc.poll() is not None:  # already dead: nothing to ask, only reap
+            self.returncode = self.proc.returncode
+            with contextlib.suppress(OSError):
+                assert self.proc.stdin is not None
+                self.proc.stdin.close()  # a broken pipe: closing it must not raise either
+            if self._reader is not None:
+                self._reader.join(5.0)
+            self._stopped = True
             return
         self._stopped = True
         self._command({"cmd": "stop"})
