@@ -140,6 +140,12 @@ def fly(task: Flight) -> dict[str, Any]:
         err = series.error_m[(series.t_ns >= times.cruise_start_ns) & (series.t_ns <= t1)]
     finite = err[np.isfinite(err)]
     completed = bool(result.completed and scores.get("completed"))
+    # An incomplete run's mission metrics sit under "flown"; the batch judges completion itself.
+    flown = scores.get("flown") or {}
+
+    def window(key: str) -> Any:
+        return scores.get(key) if scores.get(key) is not None else flown.get(key)
+
     return {
         "index": task.index,
         "mission": mission.name,
@@ -147,15 +153,15 @@ def fly(task: Flight) -> dict[str, Any]:
         "followers": mission.n_followers,
         "policy": algo,
         "seed": task.seed,
-        "normalized_reward": scores.get("normalized_reward"),
-        "normalized_reward_master_cmd": scores.get("normalized_reward_master_cmd"),
-        "slot_error_mean_cruise_m": scores.get("mean_position_error_cruise_m"),
+        "normalized_reward": window("normalized_reward"),
+        "normalized_reward_master_cmd": window("normalized_reward_master_cmd"),
+        "slot_error_mean_cruise_m": window("mean_position_error_cruise_m"),
         "slot_error_max_m": float(finite.max()) if finite.size else None,
         "followers_lost": len(lost),
         "lost_followers": [i + 1 for i in lost],  # vehicle numbers (1..N)
         "separation_violations": scores.get("separation_violations"),
         "min_separation_m": scores.get("min_separation_m"),
-        "completion_time_s": scores.get("completion_time_s"),
+        "completion_time_s": window("completion_time_s"),
         "completed": completed,
         "sim_s": result.sim_s,
         "wall_s": result.wall_s,

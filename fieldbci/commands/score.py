@@ -19,6 +19,9 @@ def register(subparsers: Any) -> None:
     p.add_argument("logs", nargs="+", metavar="LOG", help="flight log(s), .mcap")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plots", metavar="DIR", help="write PNG plots into DIR")
+    p.add_argument("--include-incomplete", action="store_true",
+                   help="count incomplete runs (aborted, killed, truncated, a vehicle lost) in the means, "
+                        "by their flown part (default: listed apart, left out)")
     p.set_defaults(func=run)
 
 
@@ -30,11 +33,29 @@ def _fmt(x: Any, unit: str = "", nd: int = 4) -> str:
     return f"{x}{unit}"
 
 
+def _incomplete_lines(s: dict[str, Any]) -> list[str]:
+    """Why a run is incomplete, and its flown part's figures, clearly not the mission's."""
+    if s.get("complete", True):
+        return []
+    lines = ["  INCOMPLETE RUN: not scored as a mission (mission metrics null):"]
+    lines += [f"    - {r['message']}" for r in s.get("incomplete_reasons", [])]
+    f = s.get("flown") or {}
+    win = (f.get("window_s") or {}).get("mission")
+    if win is None:
+        lines.append("    flown part: no mission window (the log ends before cruise_start)")
+    else:
+        lines.append(f"    flown part only ({win:.4g} s of the mission window): reward {_fmt(f.get('normalized_reward'))}, "
+                     f"position error {_fmt(f.get('mean_position_error_m'), ' m')}")
+    return lines
+
+
 def _text(s: dict[str, Any]) -> str:
     e = s["energy_j"]
     lines = [
         f"{s['log']}: {s['mission']}, {s['n_followers']} followers, policy {s['policy_algo'] or '-'}, seed {s['seed']}"
-        + (" (TRUNCATED)" if s["truncated"] else "") + ("" if s["completed"] else " (mission not completed)"),
+        + (" (TRUNCATED)" if s["truncated"] else "") + ("" if s["completed"] else " (mission not completed)")
+        + ("" if s.get("complete", True) else " complete: false"),
+        *_incomplete_lines(s),
         f"  normalized reward         {_fmt(s['normalized_reward'])} (rigid slot; vs the master's raw command "
         f"{_fmt(s.get('normalized_reward_master_cmd'))})",
         f"  position error            {_fmt(s['mean_position_error_m'], ' m')} (mission), "
@@ -73,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
         if plot_dir is not None and series is not None and data.mission is not None:
             sub = plot_dir if len(args.logs) == 1 else plot_dir / f"{i:03d}_{Path(path).stem}"
             written += plot_trial(series, data.mission, scores, sub)
-    result: dict[str, Any] = runs[0] if len(runs) == 1 else {"runs": runs, **aggregate(runs)}
+    result: dict[str, Any] = runs[0] if len(runs) == 1 else {
+        "runs": runs, **aggregate(runs, include_incomplete=args.include_incomplete)}
     if plot_dir is not None and len(runs) > 1:
         written.append(plot_comparison(result, plot_dir))
     if args.json:

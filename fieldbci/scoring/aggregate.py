@@ -89,28 +89,55 @@ def get_key(scores: dict[str, Any], dotted: str) -> Any:
     return cur
 
 
-def aggregate(runs: list[dict[str, Any]]) -> dict[str, Any]:
-    """Means with 95% CI over runs, overall and grouped by (policy_algo, n_followers)."""
+def is_complete(run: dict[str, Any]) -> bool:
+    """A whole run (`fieldbci.scoring.complete`); scores from before that field: not truncated."""
+    return bool(run.get("complete", not run.get("truncated", False)))
+
+
+def _metric(run: dict[str, Any], key: str, include_incomplete: bool) -> Any:
+    """The run's value of `key`; an incomplete run asked in gives its flown part's value."""
+    value = get_key(run, key)
+    if value is None and include_incomplete and not is_complete(run):
+        value = get_key(run.get("flown") or {}, key)
+    return value
+
+
+def aggregate(runs: list[dict[str, Any]], *, include_incomplete: bool = False) -> dict[str, Any]:
+    """Means with 95% CI over runs, overall and grouped by (policy_algo, n_followers).
+
+    Incomplete runs (a log that ended early, an abort, a lost vehicle) are listed apart in
+    "incomplete" and left out of every mean unless `include_incomplete` (then their flown
+    part's mission metrics count, and each group says how many of its runs were incomplete)."""
+    used = [r for r in runs if include_incomplete or is_complete(r)]
+
     def block(rs: list[dict[str, Any]]) -> dict[str, Any]:
-        return {key: mean_ci95([get_key(r, key) for r in rs]) for key in METRIC_KEYS}
+        return {key: mean_ci95([_metric(r, key, include_incomplete) for r in rs]) for key in METRIC_KEYS}
 
     groups: dict[tuple[str, int], list[dict[str, Any]]] = {}
     for r in runs:
         groups.setdefault((str(r.get("policy_algo", "")), int(r.get("n_followers", 0))), []).append(r)
+    out_groups = []
+    for (algo, n), rs in sorted(groups.items()):
+        mine = [r for r in rs if include_incomplete or is_complete(r)]
+        out_groups.append({"policy_algo": algo, "n_followers": n, "n_runs": len(mine),
+                           "n_incomplete": sum(not is_complete(r) for r in rs), "metrics": block(mine)})
     return {
-        "n_runs": len(runs),
-        "overall": block(runs),
-        "groups": [
-            {"policy_algo": algo, "n_followers": n, "n_runs": len(rs), "metrics": block(rs)}
-            for (algo, n), rs in sorted(groups.items())
-        ],
+        "n_runs": len(used),
+        "include_incomplete": include_incomplete,
+        "incomplete": [{"log": r.get("log"), "policy_algo": r.get("policy_algo", ""),
+                        "n_followers": r.get("n_followers"),
+                        "reasons": [x.get("message") for x in r.get("incomplete_reasons", [])]
+                        or (["log file truncated"] if r.get("truncated") else [])}
+                       for r in runs if not is_complete(r)],
+        "overall": block(used),
+        "groups": out_groups,
     }
 
 
-def score_logs(paths: Sequence[str | os.PathLike[str]]) -> dict[str, Any]:
-    """Score every log, then aggregate: {"runs": [...], "n_runs", "overall", "groups"}."""
+def score_logs(paths: Sequence[str | os.PathLike[str]], *, include_incomplete: bool = False) -> dict[str, Any]:
+    """Score every log, then aggregate: {"runs": [...], "n_runs", "incomplete", "overall", "groups"}."""
     runs = [score_log(p) for p in paths]
-    return {"runs": runs, **aggregate(runs)}
+    return {"runs": runs, **aggregate(runs, include_incomplete=include_incomplete)}
 
 
 def comparison_table(agg: dict[str, Any], keys: Sequence[str] = (
@@ -118,10 +145,13 @@ def comparison_table(agg: dict[str, Any], keys: Sequence[str] = (
     "energy_j.comp_comm",
 )) -> str:
     """A plain-text table: one row per (algorithm, swarm size), mean +- CI per metric."""
-    head = ["algorithm", "followers", "runs", *keys]
+    head = ["algorithm", "followers", "runs", "incomplete", *keys]
     rows = [head]
     for g in agg["groups"]:
-        cells = [g["policy_algo"] or "-", str(g["n_followers"]), str(g["n_runs"])]
+        n_inc = g.get("n_incomplete", 0)
+        left = "in the means" if agg.get("include_incomplete") else "left out"
+        cells = [g["policy_algo"] or "-", str(g["n_followers"]), str(g["n_runs"]),
+                 f"{n_inc} ({left})" if n_inc else "0"]
         for key in keys:
             m = g["metrics"][key]
             if m["mean"] is None:
@@ -132,4 +162,12 @@ def comparison_table(agg: dict[str, Any], keys: Sequence[str] = (
                 cells.append(f"{m['mean']:.4g} +- {m['ci95']:.2g}")
         rows.append(cells)
     widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows)
+    table = "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows)
+    bad = agg.get("incomplete") or []
+    if not bad:
+        return table
+    how = "included in the means (--include-incomplete)" if agg.get("include_incomplete") else \
+        "left out of the means; --include-incomplete counts their flown part"
+    lines = [table, f"incomplete runs ({len(bad)}, {how}):"]
+    lines += [f"  {b['log']}: {'; '.join(str(x) for x in b['reasons'])}" for b in bad]
+    return "\n".join(lines)

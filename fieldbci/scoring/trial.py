@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 
 from fieldbci.mission.slots import slot_positions_ned
 from fieldbci.scoring import metrics as mt
+from fieldbci.scoring.complete import completeness
 from fieldbci.telemetry.reader import FlightLogData, FlightLogError, read_log
 
 log = logging.getLogger(__name__)
@@ -139,12 +140,15 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
         warnings.append("no cruise_start on /mission: mission-window metrics are null")
     if times.end_ns is None:
         warnings.append("the log ends before the mission did: completion_time_s is null")
+    done = completeness(data, times, t_last)
     w0 = times.cruise_start_ns
-    w1 = times.end_ns if times.end_ns is not None else t_last
-    window = [(w0, w1)] if w0 is not None else []
-    hover_holes = [(a, b if b is not None else w1) for a, b in times.hovers]
-    cruise_end = times.cruise_end_ns if times.cruise_end_ns is not None else w1
-    cruise_legs = mt.subtract_intervals((w0, cruise_end), hover_holes) if w0 is not None else []
+    # The mission window ends at the mission's end; a run cut short ends where it was cut
+    # (abort, dead vehicles, landing), never at whatever the log happens to hold after.
+    w1 = done.cutoff_ns if done.cutoff_ns is not None else t_last
+    window = [(w0, w1)] if w0 is not None and w1 > w0 else []
+    hover_holes = [(a, min(b, w1) if b is not None else w1) for a, b in times.hovers if a < w1]
+    cruise_end = min(times.cruise_end_ns, w1) if times.cruise_end_ns is not None else w1
+    cruise_legs = mt.subtract_intervals((w0, cruise_end), hover_holes) if window and w0 is not None else []
 
     # --- relative position error -----------------------------------------------------------
     offsets = mission.slot_offsets_frd_m()
@@ -169,7 +173,7 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
     reward_mcmd: float | None = None
     reward_per: list[float | None] = [None] * n_f
     reward_mcmd_per: list[float | None] = [None] * n_f
-    if w0 is not None:
+    if window:
         fcmds = [commands(k) for k in range(1, n_v)]
         kw: dict[str, Any] = {"tolerance_mps": mission.scoring.action_tolerance_mps,
                               "delay_s": mission.scoring.action_delay_s, "t0_ns": w0, "t1_ns": w1}
@@ -236,6 +240,7 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
             "energy_j": _energy(e_comp[k], e_comm[k], e_prop[k]),
             "min_separation_m": _r(sep.per_vehicle_min_m[k]),
             "samples": len(data.vehicle(k, "truth")),
+            "failed": k in done.failed,  # left the trial (lost, failsafe, controller failure)
         }
         if k > 0:
             row["normalized_reward"] = _r(reward_per[k - 1])
@@ -257,6 +262,8 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
         "seed": int(info["seed"]) if info.get("seed", "").lstrip("-").isdigit() else None,
         "n_followers": n_f,
         "truncated": data.truncated,
+        "complete": done.complete,
+        "incomplete_reasons": done.reasons,
         "completed": times.end_ns is not None,
         "duration_s": _r((t_last - int(t[0])) / NS if len(t) else 0.0, 3),
         "normalized_reward": _r(reward),
@@ -274,6 +281,10 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
         "link_delivery_ratio": all_link["delivery_ratio"],
         "link_delay_s": all_link["delay_s"],
         "link": all_link,
+        "window_s": {
+            "mission": _r((w1 - w0) / NS, 3) if window and w0 is not None else None,
+            "cruise_legs": _r(sum(b - a for a, b in cruise_legs) / NS, 3) if cruise_legs else None,
+        },
         "phases_s": {
             "cruise_start": _r(w0 / NS, 3) if w0 is not None else None,
             "cruise_end": _r(times.cruise_end_ns / NS, 3) if times.cruise_end_ns is not None else None,
@@ -283,6 +294,8 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
         "per_vehicle": per_vehicle,
         "warnings": warnings,
     }
+    if not done.complete:
+        hide_partial(scores, done.whole_window, done.failed)
     series = None
     if with_series:
         series = TrialSeries(
@@ -291,6 +304,33 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
             mission_times=times, radio_t_ns=radio.t_ns, radio_delivered=delivered, radio_receiver=receiver,
         )
     return scores, series
+
+
+# Metrics over the mission's window: for a run that did not finish they describe only the
+# part flown, so they move under "flown" and the headline fields are null.
+MISSION_WINDOW_KEYS = ("normalized_reward", "normalized_reward_master_cmd", "mean_position_error_m",
+                       "mean_position_error_cruise_m", "completion_time_s")
+VEHICLE_WINDOW_KEYS = ("normalized_reward", "normalized_reward_master_cmd", "mean_position_error_m",
+                       "mean_position_error_cruise_m", "max_position_error_m")
+
+
+def hide_partial(scores: dict[str, Any], whole_window: bool, failed: set[int]) -> None:
+    """Move the mission-window metrics of an incomplete run under "flown" (with its window).
+
+    The swarm's figures always move. A follower's own figures stay where its window exists
+    whole: the mission ran to its end (`whole_window`) and that follower did not fail."""
+    scores["flown"] = {"window_s": dict(scores["window_s"]),
+                       **{key: scores[key] for key in MISSION_WINDOW_KEYS}}
+    for key in MISSION_WINDOW_KEYS:
+        scores[key] = None
+    for row in scores["per_vehicle"]:
+        keys = [key for key in VEHICLE_WINDOW_KEYS if key in row]
+        if whole_window and row["vehicle"] not in failed:
+            continue
+        if keys:
+            row["flown"] = {key: row[key] for key in keys}
+            for key in keys:
+                row[key] = None
 
 
 def score_log(path: str | os.PathLike[str]) -> dict[str, Any]:

@@ -14,7 +14,8 @@ def score_table(score: dict[str, Any]) -> str:
     e = score.get("energy_j", {})
     lines = [
         f"mission {score.get('mission')}  policy {score.get('policy_algo') or '-'}  "
-        f"completed {score.get('completed')}  truncated {score.get('truncated')}",
+        f"completed {score.get('completed')}  truncated {score.get('truncated')}  complete {score.get('complete', True)}",
+        *[f"  incomplete: {r.get('message')}" for r in score.get("incomplete_reasons", [])],
         f"  normalized reward          {_f(score.get('normalized_reward'))}  "
         f"(vs master's raw command {_f(score.get('normalized_reward_master_cmd'))})",
         f"  position error cruise (m)  {_f(score.get('mean_position_error_cruise_m'))}",

@@ -65,8 +65,14 @@ def test_hovering_followers_score_clearly_worse(expert: tuple[dict[str, Any], st
     bad = score_log(log)
     good = expert[0]
     assert bad["policy_algo"] == "hover" and bad["completed"] is False
-    assert bad["normalized_reward"] < good["normalized_reward"] - 0.1
-    assert bad["mean_position_error_m"] > 10.0 > 100 * good["mean_position_error_m"]
+    # Not finished: no mission figures; the flown part is still there to compare, labelled so.
+    assert bad["complete"] is False and good["complete"] is True
+    assert [r["kind"] for r in bad["incomplete_reasons"]] == ["mission_not_finished"]
+    assert bad["normalized_reward"] is None and bad["mean_position_error_m"] is None
+    flown = bad["flown"]
+    assert flown["window_s"]["mission"] > 10.0
+    assert flown["normalized_reward"] < good["normalized_reward"] - 0.1
+    assert flown["mean_position_error_m"] > 10.0 > 100 * good["mean_position_error_m"]
 
 
 def test_sigkilled_sim_reads_and_scores_up_to_the_cut(tmp_path: Path) -> None:
@@ -103,7 +109,17 @@ def test_sigkilled_sim_reads_and_scores_up_to_the_cut(tmp_path: Path) -> None:
     assert int(data.topic("/uav0/truth").t_ns.max()) >= seen_t  # nothing already flushed is lost
     scores = score_log(log)
     assert scores["truncated"] is True and scores["completed"] is False
-    assert scores["completion_time_s"] is None
-    assert scores["normalized_reward"] > 0.9
-    assert scores["mean_position_error_m"] < 0.3
+    assert scores["complete"] is False
+    assert {r["kind"] for r in scores["incomplete_reasons"]} == {"truncated", "mission_not_finished"}
+    # No mission figure from a cut log; the flown part's, over the window that exists (>= 5 s
+    # of cruise before the kill, up to the last truth sample), under "flown".
+    for key in ("normalized_reward", "mean_position_error_m", "completion_time_s"):
+        assert scores[key] is None, key
+    flown = scores["flown"]
+    assert flown["window_s"]["mission"] >= 5.0
+    assert flown["completion_time_s"] is None
+    assert flown["normalized_reward"] > 0.9
+    assert flown["mean_position_error_m"] < 0.3
     assert len(scores["per_vehicle"]) == 6  # spiral_5: master and 5 followers
+    assert all(row["normalized_reward"] is None and row["flown"]["normalized_reward"] is not None
+               for row in scores["per_vehicle"][1:])

@@ -100,5 +100,7 @@ def test_sigkilled_writer_leaves_a_readable_truncated_log(tmp_path: Path) -> Non
     assert scores["truncated"] is True and scores["completed"] is False
     assert scores["completion_time_s"] is None
     assert scores["duration_s"] == pytest.approx(t_end / S, abs=0.05)
-    assert scores["normalized_reward"] == 1.0  # every vehicle commanded the same
+    assert scores["complete"] is False and "truncated" in {r["kind"] for r in scores["incomplete_reasons"]}
+    assert scores["normalized_reward"] is None  # a cut log has no mission figure...
+    assert scores["flown"]["normalized_reward"] == 1.0  # ...only its flown part's: every vehicle commanded the same
     assert any("truncated" in w for w in scores["warnings"])
