@@ -11,6 +11,8 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import pickle
+import re
+import warnings
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -65,6 +67,45 @@ def _json_default(obj: Any) -> Any:
     return str(obj)
 
 
+_ZIP_MAGIC = b"PK\x03\x04"
+_GLOBAL_RE = re.compile(r"GLOBAL ([\w.]+)")
+
+
+def _torch_load(p: Path) -> Any:
+    """torch.load(weights_only=True) with errors that say what is wrong with the file.
+
+    PyTorch's own message for a file it will not unpickle suggests retrying with
+    `weights_only=False`, which would run whatever code the file holds: never shown here."""
+    with p.open("rb") as f:
+        head = f.read(64)
+    if not head:
+        raise CheckpointError(f"checkpoint {p}: empty file, not a fieldbci checkpoint")
+    if not head.startswith(_ZIP_MAGIC):
+        if head[:1] == b"\x80":
+            what = "a bare pickle (fieldbci checkpoints are torch.save zip archives, from `fieldbci train`)"
+        elif all(32 <= c < 127 or c in (9, 10, 13) for c in head):
+            what = "a text file"
+        else:
+            what = "not a torch.save archive"
+        raise CheckpointError(f"checkpoint {p}: not a fieldbci checkpoint: {what}")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # torch's pickle-protocol notes: the verdict below says it
+            return torch.load(p, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        found = _GLOBAL_RE.search(str(exc))
+        what = f"it holds a Python object ({found.group(1)})" if found else "it holds Python objects"
+        raise CheckpointError(f"checkpoint {p}: not a fieldbci checkpoint: {what} that a checkpoint never "
+                              "contains; not loaded, as unpickling it could run code") from None
+    except (zipfile.BadZipFile, EOFError) as exc:
+        raise CheckpointError(f"checkpoint {p}: truncated or damaged archive ({type(exc).__name__})") from None
+    except Exception as exc:  # torch raises RuntimeError, KeyError, ... on a damaged archive
+        first = str(exc).strip().splitlines()[0].split(". ")[0][:200] if str(exc).strip() else type(exc).__name__
+        if "weights_only" in first:
+            first = type(exc).__name__
+        raise CheckpointError(f"checkpoint {p}: unreadable, truncated or damaged ({first})") from None
+
+
 def load_checkpoint(
     path: str | Path, *, mission_sha256: str | None = None
 ) -> tuple[dict[str, Any], nn.Module]:
@@ -77,11 +118,7 @@ def load_checkpoint(
     p = Path(path)
     if not p.is_file():
         raise CheckpointError(f"checkpoint {p}: not found")
-    try:
-        blob = torch.load(p, map_location="cpu", weights_only=True)
-    except (RuntimeError, EOFError, OSError, ValueError, zipfile.BadZipFile, pickle.UnpicklingError) as exc:
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else exc.__class__.__name__
-        raise CheckpointError(f"checkpoint {p}: unreadable, not a fieldbci checkpoint or truncated ({first})") from None
+    blob = _torch_load(p)
     if not isinstance(blob, dict) or not {"header_json", "actor_spec_json", "state_dict"} <= set(blob):
         raise CheckpointError(f"checkpoint {p}: not a fieldbci checkpoint (no header, spec and state)")
     try:

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+import pickle
 import subprocess
 import sys
 from pathlib import Path
@@ -64,7 +65,13 @@ def test_bad_checkpoints(tiny: Mission, tmp_path: Path) -> None:
     blob = good.read_bytes()
     cases: dict[str, tuple[Path, str]] = {"missing": (tmp_path / "nope.pt", "not found")}
     (tmp_path / "rand.pt").write_bytes(np.random.default_rng(0).bytes(4000))
-    cases["random"] = (tmp_path / "rand.pt", "unreadable")
+    cases["random"] = (tmp_path / "rand.pt", "not a fieldbci checkpoint: not a torch.save archive")
+    (tmp_path / "text.pt").write_text("name: tiny\nswarm: {followers: 3}\n")
+    cases["text"] = (tmp_path / "text.pt", "not a fieldbci checkpoint: a text file")
+    (tmp_path / "empty.pt").write_bytes(b"")
+    cases["empty"] = (tmp_path / "empty.pt", "empty file")
+    (tmp_path / "bare.pt").write_bytes(pickle.dumps({"weights": [1.0, 2.0]}))
+    cases["bare pickle"] = (tmp_path / "bare.pt", "not a fieldbci checkpoint: a bare pickle")
     (tmp_path / "trunc.pt").write_bytes(blob[: len(blob) // 2])
     cases["truncated"] = (tmp_path / "trunc.pt", "truncated")
     torch.save({"weights": torch.zeros(3)}, tmp_path / "other.pt")
@@ -79,12 +86,14 @@ def test_bad_checkpoints(tiny: Mission, tmp_path: Path) -> None:
     cases["weights vs spec"] = (tmp_path / "shape.pt", "weights do not fit")
     # A pickle of an arbitrary object is refused by weights_only, never executed.
     torch.save({"header_json": "{}", "actor_spec_json": "{}", "state_dict": Path("x")}, tmp_path / "obj.pt")
-    cases["arbitrary object"] = (tmp_path / "obj.pt", "unreadable")
+    cases["arbitrary object"] = (tmp_path / "obj.pt", "holds a Python object (pathlib.")
     for name, (path, needle) in cases.items():
         with pytest.raises(CheckpointError) as ei:
             load_checkpoint(path)
         assert str(path) in str(ei.value), name
         assert needle in str(ei.value), (name, str(ei.value))
+        # PyTorch's advice to retry unsafely is never passed on.
+        assert "weights_only" not in str(ei.value) and "arbitrary code" not in str(ei.value), name
     with pytest.raises(CheckpointError, match="trained on mission tiny"):
         load_checkpoint(good, mission_sha256="0" * 64)
 
@@ -98,4 +107,16 @@ def test_cli_reports_bad_checkpoint_without_traceback(tmp_path: Path) -> None:
         capture_output=True, text=True, timeout=120,
     )
     assert r.returncode == 2, r.stderr
-    assert f"checkpoint {bad}: unreadable" in r.stderr and "Traceback" not in r.stderr
+    assert f"checkpoint {bad}: not a fieldbci checkpoint" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_fly_names_a_non_checkpoint_policy_without_torch_advice(tmp_path: Path) -> None:
+    """A pickled foreign object passed as --policy: named, refused, no `weights_only=False` advice."""
+    bad = tmp_path / "model.pt"
+    torch.save({"model": Path("x")}, bad)
+    r = subprocess.run([sys.executable, "-m", "fieldbci", "fly", str(MISSIONS / "tiny.yaml"), "--policy", str(bad),
+                        "--log", str(tmp_path / "x.mcap")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert f"checkpoint {bad}: not a fieldbci checkpoint: it holds a Python object (pathlib." in r.stderr, r.stderr
+    assert "weights_only" not in r.stderr and "arbitrary code" not in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "x.mcap").exists()  # refused before anything was started or written
