@@ -1,6 +1,8 @@
 """`fieldbci fly MISSION`: a field trial through the full SITL stack, live, then its score.
 
-Ctrl-C lands the swarm, closes the log and exits 130; a second Ctrl-C stops at once.
+Ctrl-C lands the swarm, closes the log and exits 130 (SIGTERM the same, exit 143, the
+shell's 128 + signal); a second signal stops at once. A vehicle process that dies mid-trial
+is reported as it happens and the trial exits 1.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from fieldbci.commands import args as args_
 from fieldbci.core.units import ns_to_s
 from fieldbci.errors import FieldbciError
 
@@ -29,10 +32,10 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", default="expert",
                    help="follower policy: a checkpoint (.pt) from `fieldbci train`, 'expert' (privileged, "
                         "ground truth) or 'expert-telemetry' (default: expert)")
-    p.add_argument("--speed", type=float, default=5.0, help="sim time per wall time, 0.1..20 (default 5)")
+    p.add_argument("--speed", type=args_.speed, default=5.0, help="sim time per wall time, 0.1..20 (default 5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the vehicles' sensors and the radio (default 0)")
     p.add_argument("--log", metavar="PATH", help="MCAP log path (default: flightlogs/fly-<mission>-<time>.mcap)")
-    p.add_argument("--base-port", type=int, default=14540, help="UDP port of vehicle 0; vehicle k on +k (default 14540; 0: free ports chosen by the OS)")
+    p.add_argument("--base-port", type=args_.base_port, default=14540, help="UDP port of vehicle 0; vehicle k on +k (default 14540; 0: free ports chosen by the OS)")
     p.add_argument("--allow-other-mission", action="store_true",
                    help="fly a checkpoint trained on another mission (same swarm size)")
     p.add_argument("--vehicles", choices=("process", "thread"), default="process",
@@ -77,23 +80,27 @@ async def fly(opts: FlyOptions) -> int:
 
     trial = Trial(mission, policy=opts.policy, speed=opts.speed, seed=opts.seed, log_path=log_path,
                   base_port=opts.base_port, progress=progress, allow_other_mission=opts.allow_other_mission,
-                  vehicles=opts.vehicles, progress_period_s=0.5 if tty else 1.0)
+                  vehicles=opts.vehicles, progress_period_s=0.5 if tty else 1.0,
+                  notify=_notify)
     loop = asyncio.get_running_loop()
     main_task = asyncio.current_task()
     interrupts = 0
+    _SIGNALLED.clear()
 
-    def on_sigint() -> None:
+    def on_signal(signum: int) -> None:
         nonlocal interrupts
         interrupts += 1
+        _SIGNALLED.append(signum)
         if interrupts == 1:
-            print("\nfieldbci fly: interrupted: landing the swarm (Ctrl-C again to stop at once)",
+            name = signal.Signals(signum).name
+            print(f"\nfieldbci fly: interrupted ({name}): landing the swarm (again to stop at once)",
                   file=sys.stderr, flush=True)
-            trial.abort("interrupted (SIGINT)")
+            trial.abort(f"interrupted ({name})")
         elif main_task is not None:
             main_task.cancel()
 
-    loop.add_signal_handler(signal.SIGINT, on_sigint)
-    loop.add_signal_handler(signal.SIGTERM, on_sigint)
+    loop.add_signal_handler(signal.SIGINT, on_signal, signal.SIGINT)
+    loop.add_signal_handler(signal.SIGTERM, on_signal, signal.SIGTERM)
     try:
         async with trial:
             result = await trial.run()
@@ -112,8 +119,10 @@ async def fly(opts: FlyOptions) -> int:
         if result.score is not None:
             print(score_table(result.score))
         print(f"log: {result.log_path}")
-    if result.aborted and "SIGINT" in result.abort_reason:
-        return 130
+    if result.vehicles_died:
+        return 1
+    if result.aborted and _SIGNALLED:
+        return 128 + _SIGNALLED[0]
     return 0 if result.completed else 1
 
 
@@ -123,11 +132,19 @@ def options_from_args(args: argparse.Namespace) -> FlyOptions:
                       vehicles=args.vehicles, json=args.json, quiet=args.quiet)
 
 
+_SIGNALLED: list[int] = []  # signals received during this process's trial, first first
+
+
+def _notify(message: str) -> None:
+    """What the trial reports as it happens (a dead vehicle process), on its own line."""
+    print(f"\nfieldbci fly: {message}", file=sys.stderr, flush=True)
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         return asyncio.run(fly(options_from_args(args)))
     except asyncio.CancelledError:
         print("fieldbci fly: stopped", file=sys.stderr)
-        return 130
+        return 128 + (_SIGNALLED[0] if _SIGNALLED else signal.SIGINT)
     except OSError as exc:
         raise FieldbciError(f"fly: {exc}") from None
