@@ -25,7 +25,7 @@ from pydantic import ValidationError
 from fieldbci.errors import FieldbciError
 from fieldbci.mission import load_mission
 from fieldbci.mission.schema import Burst, Radio
-from fieldbci.radio.burst import mean_burst_packets, stationary_loss
+from fieldbci.radio.burst import mean_burst_packets, measured_bursts, stationary_loss
 from fieldbci.radio.channel import Channel
 from fieldbci.radio.link import outage_probability
 
@@ -88,16 +88,6 @@ def _mean_se(x: NDArray[Any]) -> tuple[float, float]:
     return float(np.nanmean(x.astype(np.float64))), float(np.nanstd(per_link, ddof=1) / math.sqrt(x.shape[1]))
 
 
-def _runs(lost: NDArray[np.bool_]) -> tuple[float, float]:
-    """Mean run of consecutive losses (packets), delta-method standard error over links."""
-    starts = lost[0].astype(np.int64) + (lost[1:] & ~lost[:-1]).sum(axis=0)
-    drops = lost.sum(axis=0)
-    if starts.sum() == 0:
-        return float("nan"), float("nan")
-    r = drops.sum() / starts.sum()
-    return float(r), float(math.sqrt((drops - r * starts).var(ddof=1) / len(drops)) / starts.mean())
-
-
 def figures(radio: Radio, links: int, packets: int, distance_m: float, seed: int) -> dict[str, Any]:
     full = _run(radio, links, packets, distance_m, seed)
     passed = ~full["outage"]
@@ -117,7 +107,7 @@ def figures(radio: Radio, links: int, packets: int, distance_m: float, seed: int
         burst_loss = stationary_loss(b)
         res["burst"] = {
             "stationary_loss": {"analytic": burst_loss, "simulated": _mean_se(lost)},
-            "mean_burst_packets": {"analytic": mean_burst_packets(b, 1.0 / radio.broadcast_hz), "simulated": _runs(lost)},
+            "mean_burst_packets": {"analytic": mean_burst_packets(b, 1.0 / radio.broadcast_hz), "simulated": measured_bursts(lost)[:2]},
         }
     total = 1.0 - (1.0 - p_out) * (1.0 - radio.extra_loss) * (1.0 - burst_loss)
     res["total_loss"] = {"analytic": total, "simulated": _mean_se(~full["delivered"])}

@@ -59,3 +59,25 @@ def mean_burst_packets(burst: Burst, period_s: float) -> float:
     p_drop = float(p @ loss)
     p_start = float(((p * (1.0 - loss)) @ trans) @ loss)
     return p_drop / p_start if p_start > 0.0 else float("inf")
+
+
+def measured_bursts(lost: NDArray[np.bool_]) -> tuple[float, float, int]:
+    """Mean run length of consecutive losses in `lost` (packets, links), its standard error and
+    the number of runs that start in the record.
+
+    The estimator is the one the closed form is: drops per packet over run starts per packet
+    (a start is a drop after a kept packet), both counted from the second packet on. Both
+    counts are unbiased for a stationary process, so runs cut by the ends of the record need no
+    special case (dropping or truncating them would favour short runs: a long run is the more
+    likely to straddle an end). The standard error is the delta-method one of that ratio with
+    links as the independent units, so the correlation within a link is accounted for.
+    """
+    lost = np.asarray(lost, dtype=bool)
+    starts = (lost[1:] & ~lost[:-1]).sum(axis=0)
+    drops = lost[1:].sum(axis=0).astype(np.float64)
+    total = int(starts.sum())
+    if total == 0 or len(starts) < 2:
+        return float("nan"), float("nan"), total
+    r = float(drops.sum() / total)
+    se = float(np.sqrt((drops - r * starts).var(ddof=1) / len(starts)) / starts.mean())
+    return r, se, total

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from fieldbci.mission.schema import Burst, Radio
 from fieldbci.radio.burst import (
     mean_burst_packets,
+    measured_bursts,
     p_bad_after,
     stationary_bad_fraction,
     stationary_loss,
@@ -47,17 +48,6 @@ def _loss_and_se(lost: NDArray[np.bool_]) -> tuple[float, float]:
     """Loss fraction over (packets, links) and its standard error from the per-link means."""
     per_link = lost.mean(axis=0)
     return float(lost.mean()), float(per_link.std(ddof=1) / math.sqrt(lost.shape[1]))
-
-
-def _bursts(lost: NDArray[np.bool_]) -> tuple[float, float, int]:
-    """Mean run length of consecutive losses (packets) and its delta-method standard error
-    over links (the ratio of drops to run starts, per-link pairs independent)."""
-    starts = lost[0].astype(np.int64) + (lost[1:] & ~lost[:-1]).sum(axis=0)
-    drops = lost.sum(axis=0)
-    r = drops.sum() / starts.sum()
-    resid = drops - r * starts
-    se = math.sqrt(resid.var(ddof=1) / len(drops)) / starts.mean()
-    return float(r), float(se), int(starts.sum())
 
 
 def test_defaults_are_the_paper_link_with_the_same_draws() -> None:
@@ -108,7 +98,7 @@ def test_gilbert_elliott_stationary_loss_and_mean_burst_length(burst: Burst) -> 
     assert abs(loss - stationary_loss(burst)) < 4 * se, (loss, stationary_loss(burst), se)
     frac_bad, se_bad = _loss_and_se(bad)
     assert abs(frac_bad - stationary_bad_fraction(burst)) < 4 * se_bad
-    mean, se_b, n_runs = _bursts(lost)
+    mean, se_b, n_runs = measured_bursts(lost)
     expect = mean_burst_packets(burst, period)
     assert n_runs > 10_000 and abs(mean - expect) < 4 * se_b, (mean, expect, se_b)
     # The bursts are real: an i.i.d. loss at the same rate would have runs of 1 / (1 - loss).
