@@ -326,15 +326,13 @@ class FormationEnv:
 
     # ------------------------------------------------------------------ parts
     def _imitation_hit(self, a: F64) -> NDArray[np.bool_]:
-        """+1 where the action is within tolerance of the follower's correct action (the
-        rigid-slot velocity) at some instant of the last `action_delay_s` (the scorer's
-        normalized-reward rule)."""
+        """+1 where the action is within tolerance of the follower's correct action (rigid-slot
+        velocity) at some instant of the last `action_delay_s` (the scorer's reward rule)."""
         d = a[:, None] - self.correct_hist  # (E, H, N, 3)
         return np.einsum("ehnk,ehnk->ehn", d, d).min(axis=1) <= self.tol_mps**2
 
     def _imitation_hit_master_cmd(self, a: F64) -> NDArray[np.bool_]:
-        """The paper-literal variant: within tolerance of the master's raw command
-        (`normalized_reward_master_cmd`)."""
+        """The paper-literal variant, against the master's raw command (`..._master_cmd`)."""
         # |a - c|^2 = |a|^2 + |c|^2 - 2 a.c over the window, as one batched matmul (E, N, H).
         h = self.cmd_hist
         d2 = (np.einsum("enk,enk->en", a, a)[:, :, None] + np.einsum("ehk,ehk->eh", h, h)[:, None, :]
@@ -342,8 +340,7 @@ class FormationEnv:
         return d2.min(axis=-1) <= self.tol_mps**2
 
     def _correct_action(self) -> F64:
-        """(E, N, 3) each follower's correct action for the command just issued: the master's
-        command plus its commanded yaw rate crossed with the slot offset at its heading now."""
+        """(E, N, 3) each follower's rigid-slot velocity for the command just issued."""
         return rigid_slot_velocity_ned_mps(self.m_cmd, self.m_yaw_rate_cmd, self.m_yaw, self.offsets_frd_m)
 
     def _physics(self, a: F64) -> None:
