@@ -18,9 +18,12 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-# Every run is single-threaded: a worker is one core, and torch's own threads would only
-# fight the other workers for the same cores (and make timings depend on the neighbours).
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+def single_thread() -> None:
+    """Every run is single-threaded: a worker is one core, and torch's or OpenMP's own
+    threads would only fight the other workers for the same cores. Called first thing in a
+    worker process, before torch is imported there."""
+    os.environ["OMP_NUM_THREADS"] = "1"
 
 
 def _single_thread_torch() -> None:

@@ -18,7 +18,7 @@ from collections.abc import Callable, Sequence
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
-from fieldbci.campaign.execute import run_one
+from fieldbci.campaign.execute import run_one, single_thread
 
 log = logging.getLogger(__name__)
 
@@ -49,6 +49,7 @@ def _warm_up() -> None:
 
 def _worker_main(conn: Connection, parent_pid: int) -> None:
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
+    single_thread()
     _warm_up()
     while True:
         try:
@@ -140,6 +141,7 @@ class LocalPool:
 
 
 def _ray_run(task: dict[str, Any]) -> dict[str, Any]:
+    single_thread()
     return run_one(task)
 
 
