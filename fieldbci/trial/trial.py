@@ -17,6 +17,7 @@ import contextlib
 import logging
 import os
 import time
+import traceback
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -422,4 +423,12 @@ def _vehicle_failure(exc: BaseException) -> VehicleFailure | None:
 def _describe(exc: BaseException) -> str:
     if isinstance(exc, BaseExceptionGroup):
         return "; ".join(_describe(e) for e in exc.exceptions)
-    return f"{type(exc).__name__}: {exc}"
+    if str(exc):
+        return f"{type(exc).__name__}: {exc}"
+    # No message (a bare asyncio timeout): say where it was raised instead of "TimeoutError: ".
+    frames = traceback.extract_tb(exc.__traceback__)
+    ours = [f for f in frames if "fieldbci" in f.filename] or [f for f in frames if "asyncio" not in f.filename]
+    if not ours:
+        return f"{type(exc).__name__} (no message)"
+    f = ours[-1]
+    return f"{type(exc).__name__} (no message) in {f.name}, {Path(f.filename).name}:{f.lineno}"

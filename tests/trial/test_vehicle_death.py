@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import select
 import signal
 import socket
 import subprocess
@@ -68,6 +69,30 @@ def session_processes(sid: int) -> list[tuple[int, str]]:
         if int(fields[3]) == sid and fields[0] != "Z":
             found.append((int(d.name), cmd))
     return found
+
+
+def session_after_exit(sid: int, timeout_s: float = 10.0) -> list[tuple[int, str]]:
+    """The session's processes once each has had up to `timeout_s` to finish exiting
+    (pidfd: readable when the process has terminated; no polling)."""
+    deadline = time.monotonic() + timeout_s
+    for pid, _ in session_processes(sid):
+        try:
+            fd = os.pidfd_open(pid)
+        except ProcessLookupError:
+            continue
+        try:
+            select.select([fd], [], [], max(0.0, deadline - time.monotonic()))
+        finally:
+            os.close(fd)
+    return session_processes(sid)
+
+
+def alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat[stat.rindex(")") + 2] != "Z"
 
 
 def children(pid: int) -> list[int]:
@@ -162,7 +187,7 @@ def test_sigkill_of_the_vehicles_process_is_reported_and_scored_incomplete(fly_f
     assert report_s < 1.0, fly.stderr
     assert exit_s < 10.0 and rc == 1, (rc, fly.stderr)
     # Nothing of the trial's session is left: neither the trial nor any child of it.
-    assert session_processes(fly.proc.pid) == []
+    assert session_after_exit(fly.proc.pid, 0.0) == []
     err = fly.stderr
     assert "Traceback" not in err and "BrokenPipeError" not in err, err
     # MAVSDK's "Sending message failed" (one per refused datagram) at most once plus a count.
@@ -199,13 +224,32 @@ def test_sigterm_lands_and_exits_143(fly_factory: Callable[..., Fly]) -> None:
     rc = fly.proc.wait(120.0)
     print(f"\nSIGTERM: exit {rc} after {time.monotonic() - t_term:.1f} s (landing included)")
     assert rc == 143, fly.stderr
-    assert session_processes(fly.proc.pid) == []
+    assert session_after_exit(fly.proc.pid, 0.0) == []
     assert "Traceback" not in fly.stderr and "BrokenPipeError" not in fly.stderr, fly.stderr
     assert "landed: [0, 1, 2, 3]" in fly.out, fly.out
     data = read_log(fly.log)
     assert data.closed_cleanly
     (abort,) = [e for e in data.topic("/events").messages if e["kind"] == "abort"]
     assert abort["message"] == "interrupted (SIGTERM)"
+
+
+def test_sigkill_of_the_trial_leaves_a_quiet_child_that_stops(fly_factory: Callable[..., Fly]) -> None:
+    """The trial killed outright: its vehicles' child finds its pipes broken and stops, with
+    no BrokenPipeError traceback (it shares the trial's stderr: its end closes that stream)."""
+    fly = fly_factory()
+    fly.wait_line(lambda line: line.startswith("cruise"), 180.0)
+    (child,) = children(fly.proc.pid)
+    fly.proc.kill()
+    fly.proc.wait(10.0)
+    t_kill = time.monotonic()
+    with fly._changed:  # noqa: SLF001 - the reader's own condition: stderr's end = the child's exit
+        assert fly._changed.wait_for(lambda: fly._eof, 20.0), "the vehicles' process outlived its trial"
+    print(f"\nSIGKILL of the trial: its vehicles' process gone after {time.monotonic() - t_kill:.2f} s")
+    # Gone, or a zombie waiting for whoever adopted it (a container's init may reap late).
+    assert session_after_exit(fly.proc.pid) == [] and not alive(child)
+    assert "Traceback" not in fly.stderr and "BrokenPipe" not in fly.stderr, fly.stderr
+    data = read_log(fly.log)
+    assert data.truncated and len(data.vehicle(0, "truth")) > 0
 
 
 @pytest.mark.parametrize("command", ["fly", "sitl"])
