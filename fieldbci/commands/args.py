@@ -1,42 +1,35 @@
-"""Argument types shared by the commands, so the same flag means the same thing everywhere.
+"""Checks of flags shared by the commands, so the same flag means the same thing everywhere.
 
-argparse turns their ArgumentTypeError into `fieldbci CMD: error: argument --speed: ...`
-and exit 2, the same for `sitl`, `fly` and every command that takes the flag.
+Each raises FieldbciError naming the flag (`fieldbci CMD: error: --speed: ...`, exit 2),
+the same for `sitl` and `fly`.
 """
 
 from __future__ import annotations
 
-import argparse
+import math
 
+from fieldbci.errors import FieldbciError
 from fieldbci.shim.server import MAX_SPEED, MIN_SPEED
 
 FIRST_UNPRIVILEGED_PORT = 1024  # binding below needs root (CAP_NET_BIND_SERVICE) on Linux
 MAX_PORT = 65535
 
 
-def speed(text: str) -> float:
+def check_speed(value: float, flag: str = "--speed") -> float:
     """Sim time per wall time: the vehicles' range, MIN_SPEED..MAX_SPEED."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not MIN_SPEED <= value <= MAX_SPEED:  # also refuses nan
-        raise argparse.ArgumentTypeError(
-            f"must be within {MIN_SPEED:g}..{MAX_SPEED:g} x real time, got {text}")
+    if not (math.isfinite(value) and MIN_SPEED <= value <= MAX_SPEED):
+        raise FieldbciError(f"{flag}: must be within {MIN_SPEED:g}..{MAX_SPEED:g} x real time, got {value:g}")
     return value
 
 
-def base_port(text: str) -> int:
+def check_base_port(value: int, flag: str = "--base-port") -> int:
     """A UDP base port: 1024..65535, or 0 for ports chosen by the OS."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
     if 0 < value < FIRST_UNPRIVILEGED_PORT:
-        raise argparse.ArgumentTypeError(
-            f"base port {value} is below {FIRST_UNPRIVILEGED_PORT} (ports below {FIRST_UNPRIVILEGED_PORT} need root); "
-            f"use {FIRST_UNPRIVILEGED_PORT}..{MAX_PORT}, or 0 for ports chosen by the OS")
+        raise FieldbciError(
+            f"{flag}: base port {value} is below {FIRST_UNPRIVILEGED_PORT} (ports below {FIRST_UNPRIVILEGED_PORT} "
+            f"need root); use {FIRST_UNPRIVILEGED_PORT}..{MAX_PORT}, or 0 for ports chosen by the OS")
     if value < 0 or value > MAX_PORT:
-        raise argparse.ArgumentTypeError(
-            f"base port {value} is not a port: use {FIRST_UNPRIVILEGED_PORT}..{MAX_PORT}, or 0 for ports chosen by the OS")
+        raise FieldbciError(
+            f"{flag}: base port {value} is not a port: use {FIRST_UNPRIVILEGED_PORT}..{MAX_PORT}, "
+            "or 0 for ports chosen by the OS")
     return value

@@ -30,10 +30,10 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", default="expert",
                    help="follower policy: a checkpoint (.pt) from `fieldbci train`, 'expert' (privileged, "
                         "ground truth) or 'expert-telemetry' (default: expert)")
-    p.add_argument("--speed", type=args_.speed, default=5.0, help="sim time per wall time, 0.1..20 (default 5)")
+    p.add_argument("--speed", type=float, default=5.0, help="sim time per wall time, 0.1..20 (default 5)")
     p.add_argument("--seed", type=int, default=0, help="seed of the vehicles' sensors and the radio (default 0)")
     p.add_argument("--log", metavar="PATH", help="MCAP log path (default: flightlogs/fly-<mission>-<time>.mcap)")
-    p.add_argument("--base-port", type=args_.base_port, default=14540, help="UDP port of vehicle 0; vehicle k on +k (default 14540)")
+    p.add_argument("--base-port", type=int, default=14540, help="UDP port of vehicle 0; vehicle k on +k (default 14540)")
     p.add_argument("--allow-other-mission", action="store_true",
                    help="fly a checkpoint trained on another mission (same swarm size)")
     p.add_argument("--vehicles", choices=("process", "thread"), default="process",
@@ -117,6 +117,8 @@ def _notify(message: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    args_.check_speed(args.speed)  # the same range and words as `sitl`
+    args_.check_base_port(args.base_port)
     try:
         return asyncio.run(fly(args))
     except asyncio.CancelledError:

@@ -18,8 +18,8 @@ from fieldbci.shim import SitlServer
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser("sitl", help="serve a mission's vehicles as PX4-like MAVLink autopilots")
     p.add_argument("mission", metavar="MISSION", help="mission YAML file")
-    p.add_argument("--speed", type=args_.speed, default=1.0, help="sim time per wall time, 0.1..20 (default 1)")
-    p.add_argument("--base-port", type=args_.base_port, default=14540,
+    p.add_argument("--speed", type=float, default=1.0, help="sim time per wall time, 0.1..20 (default 1)")
+    p.add_argument("--base-port", type=int, default=14540,
                    help="vehicle k sends to 127.0.0.1:(P + k) and listens on P + 40 + k (default 14540)")
     p.add_argument("--bind", default="127.0.0.1", help="address the vehicles bind (default 127.0.0.1)")
     p.add_argument("--seed", type=int, default=0, help="random seed of sensor noise and gusts")
@@ -30,6 +30,8 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    args_.check_speed(args.speed)
+    args_.check_base_port(args.base_port)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(message)s")
     mission = load_mission(args.mission)

@@ -255,10 +255,10 @@ def test_sigkill_of_the_trial_leaves_a_quiet_child_that_stops(fly_factory: Calla
 @pytest.mark.parametrize("command", ["fly", "sitl"])
 def test_speed_and_base_port_mean_the_same_everywhere(command: str) -> None:
     cases = {
-        ("--speed", "50"): "argument --speed: must be within 0.1..20 x real time, got 50",
-        ("--speed", "0.05"): "argument --speed: must be within 0.1..20 x real time, got 0.05",
-        ("--base-port", "80"): "argument --base-port: base port 80 is below 1024 (ports below 1024 need root)",
-        ("--base-port", "70000"): "argument --base-port: base port 70000 is not a port",
+        ("--speed", "50"): "error: --speed: must be within 0.1..20 x real time, got 50",
+        ("--speed", "0.05"): "error: --speed: must be within 0.1..20 x real time, got 0.05",
+        ("--base-port", "80"): "error: --base-port: base port 80 is below 1024 (ports below 1024 need root)",
+        ("--base-port", "70000"): "error: --base-port: base port 70000 is not a port",
     }
     for args, needle in cases.items():
         r = subprocess.run([*FIELDBCI, command, "missions/tiny.yaml", *args], cwd=ROOT, capture_output=True,
