@@ -60,6 +60,9 @@ class ServerStats:
     physics_s: float = 0.0  # CPU time inside the swarm's step (JSBSim and its flight controller)
     chunks: int = 0
     clock_slips: int = 0
+    # Longest wall time between two passes of the wall-time jobs: a wall-time failsafe fires at
+    # the first pass after its deadline, so this bounds how late it can be on a busy machine.
+    max_wall_jobs_gap_s: float = 0.0
     datagrams_in: int = 0
     datagrams_out: int = 0
     frames_out: int = 0
@@ -241,6 +244,9 @@ class SitlServer:
                 self.stats.wall_s = now - wall_start
                 self._drain(now)
                 if now >= next_wall_jobs:
+                    if next_wall_jobs > 0.0:
+                        gap = now - (next_wall_jobs - WALL_JOBS_EVERY_S)
+                        self.stats.max_wall_jobs_gap_s = max(self.stats.max_wall_jobs_gap_s, gap)
                     next_wall_jobs = now + WALL_JOBS_EVERY_S
                     self._wall_jobs(now, next_hb)
                 target_ns = sim0 + int((now - wall0) * self.speed * NS_PER_S)

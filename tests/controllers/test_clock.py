@@ -10,7 +10,7 @@ from fieldbci.controllers.clock import ManualClock, Ticker
 
 async def _until(cond: Callable[[], bool]) -> None:
     """Yield to the loop until `cond()` holds (the caller bounds it with a timeout)."""
-    while not cond():
+    while not cond():  # noqa: ASYNC110 - the Ticker polls its clock: there is no event to await
         await asyncio.sleep(0)
 
 

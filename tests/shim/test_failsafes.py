@@ -31,6 +31,7 @@ from shim_helpers import (
 from fieldbci.controllers.clock import sleep_until
 from fieldbci.core.units import s_to_ns
 from fieldbci.shim import SitlServer
+from fieldbci.shim.server import WALL_JOBS_EVERY_S
 
 SPEED = 5.0
 
@@ -87,9 +88,12 @@ def test_offboard_loss_then_gcs_loss() -> None:
         assert v.gcs_heartbeat_wall_s is not None
         obl_after_s = obl.wall_s - v.setpoint_wall_s
         dll_after_s = dll.wall_s - v.gcs_heartbeat_wall_s
-        # Never early; late by at most the loop's wall-job period plus scheduling on a busy machine.
-        assert 1.0 <= obl_after_s <= 1.5, obl_after_s
-        assert 3.0 <= dll_after_s <= 3.5, dll_after_s
+        # Never early; late by at most one pass of the loop's wall-time jobs: on a quiet machine
+        # that is WALL_JOBS_EVERY_S, on a loaded one the longest gap the loop itself saw.
+        late_s = max(srv.stats.max_wall_jobs_gap_s, WALL_JOBS_EVERY_S) + 0.05
+        assert 1.0 <= obl_after_s <= 1.0 + late_s, (obl_after_s, late_s)
+        assert 3.0 <= dll_after_s <= 3.0 + late_s, (dll_after_s, late_s)
+        assert srv.stats.max_wall_jobs_gap_s > 0.0
         print(f"offboard loss after {obl_after_s:.3f} s, GCS loss after {dll_after_s:.3f} s (wall)")
         assert "AUTO_LOITER" in obl.message and "AUTO_RTL" in dll.message
         modes = [e.message for e in events_of(srv, 0, "mode")]
