@@ -21,6 +21,7 @@ from torch import nn
 from fieldbci.errors import FieldbciError
 from fieldbci.learning.algos import TRAINERS
 from fieldbci.learning.checkpoint import save_checkpoint
+from fieldbci.learning.config import parse_config
 from fieldbci.learning.demos import Demos, generate_demos
 from fieldbci.learning.env import EnvConfig, FormationEnv
 from fieldbci.learning.envelope import build_envelope
@@ -127,6 +128,9 @@ def train_policy(
     torch.set_num_threads(max(1, opts.threads))
     t0 = time.perf_counter()
     env_cfg = EnvConfig(**{**asdict(opts.env), "seed": opts.seed})
+    config_cls = getattr(TRAINERS[opts.algo], "config_cls", None)
+    if config_cls is not None:  # a bad --config fails before minutes of demonstrations
+        parse_config(config_cls, opts.algo_config, name=f"{opts.algo} config")
     if demos is None:
         demos = record_demos(mission, opts)
     if opts.algo in OBSERVATION_ONLY_ALGOS and float(demos.meta.get("noise_std_mps", 0.0)) > 0.0:

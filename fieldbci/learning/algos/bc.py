@@ -76,6 +76,7 @@ class _BCBase:
     """Shared loop: updates on the demonstrations, then an evaluation rollout."""
 
     algo = "bc"
+    config_cls = BCConfig
     recurrent = False
     actor: Any
 

@@ -207,6 +207,7 @@ class IlpoTrainer:
     """ILPO: stage 1 from demonstrations' observations, stage 2 from ``total_env_steps``."""
 
     algo = "ilpo"
+    config_cls = IlpoConfig
 
     def __init__(self, *, env: Any, demos: Any, config: Mapping[str, Any] | None, seed: int) -> None:
         self.env = env
