@@ -73,9 +73,12 @@ def _trial(path: Path, chunk_size: int = 16 * 1024) -> tuple[dict[str, list[tupl
                 for r in range(1, n):
                     ok = bool(rng.uniform() < 0.7)
                     log.radio(t, 0, r, distance_m=3.0, sinr_db=12.5, delivered=ok, delay_s=6e-4 if ok else math.inf,
-                              bits=2048, energy_j=5e-5)
+                              bits=2048, energy_j=5e-5, drop=None if ok else "burst", burst_bad=not ok,
+                              extra_delay_s=1e-4)
                     put("/radio", t, {"sender": 0, "receiver": r, "distance_m": 3.0, "sinr_db": 12.5, "delivered": ok,
-                                      "delay_s": 6e-4 if ok else None, "bits": 2048, "energy_j": 5e-5})
+                                      "delay_s": 6e-4 if ok else None, "bits": 2048, "energy_j": 5e-5,
+                                      "drop": None if ok else "burst", "burst_bad": not ok,
+                                      "extra_delay_s": 1e-4 if ok else None})
         log.event(3 * S, None, "failsafe", "test event", severity="warning")
         put("/events", 3 * S, {"vehicle": None, "kind": "failsafe", "message": "test event", "severity": "warning"})
         log.mission(5 * S, "hover_start", hover_index=1)
