@@ -35,6 +35,12 @@ MAX_BANK_RAD = math.radians(30.0)
 G_MPS2 = 9.80665
 
 
+# Schema fields added after checkpoints and logs were first hashed (section -> field names).
+HASH_LATER_FIELDS: dict[str, tuple[str, ...]] = {
+    "radio": ("extra_loss", "burst", "latency_s", "jitter_s"),
+}
+
+
 class MissionError(FieldbciError):
     """A mission file that cannot be flown; `details` holds one line per problem."""
 
@@ -114,8 +120,20 @@ class Mission:
 
     @property
     def sha256(self) -> str:
-        """Hash of the validated content (not of formatting), for checkpoint/mission matching."""
-        return hashlib.sha256(self.spec.model_dump_json().encode()).hexdigest()
+        """Hash of the validated content (not of formatting), for checkpoint/mission matching.
+
+        Fields the schema gained later (`HASH_LATER_FIELDS`) are left out while they hold their
+        default: a new knob must not change the hash of every mission written before it, or
+        every earlier checkpoint and log would stop matching the mission it was made on.
+        """
+        exclude: dict[str, set[str]] = {}
+        for section, names in HASH_LATER_FIELDS.items():
+            model = getattr(self.spec, section)
+            fields = type(model).model_fields
+            at_default = {n for n in names if getattr(model, n) == fields[n].default}
+            if at_default:
+                exclude[section] = at_default
+        return hashlib.sha256(self.spec.model_dump_json(exclude=exclude).encode()).hexdigest()  # type: ignore[arg-type]
 
     def summary(self) -> str:
         hp = len(self.path.hover_points)
