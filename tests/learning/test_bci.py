@@ -135,3 +135,28 @@ def test_switched_off_terms_are_not_trained(mission: Mission, demos: Demos) -> N
     for p, q in zip(tr.q_net.parameters(), q_before, strict=True):
         assert torch.equal(p.detach(), q)
     assert np.isfinite(figures["disc_loss"])
+
+
+def test_memory_matters_on_the_raw_observation_three_seeds(mission: Mission) -> None:
+    """Raw layout (no dead-reckoning, no master command, no phase), 80 % extra broadcast loss:
+    BCI's recurrent belief against the feed-forward MAGAIL actor, same demonstrations, same
+    500-step BC warm start, one adversarial iteration each, seeds 0-2, every seed asserted."""
+    loss = 0.8
+    won = []
+    for seed in (0, 1, 2):
+        cfg = EnvConfig(n_envs=16, horizon_steps=HORIZON, seed=seed, extra_loss_prob=loss, obs="raw")
+        demos = generate_demos(mission, 32, env_config=cfg, seed=seed, noise_std_mps=0.5)
+        scores = {}
+        for algo in ("bci", "magail"):
+            env = FormationEnv(mission, EnvConfig(n_envs=8, horizon_steps=HORIZON, seed=seed + 2,
+                                                  extra_loss_prob=loss, obs="raw"))
+            tr = TRAINERS[algo](env=env, demos=demos, config={"bc_warmstart_steps": 500, "bc_window": 100},
+                                seed=seed)
+            tr.train(1)
+            ev_env = FormationEnv(mission, EnvConfig(n_envs=32, horizon_steps=HORIZON, seed=1000 + seed,
+                                                     extra_loss_prob=loss, obs="raw"))
+            scores[algo] = evaluate_actor(tr.actor, ev_env, HORIZON)
+        won.append(scores["bci"]["normalized_reward"] - scores["magail"]["normalized_reward"])
+    # Measured: BCI 0.667 / 0.752 / 0.710 vs MAGAIL 0.435 / 0.585 / 0.558 (normalized reward,
+    # master-command rule); slot errors at this budget are 4-5.5 m for both and do not order.
+    assert all(d > 0.08 for d in won), won
