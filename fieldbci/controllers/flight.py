@@ -13,11 +13,11 @@ import math
 
 from mavsdk.plugins.telemetry import FlightMode
 
-from fieldbci.controllers.assembly import AssemblyPlan
 from fieldbci.controllers.fleet import Fleet
 from fieldbci.controllers.vehicle import VehicleLink
 from fieldbci.core.rates import CONTROL_DT_NS
 from fieldbci.core.units import s_to_ns
+from fieldbci.mission.assembly import AssemblyPlan
 
 log = logging.getLogger(__name__)
 

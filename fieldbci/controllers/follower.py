@@ -16,7 +16,6 @@ import time
 
 import numpy as np
 
-from fieldbci.controllers.assembly import AssemblyPlan
 from fieldbci.controllers.fleet import Fleet
 from fieldbci.controllers.flight import VehicleFailure, assemble, check_link, wall_bound_s
 from fieldbci.controllers.policies import ExpertPolicy, FollowerPolicy, expert_velocity
@@ -24,6 +23,7 @@ from fieldbci.controllers.vehicle import VehicleLink
 from fieldbci.core.rates import CONTROL_DT_NS
 from fieldbci.core.records import FollowerView
 from fieldbci.core.units import ns_to_s
+from fieldbci.mission.assembly import AssemblyPlan
 from fieldbci.radio.compute import compute_cycles
 
 log = logging.getLogger(__name__)

@@ -16,13 +16,13 @@ import math
 
 import numpy as np
 
-from fieldbci.controllers.assembly import AssemblyPlan
 from fieldbci.controllers.fleet import Fleet
 from fieldbci.controllers.flight import assemble, check_link, wall_bound_s
 from fieldbci.controllers.vehicle import VehicleLink
 from fieldbci.core.rates import CONTROL_DT_NS
 from fieldbci.core.records import MasterBroadcast
 from fieldbci.core.units import ns_to_s, period_ns, s_to_ns
+from fieldbci.mission.assembly import AssemblyPlan
 from fieldbci.mission.guidance import MasterGuidance, Phase
 from fieldbci.radio.compute import compute_cycles
 

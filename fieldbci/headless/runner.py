@@ -2,7 +2,7 @@
 
 Sequence (sim time, one clock):
 1. takeoff: every vehicle climbs straight up from its ground position to its own
-   transit layer (altitudes 2.5 m apart, ordered like the final slot altitudes);
+   transit layer (ordered like the final slot altitudes; see mission/assembly.py);
 2. assemble: each flies level, on its layer, above its slot at the spiral start, then
    all move onto their slots (the master onto the spiral start, facing along it) and wait
    until the formation has settled within `settle_tolerance_m`;
@@ -12,8 +12,9 @@ Sequence (sim time, one clock):
 4. land: each climbs or descends to its layer, flies back above its ground position and
    lands there (return-to-launch), so no vehicle ever descends onto another.
 
-Layers keep every pair apart during assembly and landing: horizontal moves happen 2.5 m
-apart in altitude, and vertical moves keep the order of vehicles sharing a column.
+Takeoff, assembly and landing fly `fieldbci.mission.assembly.assembly_plan`, the plan the
+SITL controllers fly: horizontal moves happen in layers at least `min_separation_m` apart
+in altitude, and vertical moves keep the order of vehicles sharing a column.
 
 Followers: "expert" (privileged: the master's true state and command), "hover" (ignores
 the master and holds where it was when the cruise began: the deliberately bad follower),
@@ -41,17 +42,15 @@ from fieldbci.dynamics.state import SwarmState
 from fieldbci.dynamics.swarm import JSBSimSwarm
 from fieldbci.headless.result import HeadlessResult, MetricsRecorder
 from fieldbci.headless.settle import GpsSettleJudge
+from fieldbci.mission.assembly import assembly_plan
 from fieldbci.mission.formation import expert_follower_velocity
 from fieldbci.mission.guidance import MasterGuidance, Phase
 from fieldbci.mission.loader import Mission
-from fieldbci.mission.slots import slot_positions_ned
 from fieldbci.radio.broadcast import BroadcastLinks, log_packets
 from fieldbci.radio.compute import compute_cycles
 
 log = logging.getLogger(__name__)
 
-LAYER_SPACING_M = 2.5
-MIN_LAYER_ALT_M = 5.0
 TRUTH_EVERY_STEPS = 8  # 50 Hz truth samples at 400 Hz physics
 TAKEOFF_TIMEOUT_S = 40.0
 TRANSIT_TIMEOUT_S = 60.0
@@ -175,36 +174,22 @@ class _Trial:
             self.flog.mission(self.swarm.t_ns, phase, hover_index=hover_index, detail=detail)
 
     # --- the trial -----------------------------------------------------------------------
-    def layers(self) -> NDArray[np.float64]:
-        """(n,) transit altitude above home of each vehicle: 2.5 m apart, ordered like the
-        vehicles' final altitudes (ties by index) so column-mates never cross."""
-        start_alt = self.mission.path.spiral.start_alt_m
-        final_alt = np.concatenate([[start_alt], start_alt - self.offsets[:, 2]])
-        order = np.lexsort((np.arange(self.n), final_alt))
-        layer = np.empty(self.n)
-        base = max(float(final_alt.min()), MIN_LAYER_ALT_M)
-        layer[order] = base + LAYER_SPACING_M * np.arange(self.n)
-        return layer
-
     def run(self) -> bool:
         m = self.mission
-        ground = self.swarm.ground_offsets_ned_m
-        layer = self.layers()
-        start = m.spiral.position_ned(np.array([0.0]))[0]
-        yaw0 = float(m.spiral.heading_rad(np.array([0.0]))[0])
-        slots0 = np.vstack([start[None], slot_positions_ned(start, yaw0, self.offsets)])
+        plan = assembly_plan(m)  # the same plan the SITL controllers fly
+        slots0 = plan.slot_ned_m
 
         self.phase_log("takeoff")
         for k in range(self.n):
             self.ctl.arm(k)
             self.event(k, "arm", "armed")
-        up = np.column_stack([ground[:, 0], ground[:, 1], -layer])
+        up = plan.takeoff_points_ned_m
         self.hold_until(up, None, lambda s: bool(np.all(np.abs(s.pos_ned_m[:, 2] - up[:, 2]) < 0.5)),
                         TAKEOFF_TIMEOUT_S, "takeoff")
 
         self.phase_log("assemble")
-        yaws = np.full(self.n, yaw0)
-        above = np.column_stack([slots0[:, 0], slots0[:, 1], -layer])
+        yaws = np.full(self.n, plan.yaw0_rad)
+        above = plan.transit_points_ned_m
         self.hold_until(above, yaws, lambda s: bool(np.all(np.linalg.norm(s.pos_ned_m[:, :2] - above[:, :2], axis=1) < 0.5)),
                         TRANSIT_TIMEOUT_S, "transit to the formation")
         tol = m.path.settle_tolerance_m
@@ -220,10 +205,10 @@ class _Trial:
 
         self.phase_log("land")
         cur = self.state.pos_ned_m
-        lift = np.column_stack([cur[:, 0], cur[:, 1], -layer])
+        lift = np.column_stack([cur[:, 0], cur[:, 1], plan.layer_down_m])
         self.hold_until(lift, None, lambda s: bool(np.all(np.abs(s.pos_ned_m[:, 2] - lift[:, 2]) < 0.5)),
                         TAKEOFF_TIMEOUT_S, "climb to the return layers")
-        home = np.column_stack([ground[:, 0], ground[:, 1], -layer])
+        home = plan.takeoff_points_ned_m
         self.hold_until(home, None, lambda s: bool(np.all(np.linalg.norm(s.pos_ned_m[:, :2] - home[:, :2], axis=1) < 0.5)),
                         TRANSIT_TIMEOUT_S, "return to launch")
         for k in range(self.n):

@@ -22,7 +22,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from fieldbci.controllers.assembly import assembly_plan
 from fieldbci.controllers.clock import wall_s
 from fieldbci.controllers.fleet import ControllerTimeouts, Fleet, NullLog, TrialLog
 from fieldbci.controllers.flight import VehicleFailure, return_and_land
@@ -39,6 +38,7 @@ from fieldbci.controllers.policies import (
 )
 from fieldbci.controllers.vehicle import VehicleLink
 from fieldbci.errors import FieldbciError
+from fieldbci.mission.assembly import assembly_plan
 from fieldbci.mission.loader import Mission, load_mission
 from fieldbci.shim.server import MAX_SPEED, MIN_SPEED
 from fieldbci.trial.result import TrialProgress, TrialResult
