@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from fieldbci.api import generate_missions
+from fieldbci.controllers.flight import ARRIVE_TOL_M
 from fieldbci.headless.runner import run_headless
 from fieldbci.mission import Mission, load_mission
 from fieldbci.mission.assembly import AssemblyPlan, assembly_plan
@@ -122,9 +123,9 @@ def test_tiny_headless_and_sitl_logs_command_the_same_assembly(tmp_path: Path) -
         h, s = _targets(head, k, h_win), _targets(sitl, k, s_win)
         assert h.shape == s.shape == _planned(plan, k).shape, (k, h, s)
         np.testing.assert_allclose(h, s, atol=1e-4)  # MCAP floats: the same numbers both ways
-    # And the SITL vehicles climbed to those layers: the highest truth altitude before the
-    # assembly is each vehicle's layer.
+    # And the SITL vehicles climbed to those layers: when the assembly begins each one is
+    # at its layer, to the arrival tolerance the controllers wait for.
     for k in range(mission.n_vehicles):
         tr = sitl.vehicle(k, "truth")
         alt = -tr.vectors("pos_ned_m")[tr.t_ns < s_win[0], 2]
-        assert alt.max() == pytest.approx(plan.takeoff_alt_m(k), abs=0.6), k
+        assert alt[-1] == pytest.approx(plan.takeoff_alt_m(k), abs=ARRIVE_TOL_M + 1.0), k  # truth: plus the nav error
