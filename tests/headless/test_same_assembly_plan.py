@@ -34,7 +34,7 @@ def _missions() -> list[Mission]:
 
 
 MISSIONS = _missions()
-MAX_SIM_S = 100.0  # past every assembly here (the phases say so), short of most cruises
+MAX_SIM_S = 45.0  # past every assembly here (cruise starts by 31 s; the phases are checked)
 
 
 def _phase_window(data: FlightLogData, phase: str, after: str) -> tuple[int, int]:
@@ -88,8 +88,15 @@ def _check_headless_flies_plan(data: FlightLogData, plan: AssemblyPlan) -> None:
         assert seq.shape == want.shape, (k, seq, want)
         np.testing.assert_allclose(seq, want, atol=1e-6)
     # Every vehicle really starts where the plan's takeoff column begins.
-    truth0 = np.array([data.vehicle(k, "truth").messages[0]["pos_ned_m"] for k in range(plan.n_vehicles)])
-    np.testing.assert_allclose(truth0[:, :2], plan.ground_ned_m[:, :2], atol=0.05)
+    truth = [data.vehicle(k, "truth") for k in range(plan.n_vehicles)]
+    np.testing.assert_allclose([tr.vectors("pos_ned_m")[0, :2] for tr in truth], plan.ground_ned_m[:, :2], atol=0.05)
+    # And flown as planned, no pair came closer than min_separation_m before the cruise.
+    n_t = min(int(np.searchsorted(tr.t_ns, assemble[1])) for tr in truth)
+    pos = np.stack([tr.vectors("pos_ned_m")[:n_t] for tr in truth], axis=1)  # (T, n, 3), 50 Hz
+    d = np.linalg.norm(pos[:, :, None, :] - pos[:, None, :, :], axis=-1)
+    d[:, np.arange(plan.n_vehicles), np.arange(plan.n_vehicles)] = np.inf
+    assert data.mission is not None
+    assert d.min() >= data.mission.swarm.min_separation_m, f"closest pair {d.min():.2f} m"
 
 
 @pytest.mark.parametrize("mission", MISSIONS, ids=[m.name for m in MISSIONS])
