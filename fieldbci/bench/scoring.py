@@ -118,7 +118,11 @@ def bench_score(mission_path: str, minutes: list[float], out_dir: Path) -> list[
             "minutes": m, "messages": n_msgs, "bytes": path.stat().st_size, "generate_s": gen_s,
             "read_wall_s": w1 - w0, "score_wall_s": w2 - w1, "total_wall_s": w2 - w0,
             "read_cpu_s": c1 - c0, "total_cpu_s": c2 - c0, "cpu_s_per_minute": (c2 - c0) / m,
-            "normalized_reward": scores["normalized_reward"],
+            # A log of a fixed length ends mid-mission, so the scorer calls it incomplete and
+            # keeps its figures under `flown`: the bench reports those, and says so.
+            "complete": bool(scores.get("complete", True)),
+            "normalized_reward": (scores["normalized_reward"] if scores.get("complete", True)
+                                  else scores["flown"]["normalized_reward"]),
         })
     return rows
 

@@ -21,6 +21,7 @@ import yaml
 from fieldbci.campaign.spec import BUILTIN_POLICIES, CampaignError, CampaignModel, FamilyEntry
 from fieldbci.campaign.vary import canonical, numeric_value, path_problem, set_path
 from fieldbci.errors import FieldbciError
+from fieldbci.mission.family import generate, load_family
 from fieldbci.mission.loader import Mission, load_mission, parse_mission
 
 log = logging.getLogger(__name__)
@@ -103,13 +104,7 @@ def _generate(entry: FamilyEntry, base: Path, where: str) -> list[MissionSource]
     if fam is None:
         raise CampaignError(f"{where}.family: no such file {entry.family!r}")
     try:
-        from fieldbci.api import generate_missions  # type: ignore[attr-defined]
-    except ImportError:
-        raise CampaignError(
-            f"{where}: mission families need fieldbci.api.generate_missions, which this fieldbci lacks"
-        ) from None
-    try:
-        missions = generate_missions(str(fam), entry.n, entry.seed)
+        missions = generate(load_family(fam), entry.n, entry.seed).missions
     except FieldbciError as exc:
         raise CampaignError(f"{where}: {exc}") from None
     return [MissionSource(f"{entry.family}@{entry.seed}/{i}", m) for i, m in enumerate(missions)]

@@ -83,7 +83,7 @@ def free_udp_base(n_ports: int, *, tries: int = 200) -> int:
 
 def _sitl(mission: Any, policy_name: str, seed: int, log_path: Path,
           speed: float) -> tuple[dict[str, Any], bool, float]:
-    from fieldbci.api import Trial
+    from fieldbci.trial.trial import Trial
 
     partial = log_path.with_name(f".{log_path.name}.{os.getpid()}.partial")
 
@@ -119,12 +119,14 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
                                             float(task["speed"]))
         else:
             score, flown = _headless(mission, task["policy"], int(task["seed"]), log_path, task.get("max_sim_s"))
-        if flown and score.get("completed") and not score.get("truncated"):
+        # The scorer's own verdict (`complete`, with its reasons) decides too: a run it
+        # calls incomplete is never averaged in as a good one (report.py).
+        if flown and score.get("completed") and not score.get("truncated") and score.get("complete", True):
             status = "ok"
         else:
-            # Flown, scored, kept, but never averaged in as a good run (report.py).
             status = "incomplete"
-            error = "the trial did not finish (mission and landing)" + (
+            reasons = "; ".join(str(r.get("message", r)) for r in score.get("incomplete_reasons") or [])
+            error = (reasons or "the trial did not finish (mission and landing)") + (
                 f"; max_sim_s={task['max_sim_s']:g}" if task.get("max_sim_s") else "")
     except Exception as exc:  # a run's failure is a row, never a crashed campaign
         frames = traceback.extract_tb(exc.__traceback__)

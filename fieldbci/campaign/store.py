@@ -59,10 +59,12 @@ IDENTITY: tuple[tuple[str, pa.DataType], ...] = (
 F, N, B, J = pa.float64(), pa.int64(), pa.bool_(), pa.string()
 # The metrics of `score --json` (fieldbci.scoring.trial.score_data), by dotted name.
 METRICS: tuple[tuple[str, pa.DataType], ...] = (
-    ("source", J), ("truncated", B), ("completed", B), ("duration_s", F),
+    ("source", J), ("truncated", B), ("completed", B), ("complete", B), ("incomplete_reasons", J),
+    ("duration_s", F), ("window_s.mission", F), ("window_s.cruise_legs", F),
     ("normalized_reward", F), ("normalized_reward_master_cmd", F),
     ("mean_position_error_m", F), ("mean_position_error_cruise_m", F), ("completion_time_s", F),
-    ("energy_j.computation", F), ("energy_j.communication", F), ("energy_j.propulsion", F),
+    ("energy_j.computation", F), ("energy_j.communication", F), ("energy_j.comp_comm", F),
+    ("energy_j.propulsion", F),
     ("energy_j.total", F), ("energy_per_vehicle_j", F),
     ("min_separation_m", F), ("min_separation_pair", J), ("min_separation_t_s", F),
     ("separation_violations", N), ("separation_violation_s", F),
@@ -70,7 +72,12 @@ METRICS: tuple[tuple[str, pa.DataType], ...] = (
     ("link.transmissions", N), ("link.delivered", N), ("link.delivery_ratio", F),
     ("link.delay_s", F), ("link.delay_p95_s", F), ("link.delay_max_s", F),
     ("phases_s.cruise_start", F), ("phases_s.cruise_end", F), ("phases_s.end", F),
-    ("phases_s.hovers", J), ("warnings", J), ("per_vehicle", J), ("extra_json", J),
+    ("phases_s.hovers", J), ("warnings", J), ("per_vehicle", J),
+    # An incomplete run's figures over what it flew (null when the run is complete).
+    ("flown.window_s.mission", F), ("flown.window_s.cruise_legs", F), ("flown.normalized_reward", F),
+    ("flown.normalized_reward_master_cmd", F), ("flown.mean_position_error_m", F),
+    ("flown.mean_position_error_cruise_m", F), ("flown.completion_time_s", F),
+    ("extra_json", J),
 )
 # Score keys that are identity columns here (same values, taken from the run's task).
 SCORE_IDENTITY = {"log", "mission", "mission_sha256", "policy_algo", "policy_sha256", "seed", "n_followers"}

@@ -13,9 +13,7 @@ from __future__ import annotations
 
 import atexit
 import datetime as dt
-import json
 import logging
-import math
 import os
 import queue
 import threading
@@ -35,6 +33,9 @@ from fieldbci.core.units import period_ns, s_to_ns
 from fieldbci.errors import FieldbciError
 from fieldbci.mission.loader import Mission
 from fieldbci.telemetry import foxglove
+from fieldbci.telemetry.encoding import encode as _encode
+from fieldbci.telemetry.encoding import num as _num
+from fieldbci.telemetry.encoding import vec as _vec
 from fieldbci.telemetry.schemas import (
     END_METADATA_NAME,
     FORMAT_VERSION,
@@ -64,45 +65,6 @@ def _close_open_logs() -> None:
 
 
 atexit.register(_close_open_logs)
-
-
-def _vec(x: Any) -> list[float] | None:
-    if x is None:
-        return None
-    return np.asarray(x, dtype=np.float64).reshape(-1).tolist()  # type: ignore[no-any-return]
-
-
-def _num(x: Any) -> float | None:
-    if x is None:
-        return None
-    v = float(x)
-    return v if math.isfinite(v) else None
-
-
-def _sanitize(obj: Any) -> Any:
-    """Non-finite floats become null (JSON has no NaN/inf; Foxglove rejects them)."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: _sanitize(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_sanitize(v) for v in obj]
-    if isinstance(obj, np.generic):
-        return _sanitize(obj.item())
-    if isinstance(obj, np.ndarray):
-        return _sanitize(obj.tolist())
-    return obj
-
-
-# One encoder for every message: json.dumps with arguments builds a new one per call.
-_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
-
-
-def _encode(msg: Mapping[str, Any]) -> bytes:
-    try:
-        return _ENCODER.encode(msg).encode()
-    except (ValueError, TypeError):
-        return _ENCODER.encode(_sanitize(msg)).encode()
 
 
 class FlightLog:
