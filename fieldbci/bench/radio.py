@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import ValidationError
 
+from fieldbci.core.units import period_ns
 from fieldbci.errors import FieldbciError
 from fieldbci.mission import load_mission
 from fieldbci.mission.schema import Burst, Radio
@@ -65,15 +66,15 @@ def _radio(args: argparse.Namespace) -> Radio:
 def _run(radio: Radio, links: int, packets: int, distance_m: float, seed: int) -> dict[str, NDArray[Any]]:
     """Every packet's fate, (packets, links) arrays, and the CPU time of the channel calls."""
     ch = Channel(radio, links, seed)
-    period_ns = int(round(1e9 / radio.broadcast_hz))
+    dt_ns = period_ns(radio.broadcast_hz)
     d = np.full(links, distance_m)
     out = {k: np.zeros((packets, links), dtype=bool) for k in ("delivered", "outage", "extra", "burst")}
     extra_delay = np.zeros((packets, links))
     tx_delay = np.full((packets, links), np.nan)
     c0 = time.process_time()  # CPU time: the steady figure on a shared machine
     for k in range(packets):
-        ch.release(k * period_ns)
-        pk = ch.send(k * period_ns, d)
+        ch.release(k * dt_ns)
+        pk = ch.send(k * dt_ns, d)
         out["delivered"][k], out["outage"][k] = pk.delivered, pk.outage
         out["extra"][k], out["burst"][k] = pk.extra_drop, pk.burst_drop
         extra_delay[k] = pk.extra_delay_s

@@ -7,6 +7,7 @@ import json
 import sys
 from typing import Any
 
+from fieldbci.core.units import NS_PER_S
 from fieldbci.telemetry.reader import read_log
 
 
@@ -25,8 +26,8 @@ def _info(path: str) -> dict[str, Any]:
     t0, t1 = data.time_span_ns()
     topics = [
         {"topic": name, "schema": t.schema_name, "messages": len(t),
-         "start_s": round(float(t.t_ns.min()) / 1e9, 3) if len(t) else None,
-         "end_s": round(float(t.t_ns.max()) / 1e9, 3) if len(t) else None}
+         "start_s": round(float(t.t_ns.min()) / NS_PER_S, 3) if len(t) else None,
+         "end_s": round(float(t.t_ns.max()) / NS_PER_S, 3) if len(t) else None}
         for name, t in sorted(data.topics.items())
     ]
     return {
@@ -38,9 +39,9 @@ def _info(path: str) -> dict[str, Any]:
         "closed_cleanly": data.closed_cleanly,
         "chunks": data.chunks,
         "messages": data.message_count,
-        "start_s": t0 / 1e9,
-        "end_s": t1 / 1e9,
-        "duration_s": (t1 - t0) / 1e9,
+        "start_s": t0 / NS_PER_S,
+        "end_s": t1 / NS_PER_S,
+        "duration_s": (t1 - t0) / NS_PER_S,
         "metadata": data.metadata,
         "topics": topics,
     }

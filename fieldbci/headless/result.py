@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from fieldbci.core.units import ns_to_s
 from fieldbci.dynamics.state import SwarmState
 from fieldbci.mission.formation import slot_errors_m
 from fieldbci.mission.guidance import Phase
@@ -114,7 +115,7 @@ class MetricsRecorder:
         if d[j] < self.min_sep:
             self.min_sep = float(d[j])
             self.min_pair = (int(self._iu[0][j]), int(self._iu[1][j]))
-            self.min_sep_t_s = s.t_ns * 1e-9
+            self.min_sep_t_s = ns_to_s(s.t_ns)
         if d[j] < self.min_sep_allowed:
             self.violation_samples += 1
         self.energy_j += s.propulsion_power_w * SAMPLE_DT_S
@@ -141,7 +142,7 @@ class MetricsRecorder:
                cpu_s: float, channel: BroadcastLinks) -> HeadlessResult:
         mk = self.marks
         done = "cruise_start" in mk and "cruise_end" in mk
-        completion = (mk["cruise_end"] - mk["cruise_start"]) * 1e-9 if done else float("nan")
+        completion = ns_to_s(mk["cruise_end"] - mk["cruise_start"]) if done else float("nan")
         tr = np.array(self._track) if self._track else np.array([np.nan])
         return HeadlessResult(
             mission_name=self.mission.name, policy=policy, seed=seed, completed=completed, sim_s=sim_s,

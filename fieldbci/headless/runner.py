@@ -35,6 +35,7 @@ from numpy.typing import NDArray
 
 from fieldbci.core.rates import CONTROL_DT_NS, PHYSICS_DT_NS
 from fieldbci.core.records import FollowerView, MasterBroadcast
+from fieldbci.core.units import ns_to_s, period_ns, s_to_ns
 from fieldbci.dynamics.controller import Mode
 from fieldbci.dynamics.parallel import ParallelJSBSimSwarm
 from fieldbci.dynamics.sensors import NavErrorModel
@@ -98,7 +99,7 @@ class _Trial:
         self.policy_name = self.kind if self.kind != "learned" else str(getattr(policy, "algo", type(policy).__name__))
         self.seed = seed
         self.flog = flog
-        self.max_sim_ns = None if max_sim_s is None else int(max_sim_s * 1e9)
+        self.max_sim_ns = None if max_sim_s is None else s_to_ns(max_sim_s)
         ss = np.random.SeedSequence(seed)
         radio_seed, sensor_seed, world_seed, fix_seed = ss.spawn(4)
         world = int(world_seed.generate_state(1)[0])
@@ -128,7 +129,7 @@ class _Trial:
     def advance_control_period(self) -> None:
         """One 50 ms control period of physics, sampling truth at 50 Hz."""
         end = self._steps + CONTROL_DT_NS // PHYSICS_DT_NS
-        self.nav.step(CONTROL_DT_NS * 1e-9)
+        self.nav.step(ns_to_s(CONTROL_DT_NS))
         while self._steps < end:
             # Step to the next 50 Hz truth sample or the end of the period, whichever first:
             # as few step() calls as possible (each is a round trip for a parallel swarm).
@@ -149,7 +150,7 @@ class _Trial:
     def hold_until(self, targets: NDArray[np.float64], yaw: NDArray[np.float64] | None,
                    done: Callable[[SwarmState], bool], timeout_s: float, what: str) -> bool:
         """Command position setpoints (n, 3) each control step until `done` or the timeout."""
-        t_end = self.swarm.t_ns + int(timeout_s * 1e9)
+        t_end = self.swarm.t_ns + s_to_ns(timeout_s)
         while True:
             for k in range(self.n):
                 y = None if yaw is None else float(yaw[k])
@@ -213,7 +214,7 @@ class _Trial:
                         TRANSIT_TIMEOUT_S, "return to launch")
         for k in range(self.n):
             self.ctl.land(k)
-        t_end = self.swarm.t_ns + int(LAND_TIMEOUT_S * 1e9)
+        t_end = self.swarm.t_ns + s_to_ns(LAND_TIMEOUT_S)
         while not all(self.ctl.mode(k) == Mode.IDLE for k in range(self.n)):
             if self.flog is not None:
                 for k in range(self.n):
@@ -234,13 +235,13 @@ class _Trial:
         if self.kind == "learned":
             self.policy.reset(self.nf)
         tol = m.path.settle_tolerance_m
-        bcast_period_ns = int(round(1e9 / m.radio.broadcast_hz))
+        bcast_period_ns = period_ns(m.radio.broadcast_hz)
         next_bcast_ns = self.swarm.t_ns
         t0_ns = self.swarm.t_ns
         hold_pos = self.state.pos_ned_m[1:].copy()
         prev_action = np.zeros((self.nf, 3))
         settled_logged = -1
-        dt_s = CONTROL_DT_NS * 1e-9
+        dt_s = ns_to_s(CONTROL_DT_NS)
         self.phase = int(Phase.CRUISE)
         self.phase_log("cruise_start")
         while True:
@@ -252,7 +253,7 @@ class _Trial:
             m_est = self.nav.position(s.pos_ned_m[0:1])[0]
             self.fixes.sample(t_ns, s.pos_ned_m)
             is_settled = self.fixes.settled(myaw, self.offsets, tol)
-            out = guidance.step((t_ns - t0_ns) * 1e-9, dt_s, m_est[None], np.array([is_settled]))
+            out = guidance.step(ns_to_s(t_ns - t0_ns), dt_s, m_est[None], np.array([is_settled]))
             vel_cmd, yaw_cmd = out.vel_cmd_ned_mps[0], float(out.yaw_cmd_rad[0])
             self.metrics.track(mpos, out.ref_pos_ned_m[0])
             hi = int(out.hover_index[0])
@@ -294,7 +295,7 @@ class _Trial:
                     else:
                         self.flog.setpoint(t_ns, k, actions[i], yaw_rad=yaws[i], mode="velocity")
                     latest = self.channel.latest[i]
-                    age = None if latest is None else (t_ns - latest.t_sent_ns) * 1e-9
+                    age = None if latest is None else ns_to_s(t_ns - latest.t_sent_ns)
                     self.flog.policy(t_ns, k, actions[i], obs_age_s=age,
                                      belief_norm=self._belief_norm(i), compute_cycles=self.cycles)
             prev_action = actions
@@ -342,7 +343,7 @@ class _Trial:
         yaws: list[float | None] = []
         for i in range(nf):
             latest = self.channel.latest[i]
-            age = math.inf if latest is None else (s.t_ns - latest.t_sent_ns) * 1e-9
+            age = math.inf if latest is None else ns_to_s(s.t_ns - latest.t_sent_ns)
             views.append(FollowerView(
                 t_ns=s.t_ns, follower_index=i, pos_ned_m=_t3(gps[i]), vel_ned_mps=_t3(vel[i]),
                 yaw_rad=float(s.rpy_rad[i + 1, 2]), slot_offset_frd_m=_t3(self.offsets[i]),
@@ -377,6 +378,6 @@ def run_headless(mission: Mission, *, follower_policy: str | FollowerPolicyLike 
         if isinstance(trial.swarm, ParallelJSBSimSwarm):
             trial.swarm.close()
     return trial.metrics.result(
-        policy=trial.policy_name, seed=seed, completed=completed, sim_s=trial.swarm.t_ns * 1e-9,
+        policy=trial.policy_name, seed=seed, completed=completed, sim_s=ns_to_s(trial.swarm.t_ns),
         wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0, channel=trial.channel,
     )

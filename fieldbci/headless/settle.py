@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fieldbci.core.rates import GPS_AVG_FIXES, GPS_FIX_HZ
+from fieldbci.core.units import period_ns
 from fieldbci.mission.formation import slot_errors_m
 
 
@@ -24,7 +25,7 @@ class GpsSettleJudge:
         self.n = n_vehicles
         self.gps_noise_m = float(gps_noise_m)
         self.rng = rng
-        self.period_ns = int(round(1e9 / GPS_FIX_HZ))
+        self.period_ns = period_ns(GPS_FIX_HZ)
         self.next_fix_ns: int | None = None
         self.fixes: list[NDArray[np.float64]] = []  # newest last, each (n, 3)
 

@@ -39,6 +39,7 @@ from numpy.typing import NDArray
 
 from fieldbci.core.frames import wrap_pi
 from fieldbci.core.rates import CONTROL_HZ
+from fieldbci.core.units import NS_PER_S
 from fieldbci.dynamics.sensors import NavErrorModel
 from fieldbci.learning.obs import DEFAULT_OBS_KIND, OBS_KINDS, build_obs, obs_dim
 from fieldbci.mission.formation import (
@@ -370,7 +371,7 @@ class FormationEnv:
 
     def _t_ns(self) -> NDArray[np.int64]:
         """(E, 1) each env's clock in integer ns, the channel's time."""
-        return np.round(self.t_s * 1e9).astype(np.int64)[:, None]
+        return np.round(self.t_s * NS_PER_S).astype(np.int64)[:, None]
 
     def _broadcast(self, mask: NDArray[np.bool_]) -> None:
         """Where a broadcast is due, send the master's state to every follower through the radio."""
@@ -401,7 +402,7 @@ class FormationEnv:
         gps = self.f_pos + nav.pos_err_m[:, 1:]
         vel = self.f_vel + nav.vel_err_mps[:, 1:]
         b, has = ch.newest, ch.has
-        age = self.t_s[:, None] - ch.newest_sent_ns * 1e-9
+        age = self.t_s[:, None] - ch.newest_sent_ns / NS_PER_S
         obs = build_obs(
             self.config.obs, gps, vel, b["pos"], b["vel"], b["yaw"], b["cmd"], b["phase"], has, age,
             self.offsets_frd_m,

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, DTypeLike, NDArray
 
+from fieldbci.core.units import NS_PER_S
 from fieldbci.mission.schema import Radio
 from fieldbci.radio.burst import p_bad_after
 from fieldbci.radio.link import outage_probability, transmit
@@ -162,7 +163,7 @@ class Channel:
             u = self._burst_rng.random((2, m))
             last = f["_last_ns"][rows]
             prev = np.where(last == NONE_NS, np.nan, f["_bad"][rows].astype(np.float64))
-            bad = u[0] < p_bad_after(r.burst, prev, (t - last) * 1e-9)
+            bad = u[0] < p_bad_after(r.burst, prev, (t - last) / NS_PER_S)
             p_drop = np.where(bad, r.burst.bad_loss, r.burst.good_loss)
             burst_drop = (u[1] < p_drop) & ~outage & ~extra
             f["_bad"][rows] = bad
@@ -192,7 +193,7 @@ class Channel:
             self._grow()
             free = self._arrive_ns[rows] == EMPTY_NS
         slot = np.argmax(free, axis=-1)
-        arrive = t[ok] + np.round(delay_s[ok] * 1e9).astype(np.int64)
+        arrive = t[ok] + np.round(delay_s[ok] * NS_PER_S).astype(np.int64)
         self._arrive_ns[rows, slot] = arrive
         self._next_arrive_ns = min(self._next_arrive_ns, int(arrive.min()))
         self._sent_ns[rows, slot] = t[ok]

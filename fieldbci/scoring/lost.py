@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from fieldbci.core.units import s_to_ns
+
 LOST_ERROR_M = 5.0
 LOST_DURATION_S = 5.0
 
@@ -26,7 +28,7 @@ def followers_lost(
     sel = (t_ns >= t0_ns) & (t_ns <= t1)
     t, err = t_ns[sel], error_m[sel]
     lost: list[int] = []
-    need_ns = int(round(duration_s * 1e9))
+    need_ns = s_to_ns(duration_s)
     for i in range(err.shape[1]):
         above = ~(err[:, i] <= threshold_m)  # NaN -> above
         start: int | None = None

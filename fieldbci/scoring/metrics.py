@@ -12,12 +12,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 # The correct action of the normalized reward lives with the formation geometry.
+from fieldbci.core.units import NS_PER_S
 from fieldbci.mission.formation import rigid_slot_velocity_ned_mps as rigid_slot_velocity_ned_mps
 from fieldbci.mission.schema import Radio
 from fieldbci.radio.compute import compute_energy_j
 from fieldbci.radio.link import db_to_linear, rate_bps, tx_energy_j
 
-NS = 1_000_000_000
+NS = NS_PER_S
 # A follower command older than this no longer counts as "what it commands now" (a follower
 # that stopped commanding must not keep scoring with its last setpoint).
 STALE_COMMAND_S = 0.25

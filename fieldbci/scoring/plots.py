@@ -11,10 +11,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from fieldbci.core.units import NS_PER_S
 from fieldbci.mission.loader import Mission  # noqa: E402
 from fieldbci.scoring.trial import TrialSeries  # noqa: E402
 
-NS = 1_000_000_000
+NS = NS_PER_S
 
 
 LABELLED_PHASES = ("takeoff", "assemble", "cruise_start", "cruise_end", "land", "landed")

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from fieldbci.controllers.fleet import Failure
+from fieldbci.core.units import ns_to_s
 
 
 @dataclass(frozen=True)
@@ -73,7 +74,7 @@ class TrialResult:
             "completed": self.completed,
             "aborted": self.aborted,
             "abort_reason": self.abort_reason,
-            "failures": [{"vehicle": f.k, "kind": f.kind, "message": f.message, "t_s": f.t_ns / 1e9}
+            "failures": [{"vehicle": f.k, "kind": f.kind, "message": f.message, "t_s": ns_to_s(f.t_ns)}
                          for f in self.failures],
             "landed": {str(k): v for k, v in self.landed.items()},
             "sim_s": self.sim_s,

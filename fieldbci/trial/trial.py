@@ -37,6 +37,7 @@ from fieldbci.controllers.policies import (
     policy_sha256,
 )
 from fieldbci.controllers.vehicle import VehicleLink
+from fieldbci.core.units import ns_to_s
 from fieldbci.errors import FieldbciError
 from fieldbci.mission.assembly import assembly_plan
 from fieldbci.mission.loader import Mission, load_mission
@@ -282,7 +283,7 @@ class Trial:
                         "info" if fleet.cruise_done.is_set() and not self._abort_reason else "error")
         for link in self._links:
             link.stop_streams()
-        sim_s = (self.truth.now_ns() - t_sim0) / 1e9
+        sim_s = ns_to_s(self.truth.now_ns() - t_sim0)
         wall = wall_s() - self._t_wall0
         cpu = time.process_time() - self._cpu0
         # Links first: MAVSDK keeps sending heartbeats and would log every refused datagram.
@@ -395,7 +396,7 @@ class Trial:
         fleet = self.fleet
         assert fleet is not None
         p = fleet.progress
-        sim_s = (self.truth.now_ns() - t0_ns) / 1e9
+        sim_s = ns_to_s(self.truth.now_ns() - t0_ns)
         wall = wall_s() - self._t_wall0
         return TrialProgress(
             stage=p.stage, phase=p.phase, hover_index=p.hover_index,

@@ -2,7 +2,7 @@
 
 `TruthRecorder` is the shim's per-step hook: it keeps the newest `SwarmState` (the clock
 the controllers pace themselves on, and the positions the radio needs) and logs ground
-truth on /uav{k}/truth at TRUTH_HZ. It runs on the shim's thread; `FlightLog` is safe to
+truth on /uav{k}/truth at core.rates.TRUTH_LOG_HZ. It runs on the shim's thread; `FlightLog` is safe to
 feed from several threads.
 
 `RadioWorld` is the master-to-follower radio (`fieldbci.radio.broadcast`, the one channel
@@ -18,13 +18,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from fieldbci.core.rates import TRUTH_LOG_DT_NS
 from fieldbci.core.records import MasterBroadcast
 from fieldbci.mission.loader import Mission
 from fieldbci.radio.broadcast import BroadcastLinks, log_packets
 from fieldbci.radio.channel import RADIO_STREAM
-
-TRUTH_HZ = 50
-TRUTH_PERIOD_NS = 1_000_000_000 // TRUTH_HZ
 
 
 class TruthRecorder:
@@ -54,7 +52,7 @@ class TruthRecorder:
         if self.log is not None and t >= self._next_truth_ns:
             for k in range(self.n_vehicles):
                 self.log.truth(t, k, state)
-            self._next_truth_ns = t - t % TRUTH_PERIOD_NS + TRUTH_PERIOD_NS
+            self._next_truth_ns = t - t % TRUTH_LOG_DT_NS + TRUTH_LOG_DT_NS
 
     def true_positions_ned_m(self) -> NDArray[np.float64] | None:
         st = self.state
