@@ -22,14 +22,13 @@ import os
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from fieldbci.errors import FieldbciError
 
 # The loader's formatter turns pydantic errors into "field.path: problem" lines; reused so
 # campaign and mission errors read the same.
-from fieldbci.mission.loader import _format_validation
+from fieldbci.mission.loader import _format_validation, yaml_mapping
 
 BUILTIN_POLICIES: tuple[str, ...] = ("expert", "expert-telemetry", "hover")
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9_.-]*$"
@@ -83,16 +82,7 @@ class CampaignModel(_Strict):
 
 def parse_campaign_text(text: str, source: str = "<string>") -> CampaignModel:
     """YAML text -> validated model (structure only; files and paths are checked by `cells`)."""
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        raise CampaignError(f"{source}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
-    if data is None:
-        raise CampaignError(f"{source}: empty campaign file")
-    if not isinstance(data, dict):
-        raise CampaignError(f"{source}: a campaign must be a YAML mapping, got {type(data).__name__}")
+    data = yaml_mapping(text, source, "campaign", CampaignError)
     grid = data.get("grid")
     if isinstance(grid, dict) and not grid:
         raise CampaignError(f"{source}: invalid campaign", details=["grid: empty: give grid.mission and grid.policy"])

@@ -43,6 +43,7 @@ from fieldbci.mission.loader import (
     _format_validation,
     geometry_errors,
     parse_mission,
+    yaml_mapping,
 )
 from fieldbci.mission.schema import SLOT_OFFSETS_FRD, MissionModel
 from fieldbci.radio.link import outage_probability
@@ -99,16 +100,7 @@ def is_family_data(data: Any) -> bool:
 
 def parse_family(text: str, source: str = "<string>") -> Family:
     """Parse and validate family YAML text; FamilyError lists every problem with its field path."""
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        raise FamilyError(f"{source}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
-    if data is None:
-        raise FamilyError(f"{source}: empty family file")
-    if not isinstance(data, dict):
-        raise FamilyError(f"{source}: a family must be a YAML mapping, got {type(data).__name__}")
+    data = yaml_mapping(text, source, "family", FamilyError)
     if "family" not in data:
         hint = " (this looks like a mission: it has `name:`)" if "name" in data else ""
         raise FamilyError(f"{source}: not a family file: no top-level `family:` key{hint}")

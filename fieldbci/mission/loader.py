@@ -230,18 +230,26 @@ def geometry_errors(m: Mission) -> list[str]:
     return errs
 
 
-def parse_mission(text: str, source: str = "<string>") -> Mission:
-    """Parse and validate mission YAML text. Raises MissionError listing every problem."""
+
+def yaml_mapping(text: str, source: str, kind: str, error: type[FieldbciError]) -> dict[str, Any]:
+    """`yaml.safe_load` of a file that must hold one mapping (a mission, a family, a campaign):
+    YAML syntax errors with line and column, an empty file and a non-mapping become `error`."""
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        raise MissionError(f"{source}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+        raise error(f"{source}: not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
     if data is None:
-        raise MissionError(f"{source}: empty mission file")
+        raise error(f"{source}: empty {kind} file")
     if not isinstance(data, dict):
-        raise MissionError(f"{source}: a mission must be a YAML mapping, got {type(data).__name__}")
+        raise error(f"{source}: a {kind} must be a YAML mapping, got {type(data).__name__}")
+    return data
+
+
+def parse_mission(text: str, source: str = "<string>") -> Mission:
+    """Parse and validate mission YAML text. Raises MissionError listing every problem."""
+    data = yaml_mapping(text, source, "mission", MissionError)
     try:
         spec = MissionModel.model_validate(data)
     except ValidationError as exc:
