@@ -140,7 +140,14 @@ class MlpActor(nn.Module):
 
 @register_actor("belief")
 class BeliefActor(nn.Module):
-    """Recurrent Gaussian actor: belief b_t = GRU([enc(o_t), a_{t-1}], b_{t-1}), mean = MLP(b_t).
+    """Recurrent Gaussian actor: belief b_t = GRU([enc(o_t), a_{t-1}], b_{t-1}), mean = MLP(b_t),
+    or, with `obs_skip`, mean = MLP([b_t, enc(o_t)]).
+
+    The skip lets the head read the current observation directly, so the belief only has to
+    carry what the observation lacks. Without it every action passes through the GRU's gates,
+    and behaviour cloning on 20 Hz demonstrations leans on the previous action (the copycat
+    shortcut): on the spiral_5 family a warm-started actor without the skip held its slots to
+    2.3 m in the POMDP, where a feed-forward BC actor on the same demonstrations held 0.8 m.
 
     `encode`, `gru` and `head` are public so algorithms can train the belief (BCI's
     discriminator and regularisers read `beliefs` from `unroll`).
@@ -150,16 +157,18 @@ class BeliefActor(nn.Module):
 
     def __init__(
         self, obs_dim: int, act_dim: int = 3, belief_dim: int = 128, hidden: int = 128,
-        init_log_std: float = -0.5,
+        init_log_std: float = -0.5, obs_skip: bool = False,
     ) -> None:
         super().__init__()
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
         self.belief_dim, self.hidden = int(belief_dim), int(hidden)
+        self.obs_skip = bool(obs_skip)
         self.init_log_std = float(init_log_std)
         self.obs_norm = ObsNormalizer(self.obs_dim)
         self.encoder = nn.Sequential(nn.Linear(self.obs_dim, self.hidden), nn.Tanh())
         self.gru = nn.GRU(self.hidden + self.act_dim, self.belief_dim)
-        self.head = _mlp([self.belief_dim, self.hidden, self.act_dim])
+        head_in = self.belief_dim + (self.hidden if self.obs_skip else 0)
+        self.head = _mlp([head_in, self.hidden, self.act_dim])
         _small_last_layer(self.head)
         self.log_std = nn.Parameter(torch.full((self.act_dim,), self.init_log_std))
 
@@ -167,25 +176,29 @@ class BeliefActor(nn.Module):
         """Zero belief (batch, belief_dim) for the start of an episode."""
         return torch.zeros(batch, self.belief_dim, device=self.log_std.device)
 
-    def _inputs(self, obs: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
-        return torch.cat([self.encoder(self.obs_norm(obs)), prev_action / ACTION_SCALE_MPS], dim=-1)
+    def _inputs(self, enc: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
+        return torch.cat([enc, prev_action / ACTION_SCALE_MPS], dim=-1)
+
+    def _mean(self, beliefs: torch.Tensor, enc: torch.Tensor) -> torch.Tensor:
+        return self.head(torch.cat([beliefs, enc], dim=-1) if self.obs_skip else beliefs)
 
     def step(
         self, obs: torch.Tensor, prev_action: torch.Tensor, h: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """One step: obs (B, obs_dim), prev_action (B, 3), h (B, belief_dim) -> (mean (B, 3), h')."""
-        x = self._inputs(obs, prev_action)[None]
-        out, _ = self.gru(x, h[None])
+        enc = self.encoder(self.obs_norm(obs))
+        out, _ = self.gru(self._inputs(enc, prev_action)[None], h[None])
         b = out[0]
-        return self.head(b), b
+        return self._mean(b, enc), b
 
     def unroll(
         self, obs: torch.Tensor, prev_action: torch.Tensor, h0: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Over a sequence: obs (T, B, obs_dim), prev_action (T, B, 3), h0 (B, belief_dim)
         -> (means (T, B, 3), beliefs (T, B, belief_dim)); beliefs[t] is b_t after o_t."""
-        beliefs, _ = self.gru(self._inputs(obs, prev_action), h0[None])
-        return self.head(beliefs), beliefs
+        enc = self.encoder(self.obs_norm(obs))
+        beliefs, _ = self.gru(self._inputs(enc, prev_action), h0[None])
+        return self._mean(beliefs, enc), beliefs
 
     def forward(
         self, obs: torch.Tensor, prev_action: torch.Tensor, h: torch.Tensor
@@ -196,4 +209,5 @@ class BeliefActor(nn.Module):
         return {
             "kind": "belief", "obs_dim": self.obs_dim, "act_dim": self.act_dim,
             "belief_dim": self.belief_dim, "hidden": self.hidden, "init_log_std": self.init_log_std,
+            "obs_skip": self.obs_skip,
         }

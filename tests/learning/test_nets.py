@@ -27,9 +27,10 @@ def test_mlp_shapes_and_spec_round_trip() -> None:
     assert "obs_norm.mean" in a.state_dict()  # the normaliser travels with the weights
 
 
-def test_belief_step_equals_unroll() -> None:
+@pytest.mark.parametrize("obs_skip", [False, True])
+def test_belief_step_equals_unroll(obs_skip: bool) -> None:
     torch.manual_seed(0)
-    a = BeliefActor(D, belief_dim=16, hidden=8)
+    a = BeliefActor(D, belief_dim=16, hidden=8, obs_skip=obs_skip)
     a.obs_norm.update(torch.randn(100, D) * 3 + 1)
     t, b = 6, 4
     obs, prev = torch.randn(t, b, D), torch.randn(t, b, 3)
@@ -45,6 +46,26 @@ def test_belief_step_equals_unroll() -> None:
     c = build_actor(a.spec())
     c.load_state_dict(a.state_dict())
     torch.testing.assert_close(c.unroll(obs, prev, h0)[0], means)
+    assert c.spec()["obs_skip"] is obs_skip
+
+
+def test_belief_skip_reads_the_current_observation() -> None:
+    """With the skip, the mean moves with o_t at a fixed belief; without it, it cannot."""
+    torch.manual_seed(1)
+    b = 4
+    obs, prev = torch.randn(b, D), torch.zeros(b, 3)
+    for skip in (False, True):
+        a = BeliefActor(D, belief_dim=16, hidden=8, obs_skip=skip)
+        h = torch.randn(b, 16)
+        enc_a, enc_b = a.encoder(a.obs_norm(obs)), a.encoder(a.obs_norm(obs + 1.0))
+        moved = (a._mean(h, enc_a) - a._mean(h, enc_b)).abs().max().item()
+        assert (moved > 1e-4) is skip, (skip, moved)
+
+
+def test_old_belief_spec_without_skip_still_builds() -> None:
+    spec = BeliefActor(D, belief_dim=16, hidden=8).spec()
+    del spec["obs_skip"]  # checkpoints written before the skip existed
+    assert build_actor(spec).obs_skip is False
 
 
 def test_normalizer_matches_numpy_and_clips() -> None:

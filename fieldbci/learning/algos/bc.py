@@ -43,6 +43,8 @@ class BCConfig(LearnerConfig):
     """GRU belief size (bc_rnn)."""
     rnn_hidden: int = 128
     """Encoder and head width (bc_rnn)."""
+    obs_skip: bool = False
+    """bc_rnn: the head also reads the encoded current observation (`BeliefActor.obs_skip`)."""
     tbptt_steps: int = 50
     """Truncation length of backpropagation through time (bc_rnn)."""
     rnn_batch_sequences: int = 32
@@ -151,7 +153,8 @@ class BCRNNTrainer(_BCBase):
     recurrent = True
 
     def _make_actor(self) -> nn.Module:
-        return BeliefActor(self.env.obs_dim, 3, belief_dim=self.cfg.belief_dim, hidden=self.cfg.rnn_hidden)
+        return BeliefActor(self.env.obs_dim, 3, belief_dim=self.cfg.belief_dim, hidden=self.cfg.rnn_hidden,
+                           obs_skip=self.cfg.obs_skip)
 
     def _update(self) -> float:
         c = self.cfg

@@ -71,6 +71,9 @@ class BciConfig(GailConfig):
     """Units of the GRU belief b_t (BMIL uses 256; 64 keeps two CPU cores busy enough)."""
     hidden: int = 64
     """Units of the observation encoder and of the policy head."""
+    obs_skip: bool = False
+    """The policy head also reads the encoded current observation beside the belief
+    (`BeliefActor`'s `obs_skip`; the shipped family policies use it)."""
     k_steps: int = 5
     """Horizon k of the forward and backward observation predictors (eqs. 18-19)."""
     zeta_forward: float = 0.2
@@ -256,7 +259,7 @@ class BciTrainer(AdversarialTrainer):
         cfg = self.config
         return BeliefActor(
             self.env.obs_dim, 3, belief_dim=cfg.belief_dim, hidden=cfg.hidden,
-            init_log_std=cfg.init_log_std,
+            init_log_std=cfg.init_log_std, obs_skip=cfg.obs_skip,
         )
 
     def _initial_hidden(self, batch: int) -> torch.Tensor:
