@@ -10,7 +10,10 @@ Sections (`--sections`, comma separated):
 - `compare`: for each mission, every algorithm trained on the same budget, demonstrations and
   seeds, then flown headless on JSBSim (`--runs` runs per algorithm, spread over the seeds,
   the same run seeds for every algorithm) and scored from the MCAP logs: normalized reward,
-  position error, completion time, energy with 95% CIs, and training wall time.
+  position error, completion time, energy with 95% CIs, and training wall time;
+- `robustness`, `generalisation`, `ablation`: given policies (`--policies NAME=PATH,...`)
+  flown through the campaign runner on missions of a family, against link quality, on
+  unseen missions, and paired against a reference (`fieldbci.bench.learning_eval`).
 """
 
 from __future__ import annotations
@@ -26,12 +29,14 @@ from typing import Any
 
 import numpy as np
 
+from fieldbci.bench import learning_eval
+from fieldbci.bench.learning_eval import EVAL_SECTIONS
 from fieldbci.errors import FieldbciError
 from fieldbci.learning.env import EnvConfig, FormationEnv, point_mass_step
 from fieldbci.mission import Mission, load_mission
 
 REPO_MISSIONS = Path(__file__).resolve().parents[2] / "missions"
-SECTIONS = ("env", "gap", "policy", "compare")
+SECTIONS = ("env", "gap", "policy", "compare", *EVAL_SECTIONS)
 COMPARE_KEYS = ("normalized_reward", "normalized_reward_master_cmd", "mean_position_error_cruise_m",
                 "completion_time_s", "energy_j.comp_comm")
 
@@ -44,7 +49,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algos", default="bci,magail,ilpo,bc,bc_rnn", help="algorithms to compare")
     p.add_argument("--seeds", default="0,1", help="training seeds")
     p.add_argument("--steps", type=int, default=200_000, help="env-step budget of every algorithm")
-    p.add_argument("--runs", type=int, default=20, help="JSBSim runs per algorithm and mission")
+    p.add_argument("--runs", type=int, default=None,
+                   help="JSBSim runs per algorithm and mission (compare, default 20) or per point (robustness, "
+                        "generalisation, ablation: default 10, spread over the missions)")
     p.add_argument("--demo-episodes", type=int, default=50)
     p.add_argument("--demo-noise", type=float, default=0.0, help="DART noise (m/s) when recording demos")
     p.add_argument("--envs", type=int, default=EnvConfig.n_envs, help="training envs")
@@ -55,6 +62,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=1, help="processes for training and JSBSim runs")
     p.add_argument("--out-dir", default="flightlogs/bench-learning", help="checkpoints and MCAP logs")
     p.add_argument("--json", metavar="PATH", default=None, help="write all figures as JSON")
+    learning_eval.add_arguments(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -71,6 +79,9 @@ def run(args: argparse.Namespace) -> int:
         raise FieldbciError(f"--config is not JSON: {exc}") from None
     if not 0.0 <= args.extra_loss <= 1.0:
         raise FieldbciError(f"--extra-loss must be in [0, 1], got {args.extra_loss}")
+    evals = [s for s in sections if s in EVAL_SECTIONS]
+    # Every evaluation flag is checked before any section runs.
+    eval_settings = learning_eval.settings(args, evals) if evals else None
     torch.set_num_threads(1)
     out: dict[str, Any] = {"note": "figures measured on shared CPUs are noisy"}
     if "env" in sections:
@@ -92,6 +103,8 @@ def run(args: argparse.Namespace) -> int:
             print(f"policy {kind:<7} act() for 8 followers: median {r['median_us']:.0f} us, p99 {r['p99_us']:.0f} us")
     if "compare" in sections:
         out["compare"] = compare(missions, args, per_algo)
+    if eval_settings is not None:
+        out.update(learning_eval.run(args, eval_settings))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(out, indent=2, default=str))
@@ -262,7 +275,7 @@ def compare(missions: list[Mission], args: argparse.Namespace, per_algo: dict[st
     if missing:
         raise FieldbciError(f"--algos: not available {missing} (available: {', '.join(sorted(TRAINERS))})")
     seeds = [int(s) for s in args.seeds.split(",")]
-    runs_per_seed = max(1, math.ceil(args.runs / len(seeds)))
+    runs_per_seed = max(1, math.ceil((20 if args.runs is None else args.runs) / len(seeds)))
     root = Path(args.out_dir)
     result: dict[str, Any] = {"algos": algos, "seeds": seeds, "steps": args.steps, "runs_per_seed": runs_per_seed,
                               "demo_episodes": args.demo_episodes, "demo_noise_mps": args.demo_noise,
