@@ -25,6 +25,7 @@ import json
 import logging
 import math
 import os
+import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +34,7 @@ from typing import Any
 import yaml
 
 from fieldbci.bench import paired
-from fieldbci.campaign.spec import BUILTIN_POLICIES, NAME_PATTERN
+from fieldbci.campaign.spec import BUILTIN_POLICIES, NAME_PATTERN, CampaignError
 from fieldbci.errors import FieldbciError
 
 log = logging.getLogger(__name__)
@@ -77,8 +78,6 @@ def parse_policies(text: str | None) -> dict[str, str]:
                             f"{', '.join(BUILTIN_POLICIES)})")
     out: dict[str, str] = {}
     seen: dict[str, str] = {}
-    import re
-
     for item in (s.strip() for s in text.split(",")):
         if not item:
             raise FieldbciError(f"--policies {text!r}: empty item (a stray comma?)")
@@ -300,6 +299,14 @@ def _add_lost(rows: list[dict[str, Any]], cache_path: Path, workers: int) -> Non
         r["followers_lost"] = cache.get(r["run_id"]) if r["status"] == "ok" else None
 
 
+def _user_terms(line: str, names: list[str]) -> str:
+    """A problem of the generated campaign in the bench's terms: grid.policy.K -> --policies NAME."""
+    m = re.match(r"grid\.policy\.(\d+)(.*)", line, re.S)
+    if m and int(m.group(1)) < len(names):
+        return f"--policies {names[int(m.group(1))]}{m.group(2)}"
+    return line
+
+
 def fly(s: Settings, tag: str, n_missions: int, family_seed: int, points: list[Point]) -> dict[str, list[dict[str, Any]]]:
     """Fly (or resume) the campaign of `points`; rows per point name, each row's `policy`
     replaced by the bench's name for it."""
@@ -312,8 +319,11 @@ def fly(s: Settings, tag: str, n_missions: int, family_seed: int, points: list[P
     spec = campaign_spec(f"bench-learning-{tag}", s, n_missions, family_seed, points)
     spec_file = s.out_dir / f"campaign-{tag}.yaml"
     spec_file.write_text(yaml.safe_dump(spec, sort_keys=False))
-    plan = load_plan(spec_file)  # every check (files, checkpoints, values) before anything flies
     names = {path: name for name, path in s.policies.items()}
+    try:
+        plan = load_plan(spec_file)  # every check (files, checkpoints, values) before anything flies
+    except CampaignError as exc:
+        raise FieldbciError(exc.message, details=[_user_terms(d, list(s.policies)) for d in exc.details]) from None
     fits = {c.policy.label for c in plan.cells}
     unfit = [names[p] for p in s.policies.values() if p not in fits]
     if unfit:

@@ -131,7 +131,7 @@ def _plot_robustness(section: dict[str, Any], stem: str, out: Path) -> Path:
                     ax.fill_between(x, [a - b for a, b in zip(m, c, strict=True)],
                                     [a + b for a, b in zip(m, c, strict=True)], color=colours[name], alpha=0.18, lw=0)
                 else:  # few points: offset each policy a little so the bars do not hide each other
-                    dx = (k - (len(names) - 1) / 2) * 0.06
+                    dx = (k - (len(names) - 1) / 2) * 0.1
                     ax.errorbar([a + dx for a in x], m, yerr=c, fmt="o", color=colours[name], capsize=3, label=name,
                                 ms=4)
             if key == "slot_error_m" and plotted and min(plotted) > 0.0:  # errors span decades
@@ -142,6 +142,7 @@ def _plot_robustness(section: dict[str, Any], stem: str, out: Path) -> Path:
                 ax.set_xlabel("radio.extra_loss" if group is loss else "mean burst length (s)")
             if group is burst:
                 ax.set_xticks(xs)
+                ax.set_xlim(min(xs) - 0.4 - 0.05 * len(names), max(xs) + 0.4 + 0.05 * len(names))
         axes[0][j].set_title("extra loss" if group is loss else "Gilbert-Elliott bursts", fontsize=10)
     axes[0][0].legend(fontsize=7)
     fig.suptitle("learning bench, robustness: mean and 95 % CI over the completed runs", fontsize=10)
