@@ -21,20 +21,27 @@ policy, so every comparison can be paired.
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import math
-import os
 import re
 import sys
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from fieldbci.bench import paired
-from fieldbci.campaign.spec import BUILTIN_POLICIES, NAME_PATTERN, CampaignError
+from fieldbci.bench.learning_fly import (
+    OWN_RADIO,
+    Point,
+    Prepared,
+    Settings,
+    burst_config,
+    burst_point,
+    campaign_spec,
+    fly,
+    loss_point,
+    prepare,
+)
+from fieldbci.campaign.spec import BUILTIN_POLICIES, NAME_PATTERN
 from fieldbci.errors import FieldbciError
 
 log = logging.getLogger(__name__)
@@ -118,59 +125,6 @@ def _floats(flag: str, text: str, lo: float, hi: float, *, lo_open: bool = False
     return out
 
 
-@dataclass(frozen=True)
-class Point:
-    """One link condition: `vary` is what the campaign sets on every mission."""
-
-    name: str
-    kind: str  # "loss", "burst" or "own"
-    x: float | None  # extra loss, or mean burst length (s)
-    vary: tuple[tuple[str, Any], ...]
-
-
-def burst_config(mean_length_s: float, bad_fraction: float, bad_loss: float) -> dict[str, float]:
-    """Gilbert-Elliott parameters with a mean bad spell of `mean_length_s` and a stationary
-    share `bad_fraction` of time in the bad state: pi = a / (a + b)."""
-    b = 1.0 / mean_length_s
-    return {"good_to_bad_hz": bad_fraction / (1.0 - bad_fraction) * b, "bad_to_good_hz": b,
-            "bad_loss": bad_loss, "good_loss": 0.0}
-
-
-def loss_point(x: float) -> Point:
-    return Point(f"extra loss {x:g}", "loss", x, (("radio.extra_loss", x), ("radio.burst", None)))
-
-
-def burst_point(length_s: float, bad_fraction: float, bad_loss: float) -> Point:
-    return Point(f"bursts {length_s:g} s", "burst", length_s,
-                 (("radio.extra_loss", 0.0), ("radio.burst", burst_config(length_s, bad_fraction, bad_loss))))
-
-
-OWN_RADIO = Point("own radio", "own", None, ())
-
-
-@dataclass(frozen=True)
-class Settings:
-    sections: tuple[str, ...]
-    policies: dict[str, str]
-    family: Path
-    n: int
-    family_seed: int
-    gen_n: int
-    gen_family_seed: int
-    run_seed: int
-    runs: int
-    losses: tuple[float, ...]
-    bursts: tuple[float, ...]
-    bad_fraction: float
-    bad_loss: float
-    ablation_points: tuple[Point, ...]
-    reference: str | None
-    order: tuple[str, ...]
-    max_sim_s: float | None
-    workers: int
-    out_dir: Path
-
-
 def settings(args: argparse.Namespace, sections: list[str]) -> Settings:
     """Every evaluation flag checked, before anything flies."""
     policies = parse_policies(args.policies)
@@ -231,122 +185,6 @@ def settings(args: argparse.Namespace, sections: list[str]) -> Settings:
                     ab_points, reference, order, args.max_sim_s, args.workers, Path(args.out_dir))
 
 
-# ---------------------------------------------------------------------------- campaigns
-def campaign_spec(name: str, s: Settings, n_missions: int, family_seed: int,
-                  points: list[Point]) -> dict[str, Any]:
-    """A campaign of every policy at every point on `n_missions` family missions. Points of
-    one campaign vary the same paths (each point a cell, never a product of two sweeps)."""
-    paths = [k for k, _ in points[0].vary]
-    if any([k for k, _ in p.vary] != paths for p in points):
-        raise ValueError("points of one campaign must vary the same paths")  # a bug, not bad input
-    per_cell = max(1, math.ceil(s.runs / n_missions))
-    spec: dict[str, Any] = {
-        "name": name, "runner": "headless", "runs": per_cell, "seed": s.run_seed, "timeout_s": 3600.0,
-        "grid": {"mission": [{"family": str(s.family), "n": n_missions, "seed": family_seed}],
-                 "policy": list(s.policies.values())},
-    }
-    if s.max_sim_s is not None:
-        spec["max_sim_s"] = s.max_sim_s
-    if paths:
-        # Every path but one holds a single value, so the product is the points themselves.
-        spec["grid"]["vary"] = {k: _unique([dict(p.vary)[k] for p in points]) for k in paths}
-        if math.prod(len(v) for v in spec["grid"]["vary"].values()) != len(points):
-            raise ValueError("points of one campaign sweep more than one path")
-    return spec
-
-
-def _unique(values: list[Any]) -> list[Any]:
-    out: list[Any] = []
-    for v in values:
-        if v not in out:
-            out.append(v)
-    return out
-
-
-def _lost_job(path: str) -> int:
-    """Followers lost in one log: slot error > 5 m for 5 s, cruise start to end (the scorer's
-    definition, `fieldbci.scoring.lost`)."""
-    from fieldbci.scoring.lost import followers_lost
-    from fieldbci.scoring.trial import score_data
-    from fieldbci.telemetry import read_log
-
-    _, series = score_data(read_log(path), with_series=True)
-    assert series is not None
-    t = series.mission_times
-    return len(followers_lost(series.t_ns, series.error_m, t.cruise_start_ns, t.end_ns))
-
-
-def _add_lost(rows: list[dict[str, Any]], cache_path: Path, workers: int) -> None:
-    """`followers_lost` on every completed row, from its log; cached per run id beside the
-    campaign (a resumed bench reads each log once)."""
-    cache: dict[str, int] = json.loads(cache_path.read_text()) if cache_path.is_file() else {}
-    todo = [r for r in rows if r["status"] == "ok" and r["run_id"] not in cache]
-    if todo:
-        paths = [str(r["log_path"]) for r in todo]
-        if workers <= 1 or len(todo) == 1:
-            counts = [_lost_job(p) for p in paths]
-        else:
-            import multiprocessing as mp
-            from concurrent.futures import ProcessPoolExecutor
-
-            with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=mp.get_context("spawn")) as pool:
-                counts = list(pool.map(_lost_job, paths))
-        cache.update({r["run_id"]: c for r, c in zip(todo, counts, strict=True)})
-        tmp = cache_path.with_name(f".{cache_path.name}.{os.getpid()}.tmp")
-        tmp.write_text(json.dumps(cache, indent=0, sort_keys=True))
-        os.replace(tmp, cache_path)
-    for r in rows:
-        r["followers_lost"] = cache.get(r["run_id"]) if r["status"] == "ok" else None
-
-
-def _user_terms(line: str, names: list[str]) -> str:
-    """A problem of the generated campaign in the bench's terms: grid.policy.K -> --policies NAME."""
-    m = re.match(r"grid\.policy\.(\d+)(.*)", line, re.S)
-    if m and int(m.group(1)) < len(names):
-        return f"--policies {names[int(m.group(1))]}{m.group(2)}"
-    return line
-
-
-def fly(s: Settings, tag: str, n_missions: int, family_seed: int, points: list[Point]) -> dict[str, list[dict[str, Any]]]:
-    """Fly (or resume) the campaign of `points`; rows per point name, each row's `policy`
-    replaced by the bench's name for it."""
-    from fieldbci.api import load_results, run_campaign
-    from fieldbci.campaign.driver import load_plan
-    from fieldbci.campaign.vary import canonical
-
-    out = s.out_dir / f"campaign-{tag}"
-    out.mkdir(parents=True, exist_ok=True)
-    spec = campaign_spec(f"bench-learning-{tag}", s, n_missions, family_seed, points)
-    spec_file = s.out_dir / f"campaign-{tag}.yaml"
-    spec_file.write_text(yaml.safe_dump(spec, sort_keys=False))
-    names = {path: name for name, path in s.policies.items()}
-    try:
-        plan = load_plan(spec_file)  # every check (files, checkpoints, values) before anything flies
-    except CampaignError as exc:
-        raise FieldbciError(exc.message, details=[_user_terms(d, list(s.policies)) for d in exc.details]) from None
-    fits = {c.policy.label for c in plan.cells}
-    unfit = [names[p] for p in s.policies.values() if p not in fits]
-    if unfit:
-        raise FieldbciError(f"--policies: {', '.join(unfit)} fit(s) no mission of {s.family.name} "
-                            f"(follower count)", details=plan.skipped[:5])
-    outcome = run_campaign(spec_file, out, workers=s.workers, progress=True)
-    log.info("campaign %s: %d flown, %d failed", tag, outcome.flown, outcome.failed)
-    wanted = {t.run_id: t for t in plan.tasks()}
-    table = load_results(out)
-    rows = [r for r in table.to_pylist() if r["run_id"] in wanted] if table.num_columns else []
-    if len(rows) != len(wanted):
-        raise FieldbciError(f"{out}: {len(wanted) - len(rows)} of {len(wanted)} runs have no result row "
-                            "(interrupted? run the bench again to fly them)")
-    _add_lost(rows, out / "followers_lost.json", s.workers)
-    by_vary = {canonical({k: v for k, v in p.vary}): p.name for p in points}
-    per_point: dict[str, list[dict[str, Any]]] = {p.name: [] for p in points}
-    for r in rows:
-        cell = wanted[r["run_id"]].cell
-        r["policy_path"], r["policy"] = r["policy"], names[r["policy"]]
-        per_point[by_vary[canonical({k: v for k, v in cell.vary})]].append(r)
-    return per_point
-
-
 def tables(s: Settings, per_point: dict[str, list[dict[str, Any]]]) -> dict[str, dict[str, Any]]:
     """{point: {policy: summary}}."""
     return {pt: {name: paired.summarise([r for r in rows if r["policy"] == name]) for name in s.policies}
@@ -388,7 +226,7 @@ def ablation(s: Settings, per_point: dict[str, list[dict[str, Any]]]) -> dict[st
 
 
 def run_sections(s: Settings) -> dict[str, Any]:
-    """Fly what the sections need (each campaign once) and compute every table."""
+    """Check every campaign the sections need, then fly each once and compute every table."""
     out: dict[str, Any] = {"settings": {
         "policies": s.policies, "family": str(s.family), "n": s.n, "family_seed": s.family_seed,
         "gen_n": s.gen_n, "gen_family_seed": s.gen_family_seed, "run_seed": s.run_seed,
@@ -399,21 +237,30 @@ def run_sections(s: Settings) -> dict[str, Any]:
     abl = "ablation" in s.sections
     losses = list(s.losses) if rob else []
     bursts = list(s.bursts) if rob else []
-    if abl:
-        losses += [p.x for p in s.ablation_points if p.kind == "loss" and p.x not in losses]  # type: ignore[misc]
-        bursts += [p.x for p in s.ablation_points if p.kind == "burst" and p.x not in bursts]  # type: ignore[misc]
-    flown: dict[str, list[dict[str, Any]]] = {}
-    points: list[Point] = []
+    if abl:  # the ablation points are cells of the same campaigns: flown once for both sections
+        losses += [float(p.x) for p in s.ablation_points if p.kind == "loss" and p.x not in losses]  # type: ignore[arg-type]
+        bursts += [float(p.x) for p in s.ablation_points if p.kind == "burst" and p.x not in bursts]  # type: ignore[arg-type]
+    preps: list[Prepared] = []
     if losses:
-        pts = [loss_point(x) for x in losses]
-        flown.update(fly(s, "loss", s.n, s.family_seed, pts))
-        points += pts
+        preps.append(prepare(s, "loss", s.n, s.family_seed, [loss_point(x) for x in losses]))
     if bursts:
-        pts = [burst_point(x, s.bad_fraction, s.bad_loss) for x in bursts]
-        flown.update(fly(s, "burst", s.n, s.family_seed, pts))
-        points += pts
+        preps.append(prepare(s, "burst", s.n, s.family_seed, [burst_point(x, s.bad_fraction, s.bad_loss) for x in bursts]))
+    gen = prepare(s, "own", s.gen_n, s.gen_family_seed, [OWN_RADIO]) if "generalisation" in s.sections else None
+    if gen is not None and gen.seen_in_training:
+        raise FieldbciError("generalisation: missions the policies trained on (give another --gen-family-seed)",
+                            details=[f"{k}: {', '.join(v[:5])}" + (" ..." if len(v) > 5 else "")
+                                     for k, v in gen.seen_in_training.items()])
+    seen = {name: m for p in preps for name, m in p.seen_in_training.items()}
+    if seen:
+        print("bench learning: note: the robustness / ablation missions include missions the policies trained on: "
+              + "; ".join(f"{k}: {len(v)}" for k, v in seen.items()), file=sys.stderr)
+        out["settings"]["missions_seen_in_training"] = seen
+    flown: dict[str, list[dict[str, Any]]] = {}
+    for prep in preps:
+        flown.update(fly(s, prep))
     if rob:
-        rob_points = [p for p in points if (p.kind == "loss" and p.x in s.losses) or (p.kind == "burst" and p.x in s.bursts)]
+        rob_points = [p for q in preps for p in q.points
+                      if (p.kind == "loss" and p.x in s.losses) or (p.kind == "burst" and p.x in s.bursts)]
         sub = {p.name: flown[p.name] for p in rob_points}
         out["robustness"] = {"points": [_point_record(p) for p in rob_points], "table": tables(s, sub),
                              "order": orders(s, sub)}
@@ -421,8 +268,8 @@ def run_sections(s: Settings) -> dict[str, Any]:
         sub = {p.name: flown[p.name] for p in s.ablation_points}
         out["ablation"] = {"reference": s.reference, "points": [_point_record(p) for p in s.ablation_points],
                            "table": tables(s, sub), "differences": ablation(s, sub), "order": orders(s, sub)}
-    if "generalisation" in s.sections:
-        sub = fly(s, "own", s.gen_n, s.gen_family_seed, [OWN_RADIO])
+    if gen is not None:
+        sub = fly(s, gen)
         out["generalisation"] = {"points": [_point_record(OWN_RADIO)], "n_missions": s.gen_n,
                                  "family_seed": s.gen_family_seed, "table": tables(s, sub), "order": orders(s, sub)}
     return out

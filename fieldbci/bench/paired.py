@@ -37,6 +37,7 @@ METRICS: tuple[Metric, ...] = (
 )
 METRIC_BY_KEY = {m.key: m for m in METRICS}
 OUTCOMES = ("holds", "reversed", "not resolved")
+CLOSE_RUNS = 20
 
 
 def _value(row: dict[str, Any], column: str) -> float | None:
@@ -120,7 +121,7 @@ def direction_text(name: str, reference: str, diff: dict[str, Any], metric: Metr
         return f"{name} vs {reference}: no completed pair"
     what = metric.label.split(" (")[0]
     if s == 0:
-        return f"{name} vs {reference}: not resolved (the 95 % CI of the {what} difference holds 0)"
+        return f"{name} vs {reference}: not resolved (the 95 % CI of the {what} difference holds 0{close_hint(diff)})"
     higher = s > 0
     good = higher != metric.lower_is_better
     return (f"{name} has a {'higher' if higher else 'lower'} {what} than {reference} "
@@ -158,7 +159,16 @@ def order_line(result: dict[str, Any], point: str) -> str:
         left = (f"; pairs left out: {d['a_not_completed']} where {result['better']} did not complete, "
                 f"{d['b_not_completed']} where {result['worse']} did not")
     return (f"paper order at {point}: {result['better']} > {result['worse']} on {m.label}: {result['outcome'].upper()} "
-            f"(paired {result['better']} - {result['worse']} = {fmt_ci(d)}, {d['n_pairs']} pairs{left})")
+            f"(paired {result['better']} - {result['worse']} = {fmt_ci(d)}, {d['n_pairs']} pairs{left}"
+            f"{close_hint(d)})")
+
+
+def close_hint(diff: dict[str, Any]) -> str:
+    """For an unresolved difference on fewer than 20 pairs: how to get more (the issue asks
+    20 runs per point where a comparison is close)."""
+    if sign(diff) != 0 or diff.get("n_pairs", 0) >= CLOSE_RUNS or diff.get("n_pairs", 0) == 0:
+        return ""
+    return f"; close: --runs {CLOSE_RUNS} adds runs to the same campaigns"
 
 
 __all__ = ["METRICS", "METRIC_BY_KEY", "Metric", "claim_outcome", "direction_text", "paired_difference",

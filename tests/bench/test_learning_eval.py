@@ -90,7 +90,11 @@ def test_paper_order_every_pair_and_metric() -> None:
     res2 = {(r["better"], r["worse"]): r["outcome"] for r in paired.paper_order(by, ["bci", "ilpo", "magail"])}
     assert res2[("bci", "magail")] == "reversed" and res2[("ilpo", "magail")] == "reversed"
     line = paired.order_line(paired.paper_order(by, ["bci", "magail"])[0], "extra loss 0.8")
-    assert "bci > magail" in line and "REVERSED" in line and "4 pairs" in line
+    assert "bci > magail" in line and "REVERSED" in line and "4 pairs" in line and "close" not in line
+    unresolved = paired.order_line(paired.paper_order(by, ["bci", "magail"])[0] | {
+        "difference": paired.paired_difference(by["bci"], _rows("m", [0.0, 3.0, 0.0, 3.0]), "mean_position_error_cruise_m"),
+        "outcome": "not resolved"}, "x")
+    assert "NOT RESOLVED" in unresolved and "close: --runs 20" in unresolved
 
 
 def test_burst_points_have_the_asked_length_and_bad_share() -> None:
@@ -235,6 +239,23 @@ def test_missing_family_flags(tmp_path: Path, capsys: pytest.CaptureFixture[str]
     assert main(["bench", "learning", "--sections", "robustness", "--policies", "e=expert", "--family",
                  str(FAMILY)]) == 2
     assert "--family-seed: give the family seed" in capsys.readouterr().err
+
+
+def test_generalisation_refuses_missions_seen_in_training(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A checkpoint whose header lists a mission of the generalisation set is refused before
+    anything flies (the header's `missions`, as `fieldbci train` writes it)."""
+    from fieldbci.learning.checkpoint import load_checkpoint, save_checkpoint
+
+    header, actor = load_checkpoint(ROOT / "missions" / "policies" / "bci_spiral5.pt")
+    ck = save_checkpoint(tmp_path / "ck.pt", actor, {**header, "n_followers": 2,
+                                                     "missions": ["pair_fam-s5-000", "pair_fam-s5-007"]})
+    argv = ["bench", "learning", "--sections", "generalisation", "--policies", f"e=expert,ck={ck}",
+            "--family", str(FAMILY), "--family-seed", "1", "--gen-n", "3", "--out-dir", str(tmp_path / "runs")]
+    assert main([*argv, "--gen-family-seed", "5"]) == 2
+    err = capsys.readouterr().err
+    assert "generalisation: missions the policies trained on" in err and "ck: pair_fam-s5-000" in err
+    assert "pair_fam-s5-007" not in err  # not one of the 3 missions flown
+    assert not (tmp_path / "runs" / "campaign-own").exists()
 
 
 def test_checkpoints_that_cannot_fly_the_family(tmp_path: Path) -> None:
