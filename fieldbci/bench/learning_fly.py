@@ -132,7 +132,7 @@ def _add_lost(rows: list[dict[str, Any]], cache_path: Path, workers: int) -> Non
     todo = [r for r in rows if r["status"] == "ok" and r["run_id"] not in cache]
     if todo:
         paths = [str(r["log_path"]) for r in todo]
-        if workers <= 1 or len(todo) == 1:
+        if workers <= 1 or len(todo) <= 16:  # a log takes 0.1-1 s; spawning workers costs more
             counts = [_lost_job(p) for p in paths]
         else:
             import multiprocessing as mp

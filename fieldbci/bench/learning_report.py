@@ -71,6 +71,11 @@ def markdown(result: dict[str, Any]) -> str:
                   "Extra loss points set `radio.extra_loss` and switch the missions' own bursts off; burst points "
                   f"set extra loss 0 and Gilbert-Elliott bursts with {100 * st['burst_bad_fraction']:g} % of the "
                   f"time in the bad state (drop probability {st['burst_bad_loss']:g} there).", ""]
+        builtin = [k for k, v in st["policies"].items() if v in ("expert", "expert-telemetry", "hover")]
+        if builtin:
+            lines += [f"Note: {', '.join(builtin)} (builtin followers) take the master's state from the simulator "
+                      "(truth, or every vehicle's noisy GPS), never from its broadcast: the link conditions do not "
+                      "reach them; their rows are the same missions and seeds flown again.", ""]
         lines += _summary_block(result["robustness"]) + _order_block(result["robustness"]) + [""]
     if "generalisation" in result:
         g = result["generalisation"]

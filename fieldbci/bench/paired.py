@@ -57,7 +57,7 @@ def summarise(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "failed": sum(r.get("status") == "failed" for r in rows),
         "metrics": {m.key: mean_ci95([v for r in ok if (v := _value(r, m.column)) is not None]) for m in METRICS},
         "runs_losing_a_follower": len(lost),
-        "not_completed": [{"mission": r.get("mission"), "seed": r.get("seed"), "status": r.get("status"),
+        "not_completed": [{"mission": r.get("mission_name") or r.get("mission"), "seed": r.get("seed"), "status": r.get("status"),
                            "error": r.get("error") or ""} for r in rows if r.get("status") != "ok"],
     }
 

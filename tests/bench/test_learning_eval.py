@@ -200,7 +200,7 @@ def test_generalisation_lists_runs_cut_short(tmp_path: Path, capsys: pytest.Capt
         assert (s["runs"], s["completed"], s["incomplete"]) == (2, 0, 2)
         assert s["metrics"]["slot_error_m"]["mean"] is None and s["metrics"]["normalized_reward"]["n"] == 0
         assert len(s["not_completed"]) == 2 and all("max_sim_s=20" in b["error"] for b in s["not_completed"])
-        assert {b["mission"].rsplit("/", 1)[1] for b in s["not_completed"]} == {"0", "1"}
+        assert {b["mission"] for b in s["not_completed"]} == {"pair_fam-s5-000", "pair_fam-s5-001"}
     text = md.read_text()
     assert "| tele | own radio | 0 / 2 | - | - |" in text and "Runs that did not complete (4;" in text
 
