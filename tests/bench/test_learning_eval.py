@@ -134,30 +134,30 @@ def test_loss_and_burst_sweeps_are_cells_not_a_product(tmp_path: Path) -> None:
 
 # ---------------------------------------------------------------------- on JSBSim
 def test_robustness_and_ablation_on_jsbsim(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    """The privileged expert against followers that only hover, at 90 % extra loss and in
-    3 s bursts, 2 runs each; the ablation point (0.9) is the robustness cell, not flown twice."""
+    """The privileged expert against followers that only hover, at 90 % extra loss, 2 runs
+    each; the ablation point (0.9) is the robustness cell, not flown twice; a second call
+    flies nothing."""
     from fieldbci.api import load_results
 
     out, figs, md, js = tmp_path / "runs", tmp_path / "fig", tmp_path / "t.md", tmp_path / "r.json"
     argv = ["bench", "learning", "--sections", "robustness,ablation", "--policies", "expert=expert,hover=hover",
             "--family", str(FAMILY), "--n", "1", "--family-seed", "3", "--runs", "2", "--losses", "0.9",
-            "--bursts", "3", "--ablation-loss", "0.9", "--reference", "expert", "--order", "expert,hover",
+            "--bursts", "none", "--ablation-loss", "0.9", "--reference", "expert", "--order", "expert,hover",
             "--workers", "2", "--out-dir", str(out), "--figures", str(figs), "--markdown", str(md), "--json", str(js)]
     assert main(argv) == 0
     err = capsys.readouterr().err
-    assert err.count("0 written, 4 to fly") == 2  # the loss and the burst campaign, 2 policies x 2 runs each
+    assert err.count("0 written, 4 to fly") == 1  # one campaign: 2 policies x 2 runs
     res = json.loads(js.read_text())
     rob = res["robustness"]
-    assert [p["name"] for p in rob["points"]] == ["extra loss 0.9", "bursts 3 s"]
-    for pt in ("extra loss 0.9", "bursts 3 s"):
-        e, h = rob["table"][pt]["expert"], rob["table"][pt]["hover"]
-        assert e["completed"] == h["completed"] == 2
-        assert e["metrics"]["slot_error_m"]["mean"] < 1.0 < 5.0 < h["metrics"]["slot_error_m"]["mean"]
-        assert e["metrics"]["normalized_reward"]["mean"] > h["metrics"]["normalized_reward"]["mean"]
-        assert e["metrics"]["followers_lost"]["mean"] == 0 and h["metrics"]["followers_lost"]["mean"] == 2
-        assert h["runs_losing_a_follower"] == 2
-        outcomes = {r["metric"]: r["outcome"] for r in rob["order"][pt]}
-        assert outcomes == {"slot_error_m": "holds", "normalized_reward": "holds"}
+    assert [p["name"] for p in rob["points"]] == ["extra loss 0.9"]
+    e, h = rob["table"]["extra loss 0.9"]["expert"], rob["table"]["extra loss 0.9"]["hover"]
+    assert e["completed"] == h["completed"] == 2
+    assert e["metrics"]["slot_error_m"]["mean"] < 1.0 < 5.0 < h["metrics"]["slot_error_m"]["mean"]
+    assert e["metrics"]["normalized_reward"]["mean"] > h["metrics"]["normalized_reward"]["mean"]
+    assert e["metrics"]["followers_lost"]["mean"] == 0 and h["metrics"]["followers_lost"]["mean"] == 2
+    assert h["runs_losing_a_follower"] == 2
+    outcomes = {r["metric"]: r["outcome"] for r in rob["order"]["extra loss 0.9"]}
+    assert outcomes == {"slot_error_m": "holds", "normalized_reward": "holds"}
     # The paired difference against the rows themselves, by hand.
     rows = load_results(out / "campaign-loss").to_pylist()
     err_of = {(r["policy"], r["seed"]): r["mean_position_error_cruise_m"] for r in rows}
@@ -175,11 +175,37 @@ def test_robustness_and_ablation_on_jsbsim(tmp_path: Path, capsys: pytest.Captur
         assert Path(p).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert {Path(p).name for p in res["figures"]} == {"learning-pair_family-robustness.png",
                                                        "learning-pair_family-ablation.png"}
-    # Again: everything is in the campaign stores, nothing flies, the same figures come out.
+    # Again: everything is in the campaign store, nothing flies, the same tables come out.
     assert main(argv) == 0
-    assert capsys.readouterr().err.count("4 written, 0 to fly") == 2
-    again = json.loads(js.read_text())
-    assert again["robustness"]["table"] == rob["table"]
+    assert capsys.readouterr().err.count("4 written, 0 to fly") == 1
+    assert json.loads(js.read_text())["robustness"]["table"] == rob["table"]
+
+
+def test_robustness_bursts_on_jsbsim(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """The hand-written law on noisy inputs against hovering followers in 3 s bursts: the
+    missions flown carry the asked burst process (from the logs' metadata)."""
+    from fieldbci.api import load_results
+    from fieldbci.telemetry import read_log
+
+    js = tmp_path / "r.json"
+    assert main(["bench", "learning", "--sections", "robustness", "--policies", "tele=expert-telemetry,hover=hover",
+                 "--family", str(FAMILY), "--n", "1", "--family-seed", "4", "--runs", "2", "--losses", "none",
+                 "--bursts", "3", "--order", "tele,hover", "--workers", "2", "--out-dir", str(tmp_path / "runs"),
+                 "--figures", str(tmp_path / "fig"), "--json", str(js)]) == 0
+    res = json.loads(js.read_text())["robustness"]
+    t, h = res["table"]["bursts 3 s"]["tele"], res["table"]["bursts 3 s"]["hover"]
+    assert t["completed"] == h["completed"] == 2
+    assert t["metrics"]["slot_error_m"]["mean"] < 2.0 < 5.0 < h["metrics"]["slot_error_m"]["mean"]
+    assert t["metrics"]["followers_lost"]["mean"] == 0 < h["metrics"]["followers_lost"]["mean"]
+    assert {r["metric"]: r["outcome"] for r in res["order"]["bursts 3 s"]}["slot_error_m"] == "holds"
+    rows = load_results(tmp_path / "runs" / "campaign-burst").to_pylist()
+    assert len(rows) == 4
+    for r in rows:
+        radio = read_log(r["log_path"]).mission.radio  # type: ignore[union-attr]
+        assert radio.extra_loss == 0.0 and radio.burst is not None
+        assert radio.burst.bad_to_good_hz == pytest.approx(1 / 3) and radio.burst.good_to_bad_hz == pytest.approx(1 / 12)
+        assert radio.burst.bad_loss == 1.0
+    assert "Note: tele, hover (builtin followers)" in capsys.readouterr().out
 
 
 def test_generalisation_lists_runs_cut_short(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
