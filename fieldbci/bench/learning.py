@@ -60,7 +60,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="extra independent broadcast loss probability in training, on top of the mission's radio.extra_loss")
     p.add_argument("--config", default="{}", help='JSON {"algo": {overrides}} per algorithm')
     p.add_argument("--workers", type=int, default=1, help="processes for training and JSBSim runs")
-    p.add_argument("--out-dir", default="flightlogs/bench-learning", help="checkpoints and MCAP logs")
+    p.add_argument("--out-dir", default="flightlogs/bench-learning", help="checkpoints and MCAP logs; the evaluation sections' campaigns in OUT/campaign-*")
     p.add_argument("--json", metavar="PATH", default=None, help="write all figures as JSON")
     learning_eval.add_arguments(p)
 
