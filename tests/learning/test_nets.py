@@ -53,7 +53,7 @@ def test_belief_skip_reads_the_current_observation() -> None:
     """With the skip, the mean moves with o_t at a fixed belief; without it, it cannot."""
     torch.manual_seed(1)
     b = 4
-    obs, prev = torch.randn(b, D), torch.zeros(b, 3)
+    obs = torch.randn(b, D)
     for skip in (False, True):
         a = BeliefActor(D, belief_dim=16, hidden=8, obs_skip=skip)
         h = torch.randn(b, 16)
