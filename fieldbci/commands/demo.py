@@ -1,6 +1,7 @@
 """`fieldbci demo`: what `make demo` runs: spiral_5 through the full SITL stack, scored, plotted.
 
-Flies `missions/spiral_5.yaml` with the shipped BCI checkpoint `missions/policies/bci_spiral5.pt`
+Flies `missions/spiral_5.yaml` with the shipped 5-follower BCI checkpoint `missions/policies/bci_5.pt`
+(trained on the `spiral_5` mission family)
 (or, if this checkout has none, says so and flies the privileged expert), then prints the
 score and where the log and the plots are.
 """
@@ -35,7 +36,7 @@ def register(subparsers: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     missions = _missions_dir()
     demo_mission = missions / "spiral_5.yaml"
-    demo_policy = missions / "policies" / "bci_spiral5.pt"
+    demo_policy = missions / "policies" / "bci_5.pt"
     if demo_policy.is_file():
         policy = str(demo_policy)
         print(f"demo: flying {demo_mission} with the shipped BCI policy {demo_policy}")

@@ -1,0 +1,69 @@
+"""The shipped family-trained policies (`missions/policies/{bci,magail,ilpo,bc}_{5,8}.pt`).
+
+Their headers say what they were trained for (the shipped family, 50 missions of family seed
+0, every slot name of the family) and how (one demonstration set, link and budget for every
+algorithm); the BCI policies fly the shipped missions headless on JSBSim, scored from the MCAP
+log. On unseen family missions they do NOT yet meet issue 11's bar (no follower lost in 20
+missions): docs/results.md has those figures, and a test asserting that bar would fail today.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from fieldbci.learning.checkpoint import load_checkpoint
+from fieldbci.learning.policy import load_policy
+from fieldbci.mission import load_mission
+from fieldbci.mission.family import load_family
+from fieldbci.scoring.lost import followers_lost
+from fieldbci.scoring.trial import score_data
+from fieldbci.telemetry import read_log
+from fieldbci.trial.compare import fly_headless
+
+ROOT = Path(__file__).resolve().parents[2]
+POLICIES = ROOT / "missions" / "policies"
+FAMILIES = ROOT / "missions" / "families"
+
+
+@pytest.mark.parametrize("algo", ["bci", "magail", "ilpo", "bc"])
+@pytest.mark.parametrize("n", [5, 8])
+def test_shipped_family_policy_headers(algo: str, n: int) -> None:
+    path = POLICIES / f"{algo}_{n}.pt"
+    header, _actor = load_checkpoint(path)
+    assert header["algorithm"] == algo
+    env = header["envelope"]
+    assert env["n_followers"] == n and env["n_missions"] == 50
+    family_slots = set(load_family(FAMILIES / f"spiral_{n}.yaml").spec.swarm.slots)
+    assert set(env["slots"]) == family_slots, "trained on every slot name of the family"
+    assert header["missions"][0] == f"spiral_{n}-s0-000"
+    # Every algorithm had the same demonstrations, link and env-step budget.
+    cfg = header["config"]
+    assert cfg["total_env_steps"] == 32000 and cfg["seed"] == 0, cfg
+    assert cfg["env"]["extra_loss_prob"] == 0.3 and cfg["demo_sequences"] == 128 * n, cfg
+
+
+def _lost(log_path: Path) -> int:
+    _, series = score_data(read_log(log_path), with_series=True)
+    assert series is not None
+    t = series.mission_times
+    return len(followers_lost(series.t_ns, series.error_m, t.cruise_start_ns, t.end_ns))
+
+
+@pytest.mark.parametrize("n", [5, 8])
+def test_shipped_family_bci_flies_the_shipped_mission(n: int, tmp_path: Path) -> None:
+    """What `make demo` flies (spiral_5.yaml with bci_5.pt), and the same for 8 followers:
+    headless, seed 0, every follower in formation."""
+    mission = load_mission(ROOT / "missions" / f"spiral_{n}.yaml")
+    policy = load_policy(POLICIES / f"bci_{n}.pt")
+    log_path = tmp_path / "flight.mcap"
+    s = fly_headless(mission, policy, seed=0, log_path=log_path)
+    summary = {k: s[k] for k in ("normalized_reward", "mean_position_error_cruise_m", "completion_time_s",
+                                 "separation_violations")}
+    print(mission.name, summary)
+    assert s["completed"] and _lost(log_path) == 0, summary
+    assert s["normalized_reward"] > 0.97 and s["separation_violations"] == 0, summary
+    # ~0.6 m is the floor that the 0.3 m navigation error of master and follower sets.
+    assert s["mean_position_error_cruise_m"] < 1.0, summary
+    assert s["completion_time_s"] < 115.0, summary
