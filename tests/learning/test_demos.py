@@ -92,3 +92,25 @@ def test_demos_cli(tmp_path: Path) -> None:
     bad_cmd = [*cmd[:6], "0", "--out", str(out)]
     bad = subprocess.run(bad_cmd, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "--episodes must be >= 1" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_demos_cli_over_a_family_fits_train(tmp_path: Path) -> None:
+    """`fieldbci demos FAMILY` records over the pool `fieldbci train FAMILY` reads (same draws),
+    round-robin over its missions, and train takes the file; another pool is refused by name."""
+    family = Path(__file__).resolve().parents[1] / "bench" / "data" / "pair_family.yaml"
+    out = tmp_path / "fam.npz"
+    pool = ["--family-missions", "3", "--family-seed", "5"]
+    cmd = [sys.executable, "-m", "fieldbci", "demos", str(family), *pool, "--episodes", "4",
+           "--horizon", "20", "--noise", "0.5", "--out", str(out)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "8 sequences (4 episodes x 2 followers over 3 missions)" in r.stdout, r.stdout
+    d = Demos.load(out)
+    assert d.obs.shape == (8, 20, OBS_DIM) and len(d.meta["missions"]) == 3
+    train = [sys.executable, "-m", "fieldbci", "train", str(family), "--algo", "bc", "--steps", "40",
+             "--envs", "2", "--horizon", "20", "--demos", str(out), "--out", str(tmp_path / "p.pt")]
+    ok = subprocess.run([*train, *pool], capture_output=True, text=True, timeout=180)
+    assert ok.returncode == 0, ok.stderr
+    other = subprocess.run([*train, "--family-missions", "3", "--family-seed", "6"],
+                           capture_output=True, text=True, timeout=180)
+    assert other.returncode == 2 and "--demos" in other.stderr and "Traceback" not in other.stderr, other.stderr
