@@ -6,6 +6,7 @@ the same for `sitl` and `fly`.
 
 from __future__ import annotations
 
+import argparse
 import math
 
 from fieldbci.errors import FieldbciError
@@ -15,10 +16,25 @@ FIRST_UNPRIVILEGED_PORT = 1024  # binding below needs root (CAP_NET_BIND_SERVICE
 MAX_PORT = 65535
 
 
-def check_speed(value: float, flag: str = "--speed") -> float:
-    """Sim time per wall time: the vehicles' range, MIN_SPEED..MAX_SPEED."""
+def speed_arg(text: str) -> float:
+    """argparse type of --speed: a number, or "max" (math.inf: as fast as the machine allows)."""
+    if text.strip().lower() == "max":
+        return math.inf
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of x real time or max, got {text!r}") from None
+
+
+def check_speed(value: float, flag: str = "--speed", *, allow_max: bool = False) -> float:
+    """Sim time per wall time: the vehicles' range, MIN_SPEED..MAX_SPEED, or with `allow_max`
+    math.inf ("max", meaningful in lockstep)."""
+    if allow_max and value == math.inf:
+        return value
     if not (math.isfinite(value) and MIN_SPEED <= value <= MAX_SPEED):
-        raise FieldbciError(f"{flag}: must be within {MIN_SPEED:g}..{MAX_SPEED:g} x real time, got {value:g}")
+        more = " or max" if allow_max else ""
+        raise FieldbciError(f"{flag}: must be within {MIN_SPEED:g}..{MAX_SPEED:g} x real time, got {value:g}"
+                            + (f" (use a number{more})" if more else ""))
     return value
 
 

@@ -32,7 +32,12 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", default="expert",
                    help="follower policy: a checkpoint (.pt) from `fieldbci train`, 'expert' (privileged, "
                         "ground truth) or 'expert-telemetry' (default: expert)")
-    p.add_argument("--speed", type=float, default=5.0, help="sim time per wall time, 0.1..20 (default 5)")
+    p.add_argument("--speed", type=args_.speed_arg, default=5.0,
+                   help="sim time per wall time, 0.1..20, an upper bound in lockstep; max: as fast as the "
+                        "machine allows (lockstep only) (default 5)")
+    p.add_argument("--no-lockstep", dest="lockstep", action="store_false",
+                   help="let the world run on the wall clock instead of waiting for the controllers "
+                        "(the behaviour before lockstep: a busy machine changes the trial)")
     p.add_argument("--seed", type=int, default=0, help="seed of the vehicles' sensors and the radio (default 0)")
     p.add_argument("--log", metavar="PATH", help="MCAP log path (default: flightlogs/fly-<mission>-<time>.mcap)")
     p.add_argument("--base-port", type=int, default=14540, help="UDP port of vehicle 0; vehicle k on +k (default 14540; 0: free ports chosen by the OS)")
@@ -58,6 +63,7 @@ class FlyOptions:
     vehicles: str = "process"
     json: bool = False
     quiet: bool = False
+    lockstep: bool = True  # the world waits for the controllers (docs/lockstep.md)
 
 
 async def fly(opts: FlyOptions) -> int:
@@ -81,7 +87,7 @@ async def fly(opts: FlyOptions) -> int:
     trial = Trial(mission, policy=opts.policy, speed=opts.speed, seed=opts.seed, log_path=log_path,
                   base_port=opts.base_port, progress=progress, allow_other_mission=opts.allow_other_mission,
                   vehicles=opts.vehicles, progress_period_s=0.5 if tty else 1.0,
-                  notify=_notify)
+                  notify=_notify, lockstep=opts.lockstep)
     loop = asyncio.get_running_loop()
     main_task = asyncio.current_task()
     interrupts = 0
@@ -114,8 +120,9 @@ async def fly(opts: FlyOptions) -> int:
     else:
         for f in result.failures:
             print(f"vehicle {f.k}: {f.kind}: {f.message} (at sim {ns_to_s(f.t_ns):.1f} s)")
+        mode = "lockstep" if opts.lockstep else "wall clock"
         print(f"flew {result.sim_s:.1f} s of sim time in {result.wall_s:.1f} s "
-              f"({result.realtime_factor:.1f}x); landed: {[k for k, v in result.landed.items() if v]}")
+              f"({result.realtime_factor:.1f}x achieved, {mode}); landed: {[k for k, v in result.landed.items() if v]}")
         if result.score is not None:
             print(score_table(result.score))
         print(f"log: {result.log_path}")
@@ -129,7 +136,7 @@ async def fly(opts: FlyOptions) -> int:
 def options_from_args(args: argparse.Namespace) -> FlyOptions:
     return FlyOptions(mission=args.mission, policy=args.policy, speed=args.speed, seed=args.seed, log=args.log,
                       base_port=args.base_port, allow_other_mission=args.allow_other_mission,
-                      vehicles=args.vehicles, json=args.json, quiet=args.quiet)
+                      vehicles=args.vehicles, json=args.json, quiet=args.quiet, lockstep=args.lockstep)
 
 
 _SIGNALLED: list[int] = []  # signals received during this process's trial, first first
@@ -141,7 +148,7 @@ def _notify(message: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    args_.check_speed(args.speed)  # the same range and words as `sitl`
+    args_.check_speed(args.speed, allow_max=args.lockstep)  # the same range and words as `sitl`
     args_.check_base_port(args.base_port)
     try:
         return asyncio.run(fly(options_from_args(args)))

@@ -4,6 +4,8 @@ The world's one clock is simulation time (integer ns), advanced by the vehicles'
 `speed` times faster than the wall. Controllers step at CONTROL_HZ of *sim* time: they
 sleep on the wall clock for the sim time still to go divided by the speed, then look at the
 clock again (the physics may run slower than asked for: polling keeps them in step).
+A lockstep clock (`controllers.lockstep.Lockstep`) has its own `wait_until`, which lets the
+world run to the wanted time and no further: `sleep_until` and `Ticker` then use it.
 """
 
 from __future__ import annotations
@@ -48,6 +50,9 @@ async def sleep_until(clock: SimClock, t_ns: int) -> int:
 
     Returns the sim time seen on waking (ns).
     """
+    wait_until = getattr(clock, "wait_until", None)
+    if wait_until is not None:  # lockstep: the world waits for us, no polling
+        return int(await wait_until(t_ns))
     while True:
         now = clock.now_ns()
         if now >= t_ns:

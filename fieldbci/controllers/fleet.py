@@ -18,8 +18,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fieldbci.controllers.clock import SimClock, Ticker
+from fieldbci.controllers.lockstep import Lockstep
 from fieldbci.controllers.vehicle import VehicleLink
 from fieldbci.core.records import MasterBroadcast
+from fieldbci.core.units import s_to_ns
 from fieldbci.mission.formation import slot_errors_m
 from fieldbci.mission.loader import Mission
 
@@ -105,7 +107,12 @@ class Failure:
 
 @dataclass(frozen=True)
 class ControllerTimeouts:
-    """Bounds (wall seconds unless named sim) on every wait of a controller."""
+    """Bounds (wall seconds unless named sim) on every wait of a controller.
+
+    In lockstep the sim bounds are judged in sim time, `health_s` and `link_loss_s` too
+    (the latter as "telemetry stale", see `controllers.lockstep`); the wall bounds of
+    MAVSDK requests (`connect_s`, `command_s`) stay wall time.
+    """
 
     connect_s: float = 10.0
     health_s: float = 15.0
@@ -172,32 +179,50 @@ class Fleet:
         self.failures[k] = Failure(k, t, kind, message)
         self.log.event(t, k, kind, message, severity="error")
         log.warning("vehicle %d out of the trial: %s: %s", k, kind, message)
+        self._stage_changed_set()
+
+    @property
+    def lockstep(self) -> Lockstep | None:
+        """The lockstep clock, if the trial flies in lockstep."""
+        return self.clock if isinstance(self.clock, Lockstep) else None
+
+    def _stage_changed_set(self) -> None:
+        lock = self.lockstep
+        if lock is not None:  # the waiters act on this change before the world moves on
+            lock.hold_event_waiters()
         self._stage_changed.set()
 
     def pass_stage(self, name: str, k: int) -> None:
         """Mark vehicle k as through stage `name` without waiting for the others."""
         self._stage_done.setdefault(name, set()).add(k)
-        self._stage_changed.set()
+        self._stage_changed_set()
 
-    async def stage(self, name: str, k: int, timeout_s: float) -> bool:
+    async def stage(self, name: str, k: int, timeout_s: float, *, sim_s: float | None = None) -> bool:
         """Barrier: vehicle k reached stage `name`; wait until every live vehicle has.
 
-        Returns False if the wait ran out (`timeout_s` wall), True otherwise. A vehicle that
+        Returns False if the wait ran out (`timeout_s` wall; in lockstep `sim_s` of sim time,
+        `timeout_s` then only guards against a hang), True otherwise. A vehicle that
         fails while others wait is dropped from the barrier, so it can never block them.
         """
         self._stage_done.setdefault(name, set()).add(k)
-        self._stage_changed.set()
+        self._stage_changed_set()
+        lock = self.lockstep
+        deadline_ns = None if lock is None or sim_s is None else self.now_ns() + s_to_ns(sim_s)
         try:
             async with asyncio.timeout(timeout_s):
                 while not self._stage_complete(name):
                     self._stage_changed.clear()
-                    await self._stage_changed.wait()
+                    if lock is None:
+                        await self._stage_changed.wait()
+                    elif not await lock.wait_event(self._stage_changed, deadline_ns):
+                        raise TimeoutError
         except TimeoutError:
             missing = [j for j in range(self.n_vehicles)
                        if self.alive(j) and j not in self._stage_done.get(name, set())]
             if k == 0:
                 self.log.event(self.now_ns(), None, "stage_timeout",
-                               f"stage {name}: vehicles {missing} not there after {timeout_s:g} s",
+                               f"stage {name}: vehicles {missing} not there after "
+                               f"{timeout_s if deadline_ns is None else sim_s:g} s",
                                severity="warning")
             return False
         return True

@@ -3,6 +3,8 @@
 Each function is one PX4-style step through MAVSDK, bounded by a timeout, logging what it
 did on /events and /uav{k}/setpoint. Sim-time limits are turned into wall-clock bounds with
 the clock's speed factor (plus a margin: MAVSDK and the network run on the wall clock).
+In lockstep the sim-time limits are judged in sim time and the wall bounds only guard
+against a hang (the world may run far slower than asked on a busy machine, never faster).
 """
 
 from __future__ import annotations
@@ -10,11 +12,12 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+from collections.abc import Callable
 
 from mavsdk.plugins.telemetry import FlightMode
 
 from fieldbci.controllers.fleet import Fleet
-from fieldbci.controllers.vehicle import VehicleLink
+from fieldbci.controllers.vehicle import TelemetrySnapshot, VehicleLink
 from fieldbci.core.rates import CONTROL_DT_NS
 from fieldbci.core.units import s_to_ns
 from fieldbci.mission.assembly import AssemblyPlan
@@ -23,6 +26,8 @@ log = logging.getLogger(__name__)
 
 ARRIVE_TOL_M = 0.6  # a position stage is reached when telemetry is this close (GPS noise ~0.3 m)
 WALL_MARGIN_S = 5.0
+# Lockstep: wall bounds assume the world keeps at least this speed (they only catch a hang).
+LOCKSTEP_GUARD_SPEED = 0.2
 
 
 class VehicleFailure(Exception):
@@ -36,13 +41,21 @@ class VehicleFailure(Exception):
 
 def wall_bound_s(fleet: Fleet, sim_s: float) -> float:
     """Wall-clock bound for something that takes at most `sim_s` of sim time."""
+    if fleet.lockstep is not None:
+        return sim_s / LOCKSTEP_GUARD_SPEED + WALL_MARGIN_S
     return sim_s / max(fleet.clock.speed, 1e-3) + WALL_MARGIN_S
 
 
 def check_link(fleet: Fleet, link: VehicleLink, *, offboard: bool) -> None:
-    """Raise VehicleFailure if the vehicle went silent, or left offboard on its own."""
+    """Raise VehicleFailure if the vehicle went silent, or left offboard on its own.
+
+    Silent: no position for `link_loss_s` of wall time; in lockstep, its telemetry stale
+    (the world went on and the vehicle's did not follow within the lockstep's wall bound).
+    """
     tel = link.tel
-    if tel.age_s() > fleet.timeouts.link_loss_s or not tel.connected:
+    lock = fleet.lockstep
+    silent = lock.is_stale(link.k) if lock is not None else tel.age_s() > fleet.timeouts.link_loss_s
+    if silent or not tel.connected:
         raise VehicleFailure(
             "vehicle_lost", f"no telemetry for {tel.age_s():.1f} s (wall), connected={tel.connected}"
         )
@@ -50,12 +63,32 @@ def check_link(fleet: Fleet, link: VehicleLink, *, offboard: bool) -> None:
         raise VehicleFailure("failsafe", f"vehicle left offboard: flight mode {tel.flight_mode}")
 
 
+async def wait_tel(fleet: Fleet, link: VehicleLink, predicate: Callable[[TelemetrySnapshot], bool], what: str,
+                   *, wall_s: float, sim_s: float) -> None:
+    """Wait until `predicate` holds on the vehicle's telemetry: within `wall_s` of wall time,
+    or in lockstep within `sim_s` of sim time (checked each control step), then TimeoutError."""
+    lock = fleet.lockstep
+    if lock is None:
+        await link.wait_for(predicate, wall_s, what)
+        return
+    deadline_ns = fleet.now_ns() + s_to_ns(sim_s)
+    try:
+        async with asyncio.timeout(wall_bound_s(fleet, sim_s)):
+            while not predicate(link.tel):
+                now = fleet.now_ns()
+                if now >= deadline_ns:
+                    raise TimeoutError
+                await lock.wait_until(now + CONTROL_DT_NS)
+    except TimeoutError:
+        raise TimeoutError(f"vehicle {link.k}: {what} not within {sim_s:g} s (sim)") from None
+
+
 async def preflight_and_takeoff(fleet: Fleet, link: VehicleLink, plan: AssemblyPlan) -> None:
     """Wait for health, arm, take off to the vehicle's layer; returns once there (or raises)."""
     k, to = link.k, fleet.timeouts
     assert link.action is not None
-    await link.wait_for(lambda t: t.health_all_ok and t.pos_ned_m is not None, to.health_s,
-                        "health ok (gyro, accel, mag, position, home)")
+    await wait_tel(fleet, link, lambda t: t.health_all_ok and t.pos_ned_m is not None,
+                   "health ok (gyro, accel, mag, position, home)", wall_s=to.health_s, sim_s=to.health_s)
     alt_m = plan.takeoff_alt_m(k)
     await link.call("set takeoff altitude", link.action.set_takeoff_altitude(alt_m), to.command_s)
     await link.call("arm", link.action.arm(), to.command_s)
@@ -66,9 +99,9 @@ async def preflight_and_takeoff(fleet: Fleet, link: VehicleLink, plan: AssemblyP
         fleet.progress.stage = "takeoff"
     fleet.log.event(fleet.now_ns(), k, "takeoff", f"takeoff to {alt_m:.1f} m")
     target_down = float(plan.layer_down_m[k])
-    await link.wait_for(
-        lambda t: t.pos_ned_m is not None and abs(t.pos_ned_m[2] - target_down) < ARRIVE_TOL_M,
-        wall_bound_s(fleet, to.takeoff_sim_s), f"takeoff to {alt_m:.1f} m",
+    await wait_tel(
+        fleet, link, lambda t: t.pos_ned_m is not None and abs(t.pos_ned_m[2] - target_down) < ARRIVE_TOL_M,
+        f"takeoff to {alt_m:.1f} m", wall_s=wall_bound_s(fleet, to.takeoff_sim_s), sim_s=to.takeoff_sim_s,
     )
 
 
@@ -78,6 +111,7 @@ async def start_offboard(fleet: Fleet, link: VehicleLink, pos_ned_m: tuple[float
     assert link.offboard is not None
     await link.call("offboard setpoint", link.set_position_ned(pos_ned_m, yaw_rad), fleet.timeouts.command_s)
     await link.call("offboard start", link.start_offboard(), fleet.timeouts.command_s)
+    # Wall time, the world held: the mode shows in the heartbeat the vehicle sends at once.
     await link.wait_for(lambda t: t.flight_mode == FlightMode.OFFBOARD, fleet.timeouts.command_s, "OFFBOARD mode")
     fleet.log.event(fleet.now_ns(), link.k, "mode", "offboard")
 
@@ -105,7 +139,7 @@ async def assemble(fleet: Fleet, link: VehicleLink, plan: AssemblyPlan) -> None:
     """Takeoff, then the layered assembly with a barrier between stages (see assembly.py)."""
     k, to = link.k, fleet.timeouts
     await preflight_and_takeoff(fleet, link, plan)
-    await fleet.stage("airborne", k, wall_bound_s(fleet, to.takeoff_sim_s))
+    await fleet.stage("airborne", k, wall_bound_s(fleet, to.takeoff_sim_s), sim_s=to.takeoff_sim_s)
     yaw0 = plan.yaw0_rad
     await start_offboard(fleet, link, plan.transit_ned_m(k), yaw0)
     if k == 0:
@@ -113,10 +147,10 @@ async def assemble(fleet: Fleet, link: VehicleLink, plan: AssemblyPlan) -> None:
         fleet.progress.stage = "assemble"
     if not await fly_to(fleet, link, plan.transit_ned_m(k), yaw0, to.stage_sim_s):
         fleet.log.event(fleet.now_ns(), k, "warning", "transit layer not reached in time", "warning")
-    await fleet.stage("transit", k, wall_bound_s(fleet, to.stage_sim_s))
+    await fleet.stage("transit", k, wall_bound_s(fleet, to.stage_sim_s), sim_s=to.stage_sim_s)
     if not await fly_to(fleet, link, plan.slot(k), yaw0, to.stage_sim_s):
         fleet.log.event(fleet.now_ns(), k, "warning", "slot not reached in time", "warning")
-    await fleet.stage("slot", k, wall_bound_s(fleet, to.stage_sim_s))
+    await fleet.stage("slot", k, wall_bound_s(fleet, to.stage_sim_s), sim_s=to.stage_sim_s)
 
 
 async def land(fleet: Fleet, link: VehicleLink) -> bool:
@@ -128,7 +162,8 @@ async def land(fleet: Fleet, link: VehicleLink) -> bool:
     await link.call("land", link.action.land(), to.command_s)
     fleet.log.event(fleet.now_ns(), k, "land", "landing")
     try:
-        await link.wait_for(lambda t: t.on_ground(), wall_bound_s(fleet, to.land_sim_s), "landed")
+        await wait_tel(fleet, link, lambda t: t.on_ground(), "landed", wall_s=wall_bound_s(fleet, to.land_sim_s),
+                       sim_s=to.land_sim_s)
     except TimeoutError as exc:
         fleet.log.event(fleet.now_ns(), k, "warning", str(exc), "warning")
         return False
@@ -158,9 +193,9 @@ async def return_and_land(fleet: Fleet, link: VehicleLink, plan: AssemblyPlan) -
         if link.tel.flight_mode != FlightMode.OFFBOARD:
             await start_offboard(fleet, link, above_here, yaw)
         await fly_to(fleet, link, above_here, yaw, to.stage_sim_s)
-        await fleet.stage("rtl_layer", k, wall_bound_s(fleet, to.stage_sim_s))
+        await fleet.stage("rtl_layer", k, wall_bound_s(fleet, to.stage_sim_s), sim_s=to.stage_sim_s)
         await fly_to(fleet, link, (float(ground[0]), float(ground[1]), layer), yaw, to.stage_sim_s)
-        await fleet.stage("rtl_transit", k, wall_bound_s(fleet, to.stage_sim_s))
+        await fleet.stage("rtl_transit", k, wall_bound_s(fleet, to.stage_sim_s), sim_s=to.stage_sim_s)
     except Exception as exc:  # offboard refused or lost: landing in place is still safe
         fleet.pass_stage("rtl_layer", k)
         fleet.pass_stage("rtl_transit", k)

@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from fieldbci.controllers.clock import Ticker
 from fieldbci.controllers.fleet import Fleet
 from fieldbci.controllers.flight import VehicleFailure, assemble, check_link, wall_bound_s
 from fieldbci.controllers.policies import ExpertPolicy, FollowerPolicy, expert_velocity
@@ -51,16 +52,24 @@ class FollowerController:
     async def run(self) -> None:
         fleet = self.fleet
         await assemble(fleet, self.link, self.plan)
-        await self._hold_slot_until_cruise()
-        await self._fly_policy()
+        ticker, t = await self._hold_slot_until_cruise()
+        await self._fly_policy(ticker, t)
 
-    async def _hold_slot_until_cruise(self) -> None:
+    async def _hold_slot_until_cruise(self) -> tuple[Ticker, int]:
+        """Hold the slot each control step until the master starts the cruise; returns the
+        ticker and the step at which the cruise was seen started (the policy's first step).
+
+        The flags the master sets are read right after each tick, before this step's first
+        await: in lockstep every run then sees them at the same sim time.
+        """
         fleet, link = self.fleet, self.link
         slot = self.plan.slot(self.k)
         ticker = fleet.ticker(CONTROL_DT_NS)
         async with asyncio.timeout(wall_bound_s(fleet, fleet.timeouts.assemble_sim_s + 10.0)):
-            while not fleet.cruise_started.is_set():
+            while True:
                 t = await ticker.tick()
+                if fleet.cruise_started.is_set():
+                    return ticker, t
                 check_link(fleet, link, offboard=True)
                 await link.set_position_ned(slot, self.plan.yaw0_rad)
                 fleet.log.setpoint(t, self.k, (0.0, 0.0, 0.0), yaw_rad=self.plan.yaw0_rad, pos_ned_m=slot,
@@ -118,11 +127,10 @@ class FollowerController:
         v = expert_velocity(m_pos, m_yaw, cmd.yaw_rate_cmd_radps, cmd.vel_cmd_ned_mps, own, self.offset_frd_m)
         return v, m_yaw, 0.0
 
-    async def _fly_policy(self) -> None:
+    async def _fly_policy(self, ticker: Ticker, t: int) -> None:
+        """The policy each control step from step `t` until the master's cruise is done."""
         fleet, link = self.fleet, self.link
-        ticker = fleet.ticker(CONTROL_DT_NS)
         while not fleet.cruise_done.is_set():
-            t = await ticker.tick()
             check_link(fleet, link, offboard=True)
             view = self._view(t)
             action, yaw, belief = self._act(view)
@@ -136,3 +144,4 @@ class FollowerController:
             fleet.log.setpoint(t, self.k, vel, yaw_rad=yaw, mode="velocity")
             fleet.log.policy(t, self.k, vel, obs_age_s=age, belief_norm=belief, compute_cycles=self.cycles)
             fleet.log.telemetry(t, self.k, link.tel.as_fields())
+            t = await ticker.tick()

@@ -66,6 +66,8 @@ class MasterController:
         await assemble(fleet, self.link, self.plan)
         async with asyncio.TaskGroup() as tg:
             broadcaster = tg.create_task(self._broadcast_loop())
+            if fleet.lockstep is not None:  # before the world can move: it acts on sim time too
+                fleet.lockstep.join(broadcaster)
             await self._hold_until_settled()
             await self._cruise()
             broadcaster.cancel()
@@ -109,6 +111,8 @@ class MasterController:
         async with asyncio.timeout(wall_bound_s(fleet, budget_s)):
             while True:
                 t = await ticker.tick()
+                if fleet.lockstep is not None and t - t0 > s_to_ns(budget_s):
+                    raise TimeoutError(f"cruise not done within its budget of {budget_s:.0f} s (sim)")
                 # Guidance advances by the sim time that really passed: a late tick (busy
                 # loop) must not slow the carrot down.
                 dt_s = ns_to_s(t - prev_t)

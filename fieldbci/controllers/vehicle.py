@@ -173,6 +173,8 @@ class VehicleLink:
         self._mode_listeners: list[Callable[[int, int], None]] = []
         self._subscriptions: list[tuple[Callable[[Any], None], Any]] = []
         self._setpoints = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"uav{k}-setpoints")
+        # Lockstep: told (k, t_ns) on MAVSDK's thread when an ATTITUDE of sim time t came in.
+        self.on_marker: Callable[[int, int], None] | None = None
 
     async def connect(self, timeout_s: float) -> None:
         """Open the connection and wait for the vehicle's autopilot heartbeat."""
@@ -275,6 +277,8 @@ class VehicleLink:
     def _on_att(self, e: Any) -> None:
         self.tel.yaw_rad = math.radians(float(e.yaw_deg))
         self.tel.attitude_t_us = int(e.timestamp_us)
+        if self.on_marker is not None:
+            self.on_marker(self.k, self.tel.attitude_t_us * 1000)
 
     def _on_mode(self, mode: Any) -> None:
         m = int(mode)

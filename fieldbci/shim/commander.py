@@ -69,6 +69,7 @@ def arm(v: VehicleState, out: Outbox, force: bool, reason: str) -> str | None:
             return why
     v.armed = True
     v.armed_wall_s = v.now_wall_s
+    v.armed_t_ns = v.t_ns
     v.has_taken_off = False
     out.fc.arm()
     v.set_home(v.pos_ned_m.copy())  # PX4 sets home where the vehicle arms

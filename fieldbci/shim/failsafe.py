@@ -1,21 +1,21 @@
 """PX4's failsafes, each an event with its reason.
 
-- Offboard setpoint loss: in OFFBOARD, no valid setpoint for COM_OF_LOSS_T of wall time ->
-  COM_OBL_RC_ACT (hold by default).
+- Offboard setpoint loss: in OFFBOARD, no valid setpoint for COM_OF_LOSS_T of wall time (of
+  sim time in lockstep, as PX4's clock is then) -> COM_OBL_RC_ACT (hold by default).
 - Ground-station heartbeat loss: once a GCS was heard, none for COM_DL_LOSS_T wall seconds
   while flying -> NAV_DLL_ACT (RTL by default).
 - Geofence: farther than GF_MAX_HOR_DIST from home or higher than GF_MAX_VER_DIST ->
   GF_ACTION (the mission's `geofence.action`: hold or RTL).
 - Battery: at BAT_LOW_THR -> RTL, at BAT_CRIT_THR -> land (COM_LOW_BAT_ACT = 1).
 Landing: PX4 disarms COM_DISARM_LAND after touchdown, and COM_DISARM_PRFLT after arming if
-the vehicle never took off.
+the vehicle never took off (wall time; sim time in lockstep).
 """
 
 from __future__ import annotations
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from fieldbci.core.units import s_to_ns
+from fieldbci.core.units import ns_to_s, s_to_ns
 from fieldbci.shim import commander, navigator
 from fieldbci.shim import params as P
 from fieldbci.shim.codec import MAVLinkMessage
@@ -47,14 +47,9 @@ def _act(v: VehicleState, out: Outbox, action: FlightMode | None, kind: str, rea
 def check_wall(v: VehicleState, out: Outbox) -> None:
     """Failsafes judged on wall time (what a GCS or offboard computer is measured by)."""
     now = v.now_wall_s
-    if v.mode is FlightMode.OFFBOARD and not v.offboard_signal_ok():
-        age = now - v.setpoint_wall_s
-        act = {P.OBL_ACTION_RTL: FlightMode.AUTO_RTL, P.OBL_ACTION_LAND: FlightMode.AUTO_LAND}.get(
-            v.params.get_int("COM_OBL_RC_ACT"), FlightMode.AUTO_LOITER)
-        if not v.armed:
-            act = FlightMode.AUTO_LOITER
-        _act(v, out, act, "offboard loss", f"no setpoint for {age:.2f} s (COM_OF_LOSS_T "
-             f"{v.params['COM_OF_LOSS_T']:g} s)")
+    if not v.sim_clock_failsafes:
+        _offboard_loss(v, out)
+        _preflight_disarm(v, out, now - v.armed_wall_s)
     dll_action = v.params.get_int("NAV_DLL_ACT")
     if (v.gcs_heartbeat_wall_s is not None and not v.failsafe.dll and v.armed and v.has_taken_off
             and dll_action != 0 and now - v.gcs_heartbeat_wall_s > v.params["COM_DL_LOSS_T"]):
@@ -62,14 +57,32 @@ def check_wall(v: VehicleState, out: Outbox) -> None:
         act = {P.DLL_ACTION_HOLD: FlightMode.AUTO_LOITER, P.DLL_ACTION_LAND: FlightMode.AUTO_LAND}.get(
             dll_action, FlightMode.AUTO_RTL)
         _act(v, out, act, "GCS link loss", f"no ground-station heartbeat for {now - v.gcs_heartbeat_wall_s:.1f} s")
+
+
+def _offboard_loss(v: VehicleState, out: Outbox) -> None:
+    if v.mode is FlightMode.OFFBOARD and not v.offboard_signal_ok():
+        age = v.setpoint_age_s()
+        act = {P.OBL_ACTION_RTL: FlightMode.AUTO_RTL, P.OBL_ACTION_LAND: FlightMode.AUTO_LAND}.get(
+            v.params.get_int("COM_OBL_RC_ACT"), FlightMode.AUTO_LOITER)
+        if not v.armed:
+            act = FlightMode.AUTO_LOITER
+        _act(v, out, act, "offboard loss", f"no setpoint for {age:.2f} s (COM_OF_LOSS_T "
+             f"{v.params['COM_OF_LOSS_T']:g} s)")
+
+
+def _preflight_disarm(v: VehicleState, out: Outbox, armed_for_s: float) -> None:
     prflt = v.params["COM_DISARM_PRFLT"]
-    if v.armed and not v.has_taken_off and v.on_ground and prflt >= 0 and now - v.armed_wall_s > prflt \
+    if v.armed and not v.has_taken_off and v.on_ground and prflt >= 0 and armed_for_s > prflt \
             and v.mode not in (FlightMode.AUTO_TAKEOFF, FlightMode.OFFBOARD, FlightMode.AUTO_MISSION):
         commander.disarm(v, out, False, f"no takeoff within COM_DISARM_PRFLT {prflt:g} s")
 
 
 def check_sim(v: VehicleState, out: Outbox) -> None:
-    """Failsafes judged on simulation time (the vehicle's own physics)."""
+    """Failsafes judged on simulation time (the vehicle's own physics; in lockstep also the
+    offboard-loss and preflight-disarm timers, which are wall time otherwise)."""
+    if v.sim_clock_failsafes:
+        _offboard_loss(v, out)
+        _preflight_disarm(v, out, ns_to_s(v.t_ns - v.armed_t_ns))
     if not v.armed:
         return
     flying = v.has_taken_off and not v.on_ground

@@ -1,7 +1,7 @@
 """Offboard setpoints: SET_POSITION_TARGET_LOCAL_NED and _GLOBAL_INT, checked before they fly.
 
 PX4's rule: OFFBOARD needs a live setpoint stream to be entered and leaves it (failsafe) when
-the stream stops for COM_OF_LOSS_T of wall time. A setpoint with a NaN or infinite field in
+the stream stops for COM_OF_LOSS_T of wall time (of sim time in lockstep). A setpoint with a NaN or infinite field in
 a used part is ignored (it does not keep the stream alive); speeds are limited to the
 vehicle's envelope; positions are pulled inside the geofence and above the ground.
 Accelerations are not supported: a setpoint that only commands acceleration is ignored.
@@ -98,10 +98,23 @@ def _accept(v: VehicleState, out: Outbox, mask: int, pos: NDArray[np.float64], v
         sp_vel = limit_velocity(v, vel)
         if float(np.max(np.abs(sp_vel - vel))) > 1e-6:
             out.event_limited("clamped", "offboard velocity setpoint limited to the envelope")
-    v.setpoint = Setpoint(sp_pos, sp_vel, None if yaw_rad is None else float(wrap_pi(yaw_rad)))
+    new = Setpoint(sp_pos, sp_vel, None if yaw_rad is None else float(wrap_pi(yaw_rad)))
+    # A client re-sends its newest setpoint on its own clock (MAVSDK: 20 Hz of wall time); the
+    # same setpoint again only keeps the stream alive. Handing it to the flight controller
+    # would re-run its outer loop at a wall-clock moment, and no two runs would fly alike.
+    repeat = v.setpoint is not None and same_setpoint(v.setpoint, new)
+    v.setpoint = new
     v.setpoint_wall_s = v.now_wall_s
-    if v.mode is FlightMode.OFFBOARD and v.armed:
+    v.setpoint_t_ns = v.t_ns
+    if v.mode is FlightMode.OFFBOARD and v.armed and not repeat:
         apply(v.setpoint, out.fc)
+
+
+def same_setpoint(a: Setpoint, b: Setpoint) -> bool:
+    def same(x: NDArray[np.float64] | None, y: NDArray[np.float64] | None) -> bool:
+        return (x is None and y is None) or (x is not None and y is not None and bool(np.array_equal(x, y)))
+
+    return same(a.pos_ned_m, b.pos_ned_m) and same(a.vel_ned_mps, b.vel_ned_mps) and a.yaw_rad == b.yaw_rad
 
 
 def limit_velocity(v: VehicleState, vel: NDArray[np.float64]) -> NDArray[np.float64]:

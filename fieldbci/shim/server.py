@@ -8,6 +8,15 @@ sim-time failsafes and telemetry streams. Otherwise it sleeps in `select` until 
 arrives or the next chunk is due. If the physics cannot keep up, the clock slips (counted in
 `stats.clock_slips`) rather than bursting to catch up.
 
+Lockstep (`grant(t_ns)`, or `lockstep=True` to start held at t = 0): a client that paces the
+world grants it sim time; the loop then never steps a chunk that starts at or after the
+granted time, whatever the wall clock says, and `speed` is only an upper bound (`math.inf`:
+as fast as the machine allows). Heartbeats, command acknowledgements and every other
+wall-time job go on while the world waits. While a grant is in force, the offboard-loss and
+preflight-disarm timers count sim time and every tick ends with an ATTITUDE (see
+`Vehicle.sim_tick`). `grant(None)` hands the world back to the wall clock. A ground station
+that knows nothing of lockstep sees a vehicle as before: without a grant nothing changes.
+
 Hooks for a trial logger in the same process, called from the loop's thread:
 `on_step(state)` with the `SwarmState` after each chunk, `on_event(k, kind, message)`.
 """
@@ -16,6 +25,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import selectors
 import socket
 import threading
@@ -67,6 +77,7 @@ class ServerStats:
     datagrams_out: int = 0
     frames_out: int = 0
     bad_frames: int = 0
+    lockstep_wait_s: float = 0.0  # wall time the loop waited for a lockstep grant
 
     @property
     def sim_wall_ratio(self) -> float:
@@ -91,8 +102,8 @@ class SitlServer:
                  on_step: Callable[[Any], None] | None = None,
                  on_event: Callable[[int, str, str], None] | None = None,
                  swarm_factory: Callable[[Mission, int], Any] | None = None,
-                 chunk_steps: int = CHUNK_STEPS) -> None:
-        if not MIN_SPEED <= speed <= MAX_SPEED:
+                 chunk_steps: int = CHUNK_STEPS, lockstep: bool = False) -> None:
+        if not (MIN_SPEED <= speed <= MAX_SPEED or speed == math.inf):
             raise FieldbciError(f"speed must be within [{MIN_SPEED:g}, {MAX_SPEED:g}], got {speed:g}")
         if base_port != 0 and not 1024 <= base_port <= 65535 - LOCAL_PORT_OFFSET - mission.n_vehicles:
             raise FieldbciError(f"base port {base_port} out of range [1024, {65535 - LOCAL_PORT_OFFSET - mission.n_vehicles}]"
@@ -120,6 +131,9 @@ class SitlServer:
         self.stats = ServerStats()
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
+        # Lockstep: the loop steps a chunk starting at t only if t < the granted time (None: free).
+        self._grant_ns: int | None = 0 if lockstep else None
+        self._engaged = False  # the vehicles' clock mode as last set (see _set_engaged)
 
     # --- addresses ------------------------------------------------------------------------
     def gcs_port(self, k: int) -> int:
@@ -139,6 +153,20 @@ class SitlServer:
     def now_ns(self) -> int:
         """Sim time (ns) of the world: with `speed`, a `controllers.clock.SimClock` to wait on."""
         return 0 if self.swarm is None else int(self.swarm.t_ns)
+
+    def grant(self, t_ns: int | None) -> None:
+        """Lockstep: the world may run until sim time `t_ns` (None: back to the wall clock).
+
+        Safe from any thread; the loop wakes at once.
+        """
+        self._grant_ns = None if t_ns is None else int(t_ns)
+        with contextlib.suppress(OSError):
+            self._wake_w.send(b"g")
+
+    @property
+    def lockstep(self) -> bool:
+        """Whether a lockstep grant is in force (the world waits for its client)."""
+        return self._grant_ns is not None
 
     @property
     def events(self) -> list[ShimEvent]:
@@ -237,9 +265,13 @@ class SitlServer:
         sim0 = int(self.swarm.t_ns)
         wall_start, sim_start = wall0, sim0
         next_wall_jobs = 0.0
+        self._was_held = False
         next_hb = [wall0 + i * HEARTBEAT_WALL_S / max(len(self.vehicles), 1) for i in range(len(self.vehicles))]
         try:
             while not self._stop.is_set():
+                # The grant is read before the sockets are drained: what a lockstep client sent
+                # before granting (its setpoints) is then applied before the world moves on.
+                grant = self._grant_ns
                 now = time.monotonic()
                 self.stats.wall_s = now - wall_start
                 self._drain(now)
@@ -249,23 +281,39 @@ class SitlServer:
                         self.stats.max_wall_jobs_gap_s = max(self.stats.max_wall_jobs_gap_s, gap)
                     next_wall_jobs = now + WALL_JOBS_EVERY_S
                     self._wall_jobs(now, next_hb)
-                target_ns = sim0 + int((now - wall0) * self.speed * NS_PER_S)
-                behind_ns = target_ns - int(self.swarm.t_ns)
-                if behind_ns >= chunk_ns:
-                    if behind_ns > MAX_LAG_WALL_S * self.speed * NS_PER_S:
-                        # Re-anchor: the world runs slower than asked for a moment.
-                        self.stats.clock_slips += 1
-                        sim0 = int(self.swarm.t_ns)
+                if (grant is not None) != self._engaged:
+                    self._set_engaged(grant is not None)
+                t_now = int(self.swarm.t_ns)
+                held = grant is not None and t_now >= grant
+                if self.speed == math.inf:
+                    behind_ns = chunk_ns
+                else:
+                    target_ns = sim0 + int((now - wall0) * self.speed * NS_PER_S)
+                    behind_ns = target_ns - t_now
+                if behind_ns >= chunk_ns and not held:
+                    if self.speed != math.inf and behind_ns > MAX_LAG_WALL_S * self.speed * NS_PER_S:
+                        # Re-anchor: the world runs slower than asked for a moment (in lockstep,
+                        # because its clients held it: that is no slip).
+                        if grant is None and not self._was_held:
+                            self.stats.clock_slips += 1
+                        sim0 = t_now
                         wall0 = now
+                    self._was_held = False
                     self._step_chunk(now)
-                    self._flush()
                     continue
                 self._flush()
-                timeout = (chunk_ns - behind_ns) / (self.speed * NS_PER_S)
+                if held:
+                    self._was_held = True
+                    timeout = WALL_JOBS_EVERY_S
+                    t_wait = time.monotonic()
+                else:
+                    timeout = (chunk_ns - behind_ns) / (self.speed * NS_PER_S)
                 for key, _ in sel.select(max(timeout, 0.0)):
                     if key.fileobj is self._wake_r:
                         with contextlib.suppress(OSError):
                             self._wake_r.recv(64)
+                if held:
+                    self.stats.lockstep_wait_s += time.monotonic() - t_wait
                 self.stats.cpu_s = time.thread_time() - cpu0
         finally:
             self._flush()
@@ -321,14 +369,25 @@ class SitlServer:
             v.state.now_wall_s = now
             self._refresh(v, st, k, dt_s)
             try:
-                v.sim_tick()
+                v.sim_tick(marker=self._engaged)
             except Exception:  # keep the other vehicles flying whatever happens to one
                 log.exception("vehicle %d: navigation error", k)
                 v.out.event_limited("error", "navigation error")
         self.stats.chunks += 1
         self.stats.sim_s += dt_s
+        # The tick's datagrams leave before the hook reports the tick: a lockstep client that
+        # learns of sim time t can count on the vehicles' telemetry of t being on its way.
+        self._flush()
         if self._hooks.on_step is not None:
             self._hooks.on_step(st)
+
+    def _set_engaged(self, engaged: bool) -> None:
+        self._engaged = engaged
+        for v in self.vehicles:
+            v.state.sim_clock_failsafes = engaged
+            # Restart the timers on the clock they now run on (no failsafe from the switch).
+            v.state.setpoint_t_ns = v.state.t_ns if v.state.setpoint is not None else None
+            v.state.armed_t_ns = v.state.t_ns
 
     def summary(self) -> dict[str, float]:
         s = self.stats
@@ -340,4 +399,4 @@ class SitlServer:
                 "physics_s": s.physics_s,
                 "clock_slips": s.clock_slips, "datagrams_in": s.datagrams_in, "datagrams_out": s.datagrams_out,
                 "frames_out": s.frames_out,
-                "bad_frames": s.bad_frames}
+                "bad_frames": s.bad_frames, "lockstep_wait_s": s.lockstep_wait_s}

@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 from pymavlink.dialects.v20 import common as mavlink2
 
 from fieldbci.core.frames import geodetic_to_ned, ned_to_geodetic
+from fieldbci.core.units import ns_to_s
 from fieldbci.mission import Mission
 from fieldbci.shim import mission_protocol as mp
 from fieldbci.shim.battery import BatteryModel
@@ -202,8 +203,13 @@ class VehicleState:
         self.landed_state = int(M.MAV_LANDED_STATE_ON_GROUND)
         self.setpoint: Setpoint | None = None
         self.setpoint_wall_s = -math.inf
+        self.setpoint_t_ns: int | None = None  # sim time of the newest valid setpoint
         self.gcs_heartbeat_wall_s: float | None = None
         self.armed_wall_s = 0.0
+        self.armed_t_ns = 0
+        # In lockstep (a client paces the world) the failsafes PX4 counts in time count in
+        # sim time, as PX4's do in lockstep; GCS heartbeat loss stays on wall time.
+        self.sim_clock_failsafes = False
         self.has_taken_off = False
         self.landed_since_ns: int | None = None
         self.silenced = False
@@ -306,10 +312,14 @@ class VehicleState:
     def for_me(self, target_system: int, target_component: int) -> bool:
         return target_system in (0, self.sysid) and target_component in (0, 1)
 
+    def setpoint_age_s(self) -> float:
+        """Age of the newest valid setpoint: sim seconds in lockstep, wall seconds otherwise."""
+        if self.sim_clock_failsafes:
+            return math.inf if self.setpoint_t_ns is None else ns_to_s(self.t_ns - self.setpoint_t_ns)
+        return self.now_wall_s - self.setpoint_wall_s
+
     def offboard_signal_ok(self) -> bool:
-        return self.setpoint is not None and self.now_wall_s - self.setpoint_wall_s <= max(
-            self.params["COM_OF_LOSS_T"], 0.05
-        )
+        return self.setpoint is not None and self.setpoint_age_s() <= max(self.params["COM_OF_LOSS_T"], 0.05)
 
     def prearm_failure(self) -> str | None:
         if self.battery.remaining <= self.params["BAT_LOW_THR"]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 from numpy.typing import NDArray
+from pymavlink.dialects.v20 import common as mavlink2
 
 from fieldbci.mission import Mission
 from fieldbci.shim import commander, failsafe, mission_transfer, navigator, receiver
@@ -17,6 +18,9 @@ from fieldbci.shim.codec import MavCodec, MAVLinkMessage
 from fieldbci.shim.outbox import Actuator, EventSink, Outbox, Sender
 from fieldbci.shim.sensors import NavEstimate
 from fieldbci.shim.state import FlightControllerLike, VehicleState
+
+M = mavlink2
+_LAST = (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, M.MAVLINK_MSG_ID_ATTITUDE)  # in this order, at the end of a tick
 
 
 class Vehicle:
@@ -41,13 +45,24 @@ class Vehicle:
         failsafe.check_wall(self.state, self.out)
         mission_transfer.retry(self.state, self.out)
 
-    def sim_tick(self) -> None:
-        """One navigation tick after the truth was refreshed: failsafes, navigator, due streams."""
+    def sim_tick(self, marker: bool = False) -> None:
+        """One navigation tick after the truth was refreshed: failsafes, navigator, due streams.
+
+        The attitude messages go last in the tick (their time_boot_ms is the tick's sim time),
+        so a client that has the tick's ATTITUDE has everything the tick sent before it. With
+        `marker` (lockstep) ATTITUDE is sent every tick, due or not: the lockstep clients'
+        "telemetry of this tick is complete" mark.
+        """
         s, out = self.state, self.out
         failsafe.check_sim(s, out)
         commander.apply_request(s, out, navigator.tick(s, out))
-        for msg_id in s.streams.due(s.t_ns):
-            out.stream(msg_id)
+        due = s.streams.due(s.t_ns)
+        for msg_id in due:
+            if msg_id not in _LAST:
+                out.stream(msg_id)
+        for msg_id in _LAST:
+            if msg_id in due or (marker and msg_id == M.MAVLINK_MSG_ID_ATTITUDE):
+                out.stream(msg_id)
 
     def silence(self, silent: bool) -> None:
         """Stop answering (its radio died) or start again; physics and autopilot go on."""

@@ -8,6 +8,10 @@ recorder as their per-step hook), opens the MCAP log and connects one MAVSDK lin
 vehicle. `run()` flies every controller in one `asyncio.TaskGroup`, lands whoever is still
 flying (also after `abort()`, e.g. on Ctrl-C), closes the log and scores it. Leaving stops
 the links and the vehicles whatever happened.
+
+With `lockstep=True` (the default) the world runs only as far as the controllers have kept
+up (`fieldbci.controllers.lockstep`): `speed` is then an upper bound (`math.inf`: as fast as
+the machine allows), and the same seed flies the same trial on an idle or a busy machine.
 """
 
 from __future__ import annotations
@@ -15,10 +19,11 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import os
 import time
 import traceback
-from collections.abc import Callable
+from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +31,7 @@ from fieldbci.controllers.clock import wall_s
 from fieldbci.controllers.fleet import ControllerTimeouts, Fleet, NullLog, TrialLog
 from fieldbci.controllers.flight import VehicleFailure, return_and_land
 from fieldbci.controllers.follower import FollowerController
+from fieldbci.controllers.lockstep import Lockstep
 from fieldbci.controllers.master import MasterController
 from fieldbci.controllers.policies import (
     EXPERT,
@@ -49,6 +55,7 @@ from fieldbci.trial.world import RadioWorld, TruthRecorder
 log = logging.getLogger(__name__)
 
 PolicyLike = str | os.PathLike[str] | FollowerPolicy | ExpertPolicy
+LOCKSTEP_WARMUP_NS = 1_000_000_000  # sim time the world runs in lockstep before the controllers start
 
 
 def resolve_policy(policy: PolicyLike) -> FollowerPolicy | ExpertPolicy:
@@ -107,10 +114,13 @@ class Trial:
         allow_other_mission: bool = False,
         vehicles: str = "process",
         notify: Callable[[str], None] | None = None,
+        lockstep: bool = True,
     ) -> None:
         self.mission = mission if isinstance(mission, Mission) else load_mission(Path(mission))
-        if not MIN_SPEED <= speed <= MAX_SPEED:
-            raise FieldbciError(f"speed: must be within {MIN_SPEED:g}..{MAX_SPEED:g} x real time, got {speed:g}")
+        if speed == math.inf and not lockstep:
+            raise FieldbciError("speed: 'max' needs lockstep (without it the world would outrun its controllers)")
+        if not (MIN_SPEED <= speed <= MAX_SPEED or speed == math.inf):
+            raise FieldbciError(f"speed: must be within {MIN_SPEED:g}..{MAX_SPEED:g} x real time or max, got {speed:g}")
         if base_port != 0 and base_port < 1024:
             raise FieldbciError(f"base port: {base_port} is below 1024 (ports below 1024 need root); "
                                 "use 1024..65535 or 0 for ports chosen by the OS")
@@ -139,6 +149,9 @@ class Trial:
         self._vehicles: Vehicles | None = None
         self._links: list[VehicleLink] = []
         self.truth = TruthRecorder(self.mission.n_vehicles, None, self.speed)
+        self.lockstep: Lockstep | None = None
+        if lockstep:
+            self.lockstep = Lockstep(self.mission.n_vehicles, self.speed, self._grant)
         self.fleet: Fleet | None = None
         self._abort_reason = ""
         self._abort: asyncio.Event | None = None
@@ -173,18 +186,23 @@ class Trial:
             self._flight_log = FlightLog.create(
                 self.log_path, mission=m, seed=self.seed, speed=self.speed, source="fly",
                 policy_algo=policy_algo(self.policy), policy_sha256=policy_sha256(self.policy),
-                metadata={"base_port": str(self.base_port)},
+                metadata={"base_port": str(self.base_port), "lockstep": str(self.lockstep is not None).lower()},
             )
         self.truth.log = self._flight_log
         if self.vehicles_mode == "process":
             self._vehicles = SitlVehiclesProcess(
                 m, speed=self.speed, base_port=self.base_port, bind=self.bind, seed=self.seed,
-                on_step=self.truth.on_step, on_event=self._on_shim_event, on_exit=self._on_vehicles_exit)
+                on_step=self._on_step, on_event=self._on_shim_event, on_exit=self._on_vehicles_exit,
+                lockstep=self.lockstep is not None)
         else:
             self._vehicles = SitlVehicles(m, speed=self.speed, base_port=self.base_port, bind=self.bind,
-                                          seed=self.seed, on_step=self.truth.on_step, on_event=self._on_shim_event)
+                                          seed=self.seed, on_step=self._on_step, on_event=self._on_shim_event,
+                                          lockstep=self.lockstep is not None)
         await asyncio.to_thread(self._vehicles.start)
         self._links = [VehicleLink(k, url, m.home) for k, url in enumerate(self._vehicles.urls())]
+        if self.lockstep is not None:
+            for link in self._links:
+                link.on_marker = self.lockstep.on_marker
         try:
             async with asyncio.TaskGroup() as tg:
                 for link in self._links:
@@ -194,7 +212,8 @@ class Trial:
                                 details=[str(e) for e in group.exceptions]) from None
         radio = RadioWorld(m, self.truth, self._flight_log, self.seed)
         flight_log: TrialLog = self._flight_log if self._flight_log is not None else NullLog()
-        self.fleet = Fleet(m, self._links, self.truth, flight_log, radio, self.timeouts, truth=self.truth)
+        clock = self.lockstep if self.lockstep is not None else self.truth
+        self.fleet = Fleet(m, self._links, clock, flight_log, radio, self.timeouts, truth=self.truth)
         for link in self._links:
             link.on_mode_change(self._on_mode_change)
 
@@ -214,6 +233,16 @@ class Trial:
                 link.close()
 
     # ---- hooks -------------------------------------------------------------------------
+    def _on_step(self, state: Any) -> None:
+        """The world's tick (its thread, or the vehicles' reader thread): truth, then the clock."""
+        self.truth.on_step(state)
+        if self.lockstep is not None:
+            self.lockstep.on_world(int(state.t_ns))
+
+    def _grant(self, t_ns: int) -> None:
+        if self._vehicles is not None:
+            self._vehicles.grant(t_ns)
+
     def _on_shim_event(self, k: int, kind: str, message: str) -> None:
         if self._flight_log is not None:
             self._flight_log.event(self.truth.now_ns(), k, f"vehicle:{kind}", message,
@@ -261,13 +290,21 @@ class Trial:
         self._t_wall0, self._cpu0 = wall_s(), time.process_time()
         t_sim0 = self.truth.now_ns()
         aborted = False
+        lock = self.lockstep
         async with asyncio.TaskGroup() as tg:
             for link in self._links:
                 link.start_streams()
+            if lock is not None:
+                lock.start()
+                lock.join()
+                # Every stream has sent once (the first tick sends all): the vehicles look the
+                # same to MAVSDK in every run before any controller acts.
+                await lock.wait_until(self.truth.now_ns() + LOCKSTEP_WARMUP_NS)
             progress = tg.create_task(self._progress_loop())
             flight = tg.create_task(self._fly(fleet))
             abort_wait = tg.create_task(self._abort.wait())
-            await asyncio.wait({flight, abort_wait}, return_when=asyncio.FIRST_COMPLETED)
+            async with _released(lock):
+                await asyncio.wait({flight, abort_wait}, return_when=asyncio.FIRST_COMPLETED)
             if not flight.done():
                 aborted = True
                 fleet.log.event(fleet.now_ns(), None, "abort", self._abort_reason or "aborted", "warning")
@@ -279,6 +316,8 @@ class Trial:
             landed = await self._land_all(fleet)
             fleet.progress.stage = "done"
             progress.cancel()
+        if lock is not None:
+            await lock.stop()
         fleet.log.event(fleet.now_ns(), None, "trial_end", self._end_reason(fleet, landed),
                         "info" if fleet.cruise_done.is_set() and not self._abort_reason else "error")
         for link in self._links:
@@ -328,10 +367,14 @@ class Trial:
         for k in range(1, self.mission.n_vehicles):
             pol = self.policy if isinstance(self.policy, ExpertPolicy) else copy_for_follower(self.policy)
             self._followers.append(FollowerController(fleet, plan, k, pol))
-        async with asyncio.TaskGroup() as tg:
-            tg.create_task(self._guard(fleet, 0, master.run()))
+        lock = self.lockstep
+        async with _released(lock), asyncio.TaskGroup() as tg:
+            tasks = [tg.create_task(self._guard(fleet, 0, master.run()))]
             for f in self._followers:
-                tg.create_task(self._guard(fleet, f.k, f.run()))
+                tasks.append(tg.create_task(self._guard(fleet, f.k, f.run())))
+            if lock is not None:  # in the order of the vehicles: the master acts first at each time
+                for task in tasks:
+                    lock.join(task)
 
     async def _guard(self, fleet: Fleet, k: int, flight: Any) -> None:
         """Run one vehicle's controller; a failure takes that vehicle out, never the trial
@@ -376,9 +419,12 @@ class Trial:
                 fleet.log.event(fleet.now_ns(), link.k, "land_failed", _describe(exc), "error")
                 results[link.k] = False
 
-        async with asyncio.TaskGroup() as tg:
+        lock = self.lockstep
+        async with _released(lock), asyncio.TaskGroup() as tg:
             for link in self._links:
-                tg.create_task(one(link))
+                task = tg.create_task(one(link))
+                if lock is not None:
+                    lock.join(task)
         fleet.log.mission(fleet.now_ns(), "landed", detail=f"landed: {sorted(k for k, v in results.items() if v)}")
         return dict(sorted(results.items()))
 
@@ -403,6 +449,16 @@ class Trial:
             n_hover=len(self.mission.path.hover_points), sim_s=sim_s, wall_s=wall, speed_asked=self.speed,
             speed_actual=sim_s / wall if wall > 0 else 0.0, failed=tuple(sorted(fleet.failures)),
         )
+
+
+@contextlib.asynccontextmanager
+async def _released(lock: Lockstep | None) -> AsyncIterator[None]:
+    """The current task does not bound the world while it awaits the tasks it started."""
+    if lock is None:
+        yield
+        return
+    async with lock.released():
+        yield
 
 
 def _vehicle_failure(exc: BaseException) -> VehicleFailure | None:

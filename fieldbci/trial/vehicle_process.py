@@ -7,7 +7,8 @@ physics thread.
 
 Protocol (no pickle; frames are `type:u8 length:u32 payload`):
 - parent -> child, stdin: first one frame 'M' with the mission YAML, then JSON lines of
-  commands: {"cmd": "silence", "k": 2} and {"cmd": "stop"}. End of stdin (the parent died
+  commands: {"cmd": "silence", "k": 2}, {"cmd": "grant", "t_ns": 1250000000} (lockstep: the
+  world may run to that sim time; -1 holds it) and {"cmd": "stop"}. End of stdin (the parent died
   or closed it) also stops the vehicles: the child can never outlive its trial.
 - child -> parent, stdout: 'R' ready (JSON: urls), 'S' state after each physics chunk
   (fixed binary layout of the SwarmState arrays, see `pack_state`), 'E' event (JSON),
@@ -103,6 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--base-port", type=int, required=True)
     p.add_argument("--bind", default="127.0.0.1")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--lockstep", action="store_true", help="start held at t = 0; run only as far as granted")
     args = p.parse_args(argv)
     # Ctrl-C in a terminal reaches the whole process group: the trial, not its vehicles,
     # decides what happens (it lands them first, then closes our stdin).
@@ -127,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
         out.send(b"E", json.dumps({"k": k, "kind": kind, "message": message}).encode())
 
     server = SitlServer(mission, speed=args.speed, base_port=args.base_port, bind=args.bind, seed=args.seed,
-                        on_step=on_step, on_event=on_event)
+                        on_step=on_step, on_event=on_event, lockstep=args.lockstep)
     try:
         server.start_in_thread()
     except Exception as exc:
@@ -140,7 +142,9 @@ def main(argv: list[str] | None = None) -> int:
                 cmd = json.loads(line)
             except ValueError:
                 continue
-            if cmd.get("cmd") == "silence":
+            if cmd.get("cmd") == "grant":
+                server.grant(int(cmd["t_ns"]))
+            elif cmd.get("cmd") == "silence":
                 server.silence(int(cmd["k"]))
             elif cmd.get("cmd") == "stop":
                 break

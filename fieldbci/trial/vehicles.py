@@ -38,6 +38,7 @@ class Vehicles(Protocol):
     def start(self) -> None: ...
     def stop(self) -> None: ...
     def silence(self, k: int) -> None: ...
+    def grant(self, t_ns: int) -> None: ...
     @property
     def cpu_s(self) -> float: ...
     @property
@@ -48,11 +49,12 @@ class SitlVehicles:
     """Start/stop the mission's vehicles; `silence(k)` makes vehicle k stop answering."""
 
     def __init__(self, mission: Mission, *, speed: float, base_port: int, bind: str, seed: int,
-                 on_step: Callable[[Any], None], on_event: Callable[[int, str, str], None]) -> None:
+                 on_step: Callable[[Any], None], on_event: Callable[[int, str, str], None],
+                 lockstep: bool = False) -> None:
         from fieldbci.shim import SitlServer
 
         self.server = SitlServer(mission, speed=speed, base_port=base_port, bind=bind, seed=seed,
-                                 on_step=on_step, on_event=on_event)
+                                 on_step=on_step, on_event=on_event, lockstep=lockstep)
         self._started = False
         self._stopped = False
 
@@ -82,6 +84,10 @@ class SitlVehicles:
     def silence(self, k: int) -> None:
         self.server.silence(k)
 
+    def grant(self, t_ns: int) -> None:
+        """Lockstep: the world may run to sim time `t_ns`."""
+        self.server.grant(t_ns)
+
 
 def describe_exit(returncode: int | None) -> str:
     """A child's exit as a user reads it: "signal 9 (SIGKILL)", "exit status 1"."""
@@ -104,11 +110,11 @@ class SitlVehiclesProcess:
 
     def __init__(self, mission: Mission, *, speed: float, base_port: int, bind: str, seed: int,
                  on_step: Callable[[Any], None], on_event: Callable[[int, str, str], None],
-                 on_exit: Callable[[int], None] | None = None) -> None:
+                 on_exit: Callable[[int], None] | None = None, lockstep: bool = False) -> None:
         self.mission = mission
         self.on_exit = on_exit
         self.args = ["--speed", repr(float(speed)), "--base-port", str(base_port), "--bind", bind,
-                     "--seed", str(seed)]
+                     "--seed", str(seed), *(["--lockstep"] if lockstep else [])]
         self.on_step = on_step
         self.on_event = on_event
         self.proc: subprocess.Popen[bytes] | None = None
@@ -213,6 +219,10 @@ class SitlVehiclesProcess:
 
     def silence(self, k: int) -> None:
         self._command({"cmd": "silence", "k": int(k)})
+
+    def grant(self, t_ns: int) -> None:
+        """Lockstep: the world may run to sim time `t_ns` (one line on the child's stdin)."""
+        self._command({"cmd": "grant", "t_ns": int(t_ns)})
 
     @property
     def cpu_s(self) -> float:
