@@ -46,6 +46,13 @@ def wall_bound_s(fleet: Fleet, sim_s: float) -> float:
     return sim_s / max(fleet.clock.speed, 1e-3) + WALL_MARGIN_S
 
 
+def link_silent(fleet: Fleet, link: VehicleLink) -> bool:
+    """No position telemetry for `link_loss_s` of wall time; in lockstep: its telemetry is
+    stale (the world went on and the vehicle's telemetry did not follow, see controllers.lockstep)."""
+    lock = fleet.lockstep
+    return lock.is_stale(link.k) if lock is not None else link.tel.age_s() > fleet.timeouts.link_loss_s
+
+
 def check_link(fleet: Fleet, link: VehicleLink, *, offboard: bool) -> None:
     """Raise VehicleFailure if the vehicle went silent, or left offboard on its own.
 
@@ -53,12 +60,11 @@ def check_link(fleet: Fleet, link: VehicleLink, *, offboard: bool) -> None:
     (the world went on and the vehicle's did not follow within the lockstep's wall bound).
     """
     tel = link.tel
-    lock = fleet.lockstep
-    silent = lock.is_stale(link.k) if lock is not None else tel.age_s() > fleet.timeouts.link_loss_s
-    if silent or not tel.connected:
-        raise VehicleFailure(
-            "vehicle_lost", f"no telemetry for {tel.age_s():.1f} s (wall), connected={tel.connected}"
-        )
+    if link_silent(fleet, link) or not tel.connected:
+        lock = fleet.lockstep
+        how = (f"telemetry stale: none for {lock.stale_wall_s:g} s (wall) while the world went on"
+               if lock is not None and lock.is_stale(link.k) else f"no telemetry for {tel.age_s():.1f} s (wall)")
+        raise VehicleFailure("vehicle_lost", f"{how}, connected={tel.connected}")
     if offboard and tel.flight_mode != FlightMode.OFFBOARD:
         raise VehicleFailure("failsafe", f"vehicle left offboard: flight mode {tel.flight_mode}")
 
