@@ -3,4 +3,5 @@ not in timed tests. Each module has `add_arguments(parser)` and `run(args) -> in
 
 from __future__ import annotations
 
-BENCHES: tuple[str, ...] = ("dynamics", "sitl", "scoring", "learning", "trial", "gap", "radio", "campaign")
+BENCHES: tuple[str, ...] = ("dynamics", "sitl", "scoring", "learning", "trial", "gap", "radio", "campaign",
+                             "lockstep")
