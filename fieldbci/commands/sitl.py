@@ -18,7 +18,12 @@ from fieldbci.shim import SitlServer
 def register(subparsers: Any) -> None:
     p = subparsers.add_parser("sitl", help="serve a mission's vehicles as PX4-like MAVLink autopilots")
     p.add_argument("mission", metavar="MISSION", help="mission YAML file")
-    p.add_argument("--speed", type=float, default=1.0, help="sim time per wall time, 0.1..20 (default 1)")
+    p.add_argument("--speed", type=args_.speed_arg, default=1.0,
+                   help="sim time per wall time, 0.1..20 (default 1); with a lockstep client an upper bound, "
+                        "max: as fast as the client keeps up")
+    p.add_argument("--lockstep-port", type=int, default=None, metavar="P",
+                   help="UDP port of the lockstep side channel (docs/lockstep.md; 0: chosen by the OS, printed); "
+                        "a ground station that knows nothing of it flies the vehicles as without")
     p.add_argument("--base-port", type=int, default=14540,
                    help="vehicle k sends to 127.0.0.1:(P + k) and listens on P + 40 + k (default 14540; 0: free ports chosen by the OS, printed)")
     p.add_argument("--bind", default="127.0.0.1", help="address the vehicles bind (default 127.0.0.1)")
@@ -30,17 +35,23 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    args_.check_speed(args.speed)
+    args_.check_speed(args.speed, allow_max=args.lockstep_port is not None)
     args_.check_base_port(args.base_port)
+    if args.lockstep_port is not None and args.lockstep_port != 0:
+        args_.check_base_port(args.lockstep_port, "--lockstep-port")
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(message)s")
     mission = load_mission(args.mission)
-    server = SitlServer(mission, speed=args.speed, base_port=args.base_port, bind=args.bind, seed=args.seed)
+    server = SitlServer(mission, speed=args.speed, base_port=args.base_port, bind=args.bind, seed=args.seed,
+                        lockstep_port=args.lockstep_port)
     server.start()
     for k, url in enumerate(server.urls()):
         role = "master" if k == 0 else f"follower {k}"
         print(f"uav{k} ({role}, sysid {k + 1}): {url}  (vehicle port {args.bind}:{server.vehicle_port(k)})")
-    print(f"serving {mission.n_vehicles} vehicles of {mission.name!r} at {args.speed:g}x; Ctrl-C to stop",
+    if server.lockstep_link is not None:
+        print(f"lockstep: udp://{args.bind}:{server.lockstep_link.port} (G+int64 grants sim time, R releases)")
+    speed = "max" if args.speed == float("inf") else f"{args.speed:g}x"
+    print(f"serving {mission.n_vehicles} vehicles of {mission.name!r} at {speed}; Ctrl-C to stop",
           flush=True)
 
     def _stop(signum: int, _frame: object) -> None:
@@ -67,4 +78,5 @@ def _status_lines(server: SitlServer, every_s: float) -> None:
         time.sleep(every_s)
         st = server.stats
         print(f"status sim_s={st.sim_s:.4f} wall_s={st.wall_s:.4f} cpu_s={time.process_time():.4f} "
-              f"physics_s={st.physics_s:.4f} slips={st.clock_slips}", file=sys.stderr, flush=True)
+              f"physics_s={st.physics_s:.4f} slips={st.clock_slips} lockstep={int(server.lockstep)}",
+              file=sys.stderr, flush=True)

@@ -57,16 +57,18 @@ class _Participant:
 class Lockstep:
     """The sim clock of a lockstep trial (a `controllers.clock.SimClock` with `wait_until`).
 
-    `grant(t_ns)` is how the world is told how far it may run (called on the event loop's
-    thread, whenever the bound changes). `on_world(t_ns)` (world's tick reached t) and
+    `grant(t_ns, setpoints)` is how the world is told how far it may run (called on the event
+    loop's thread, whenever the bound changes), with `setpoints()`: the setpoint changes sent
+    to each vehicle so far (`VehicleLink.setpoint_changes`), which the world waits for. `on_world(t_ns)` (world's tick reached t) and
     `on_marker(k, t_ns)` (vehicle k's end-of-tick ATTITUDE came through MAVSDK) may be
     called from any thread.
     """
 
-    def __init__(self, n_vehicles: int, speed: float, grant: Callable[[int], None],
-                 stale_wall_s: float = STALE_WALL_S) -> None:
+    def __init__(self, n_vehicles: int, speed: float, grant: Callable[[int, list[int]], None],
+                 setpoints: Callable[[], list[int]] | None = None, stale_wall_s: float = STALE_WALL_S) -> None:
         self._speed = speed
         self._grant = grant
+        self._setpoints = setpoints or (lambda: [0] * n_vehicles)
         self.stale_wall_s = stale_wall_s
         self._lock = threading.Lock()
         self._world_ns = 0
@@ -81,7 +83,7 @@ class Lockstep:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._parts: dict[asyncio.Task[object], _Participant] = {}
         self._seq = itertools.count()
-        self._sent: int | None = None
+        self._sent: tuple[int, list[int]] | None = None
         self._monitor: asyncio.Task[None] | None = None
         self.waits = 0  # times a participant waited for sim time
 
@@ -273,10 +275,10 @@ class Lockstep:
         return min(bounds) if bounds else BUSY  # nothing bounds it: hold
 
     def _regrant(self) -> None:
-        g = self._bound_ns()
+        g = (self._bound_ns(), self._setpoints())
         if g != self._sent:
             self._sent = g
-            self._grant(g)
+            self._grant(*g)
 
     async def _watch_stale(self) -> None:
         """Mark a vehicle stale once the world is ahead of its telemetry and its telemetry has

@@ -22,6 +22,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk, System
 from mavsdk import logging as mavsdk_logging
 from mavsdk.asyncio import System as AsyncSystem
@@ -175,6 +176,10 @@ class VehicleLink:
         self._setpoints = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"uav{k}-setpoints")
         # Lockstep: told (k, t_ns) on MAVSDK's thread when an ATTITUDE of sim time t came in.
         self.on_marker: Callable[[int, int], None] | None = None
+        # Setpoints sent whose commanded part changed (float32 on the wire, as the shim counts
+        # them in `shim.offboard.setpoint_key`): a lockstep world waits until it has them all.
+        self.setpoint_changes = 0
+        self._setpoint_key: tuple[object, ...] | None = None
 
     async def connect(self, timeout_s: float) -> None:
         """Open the connection and wait for the vehicle's autopilot heartbeat."""
@@ -315,14 +320,21 @@ class VehicleLink:
     async def _offboard_call(self, fn: Callable[..., Any], *args: Any) -> Any:
         return await asyncio.get_running_loop().run_in_executor(self._setpoints, fn, *args)
 
+    def _count_setpoint(self, key: tuple[object, ...]) -> None:
+        if key != self._setpoint_key:
+            self._setpoint_key = key
+            self.setpoint_changes += 1
+
     async def set_velocity_ned(self, vel_ned_mps: tuple[float, float, float], yaw_rad: float) -> None:
         assert self.offboard is not None
         n, e, d = vel_ned_mps
+        self._count_setpoint(("v", *(float(np.float32(x)) for x in vel_ned_mps)))
         await self._offboard_call(self.offboard.set_velocity_ned, VelocityNedYaw(n, e, d, math.degrees(yaw_rad)))
 
     async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
         assert self.offboard is not None
         n, e, d = pos_ned_m
+        self._count_setpoint(("p", *(float(np.float32(x)) for x in pos_ned_m)))
         await self._offboard_call(self.offboard.set_position_ned, PositionNedYaw(n, e, d, math.degrees(yaw_rad)))
 
     async def start_offboard(self) -> None:

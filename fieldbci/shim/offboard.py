@@ -34,9 +34,28 @@ def handle_local(v: VehicleState, out: Outbox, msg: MAVLinkMessage) -> None:
         _handle_local(v, out, msg)
 
 
+def setpoint_key(type_mask: int, pos: tuple[float, float, float], vel: tuple[float, float, float]) -> tuple[object, ...]:
+    """What a local setpoint commands, as the float32 values on the wire (yaw left out).
+
+    A lockstep client counts the changes of this key in what it sends, the vehicle in what it
+    receives: the world steps on only once every change the client sent has arrived (a
+    datagram may reach the vehicle after the client's grant on the side channel).
+    """
+    key: list[object] = []
+    if type_mask & POS_BITS == 0:
+        key += ["p", *(float(np.float32(x)) for x in pos)]
+    if type_mask & VEL_BITS == 0:
+        key += ["v", *(float(np.float32(x)) for x in vel)]
+    return tuple(key)
+
+
 def _handle_local(v: VehicleState, out: Outbox, msg: MAVLinkMessage) -> None:
     if not v.for_me(msg.target_system, msg.target_component):
         return
+    key = setpoint_key(msg.type_mask, (msg.x, msg.y, msg.z), (msg.vx, msg.vy, msg.vz))
+    if key != v.setpoint_key:
+        v.setpoint_key = key
+        v.setpoint_changes += 1
     frame = msg.coordinate_frame
     if frame not in LOCAL_FRAMES:
         out.event_limited("rejected", f"offboard setpoint in unsupported frame {frame}")

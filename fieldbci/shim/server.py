@@ -16,6 +16,8 @@ wall-time job go on while the world waits. While a grant is in force, the offboa
 preflight-disarm timers count sim time and every tick ends with an ATTITUDE (see
 `Vehicle.sim_tick`). `grant(None)` hands the world back to the wall clock. A ground station
 that knows nothing of lockstep sees a vehicle as before: without a grant nothing changes.
+`lockstep_port` opens the UDP side channel of `shim.lockstep_link` for a client in another
+process (`fieldbci sitl --lockstep-port P`).
 
 Hooks for a trial logger in the same process, called from the loop's thread:
 `on_step(state)` with the `SwarmState` after each chunk, `on_event(k, kind, message)`.
@@ -30,7 +32,7 @@ import selectors
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -40,6 +42,7 @@ from fieldbci.core.units import NS_PER_S, ns_to_s
 from fieldbci.dynamics.swarm import JSBSimSwarm
 from fieldbci.errors import FieldbciError
 from fieldbci.mission import Mission
+from fieldbci.shim.lockstep_link import LockstepLink
 from fieldbci.shim.sensors import NavEstimate
 from fieldbci.shim.transport import LOCAL_PORT_OFFSET, UdpEndpoint, free_udp_ports
 from fieldbci.shim.vehicle import Vehicle
@@ -51,6 +54,7 @@ HEARTBEAT_WALL_S = 1.0
 WALL_JOBS_EVERY_S = 0.02
 MAX_LAG_WALL_S = 0.5  # further behind than this, the clock slips instead of catching up
 MIN_SPEED, MAX_SPEED = 0.1, 20.0
+LATE_SETPOINT_WALL_S = 1.0  # lockstep: step on without an announced setpoint after this long (lost datagram)
 
 
 @dataclass(frozen=True)
@@ -78,6 +82,7 @@ class ServerStats:
     frames_out: int = 0
     bad_frames: int = 0
     lockstep_wait_s: float = 0.0  # wall time the loop waited for a lockstep grant
+    late_setpoints: int = 0  # lockstep: announced setpoints that had not come after LATE_SETPOINT_WALL_S
 
     @property
     def sim_wall_ratio(self) -> float:
@@ -102,7 +107,8 @@ class SitlServer:
                  on_step: Callable[[Any], None] | None = None,
                  on_event: Callable[[int, str, str], None] | None = None,
                  swarm_factory: Callable[[Mission, int], Any] | None = None,
-                 chunk_steps: int = CHUNK_STEPS, lockstep: bool = False) -> None:
+                 chunk_steps: int = CHUNK_STEPS, lockstep: bool = False,
+                 lockstep_port: int | None = None) -> None:
         if not (MIN_SPEED <= speed <= MAX_SPEED or speed == math.inf):
             raise FieldbciError(f"speed must be within [{MIN_SPEED:g}, {MAX_SPEED:g}], got {speed:g}")
         if base_port != 0 and not 1024 <= base_port <= 65535 - LOCAL_PORT_OFFSET - mission.n_vehicles:
@@ -134,6 +140,10 @@ class SitlServer:
         # Lockstep: the loop steps a chunk starting at t only if t < the granted time (None: free).
         self._grant_ns: int | None = 0 if lockstep else None
         self._engaged = False  # the vehicles' clock mode as last set (see _set_engaged)
+        self._expect_setpoints: list[int] | None = None
+        self._expect_since_s = 0.0
+        self._lockstep_port = lockstep_port  # the UDP side channel (shim.lockstep_link); None: none
+        self.lockstep_link: LockstepLink | None = None
 
     # --- addresses ------------------------------------------------------------------------
     def gcs_port(self, k: int) -> int:
@@ -154,11 +164,16 @@ class SitlServer:
         """Sim time (ns) of the world: with `speed`, a `controllers.clock.SimClock` to wait on."""
         return 0 if self.swarm is None else int(self.swarm.t_ns)
 
-    def grant(self, t_ns: int | None) -> None:
+    def grant(self, t_ns: int | None, setpoints: Sequence[int] | None = None) -> None:
         """Lockstep: the world may run until sim time `t_ns` (None: back to the wall clock).
 
-        Safe from any thread; the loop wakes at once.
+        `setpoints[k]`: how many setpoint changes the client has sent vehicle k so far
+        (`offboard.setpoint_key`); the world steps on only once they have all arrived (or
+        after LATE_SETPOINT_WALL_S, counted in `stats.late_setpoints`). Safe from any thread;
+        the loop wakes at once.
         """
+        self._expect_setpoints = None if setpoints is None else [int(c) for c in setpoints]
+        self._expect_since_s = time.monotonic()
         self._grant_ns = None if t_ns is None else int(t_ns)
         with contextlib.suppress(OSError):
             self._wake_w.send(b"g")
@@ -196,6 +211,14 @@ class SitlServer:
                 ep.close()
             self.endpoints = []
             raise FieldbciError(f"cannot bind {self.bind}:{failed}: {exc}") from exc
+        if self._lockstep_port is not None:
+            try:
+                self.lockstep_link = LockstepLink(self.bind, self._lockstep_port)
+            except OSError as exc:
+                for ep in self.endpoints:
+                    ep.close()
+                self.endpoints = []
+                raise FieldbciError(f"cannot bind the lockstep port {self.bind}:{self._lockstep_port}: {exc}") from exc
         sensors = self.mission.sensors
         self.nav_estimate = NavEstimate(self.mission.n_vehicles, sensors, np.random.default_rng([self.seed, 1000]))
         for k in range(self.mission.n_vehicles):
@@ -258,6 +281,8 @@ class SitlServer:
         for ep in self.endpoints:
             sel.register(ep.sock, selectors.EVENT_READ)
         sel.register(self._wake_r, selectors.EVENT_READ)
+        if self.lockstep_link is not None:
+            sel.register(self.lockstep_link.sock, selectors.EVENT_READ)
         dt_ns = int(self.swarm.dt_ns)
         chunk_ns = dt_ns * self.chunk_steps
         wall0 = time.monotonic()
@@ -271,8 +296,9 @@ class SitlServer:
             while not self._stop.is_set():
                 # The grant is read before the sockets are drained: what a lockstep client sent
                 # before granting (its setpoints) is then applied before the world moves on.
-                grant = self._grant_ns
                 now = time.monotonic()
+                self._poll_lockstep_link(now)
+                grant = self._grant_ns
                 self.stats.wall_s = now - wall_start
                 self._drain(now)
                 if now >= next_wall_jobs:
@@ -284,7 +310,7 @@ class SitlServer:
                 if (grant is not None) != self._engaged:
                     self._set_engaged(grant is not None)
                 t_now = int(self.swarm.t_ns)
-                held = grant is not None and t_now >= grant
+                held = grant is not None and (t_now >= grant or not self._setpoints_in(now))
                 if self.speed == math.inf:
                     behind_ns = chunk_ns
                 else:
@@ -323,7 +349,36 @@ class SitlServer:
             sel.close()
             self._close()
 
+    def _setpoints_in(self, now: float) -> bool:
+        """Every setpoint change the lockstep client announced has arrived (or waited long enough)."""
+        expect = self._expect_setpoints
+        if expect is None:
+            return True
+        # A silenced vehicle drops what it receives: nothing to wait for.
+        if all(v.state.silenced or v.state.setpoint_changes >= c
+               for v, c in zip(self.vehicles, expect, strict=False)):
+            return True
+        if now - self._expect_since_s > LATE_SETPOINT_WALL_S:
+            self.stats.late_setpoints += 1
+            log.warning("lockstep: announced setpoints missing after %.1f s (wall): stepping on", LATE_SETPOINT_WALL_S)
+            self._expect_setpoints = None
+            return True
+        return False
+
+    def _poll_lockstep_link(self, now: float) -> None:
+        link = self.lockstep_link
+        if link is None:
+            return
+        for g in link.poll(now):
+            self._grant_ns = g
+        if link.timed_out(now):
+            self._grant_ns = None
+            for k in range(len(self.vehicles)):
+                self.vehicles[k].out.event("lockstep", "lockstep client silent: back to the wall clock")
+
     def _close(self) -> None:
+        if self.lockstep_link is not None:
+            self.lockstep_link.close()
         for ep in self.endpoints:
             ep.close()
         for s in (self._wake_r, self._wake_w):
@@ -378,6 +433,8 @@ class SitlServer:
         # The tick's datagrams leave before the hook reports the tick: a lockstep client that
         # learns of sim time t can count on the vehicles' telemetry of t being on its way.
         self._flush()
+        if self.lockstep_link is not None:
+            self.lockstep_link.tick(int(st.t_ns))
         if self._hooks.on_step is not None:
             self._hooks.on_step(st)
 
@@ -399,4 +456,5 @@ class SitlServer:
                 "physics_s": s.physics_s,
                 "clock_slips": s.clock_slips, "datagrams_in": s.datagrams_in, "datagrams_out": s.datagrams_out,
                 "frames_out": s.frames_out,
-                "bad_frames": s.bad_frames, "lockstep_wait_s": s.lockstep_wait_s}
+                "bad_frames": s.bad_frames, "lockstep_wait_s": s.lockstep_wait_s,
+                "late_setpoints": s.late_setpoints}

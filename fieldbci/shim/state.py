@@ -204,6 +204,9 @@ class VehicleState:
         self.setpoint: Setpoint | None = None
         self.setpoint_wall_s = -math.inf
         self.setpoint_t_ns: int | None = None  # sim time of the newest valid setpoint
+        # Lockstep: local setpoints received whose commanded part changed (see offboard.setpoint_key).
+        self.setpoint_changes = 0
+        self.setpoint_key: tuple[object, ...] | None = None
         self.gcs_heartbeat_wall_s: float | None = None
         self.armed_wall_s = 0.0
         self.armed_t_ns = 0

@@ -151,7 +151,8 @@ class Trial:
         self.truth = TruthRecorder(self.mission.n_vehicles, None, self.speed)
         self.lockstep: Lockstep | None = None
         if lockstep:
-            self.lockstep = Lockstep(self.mission.n_vehicles, self.speed, self._grant)
+            self.lockstep = Lockstep(self.mission.n_vehicles, self.speed, self._grant,
+                                     lambda: [link.setpoint_changes for link in self._links])
         self.fleet: Fleet | None = None
         self._abort_reason = ""
         self._abort: asyncio.Event | None = None
@@ -239,9 +240,9 @@ class Trial:
         if self.lockstep is not None:
             self.lockstep.on_world(int(state.t_ns))
 
-    def _grant(self, t_ns: int) -> None:
+    def _grant(self, t_ns: int, setpoints: list[int]) -> None:
         if self._vehicles is not None:
-            self._vehicles.grant(t_ns)
+            self._vehicles.grant(t_ns, setpoints)
 
     def _on_shim_event(self, k: int, kind: str, message: str) -> None:
         if self._flight_log is not None:

@@ -7,8 +7,9 @@ physics thread.
 
 Protocol (no pickle; frames are `type:u8 length:u32 payload`):
 - parent -> child, stdin: first one frame 'M' with the mission YAML, then JSON lines of
-  commands: {"cmd": "silence", "k": 2}, {"cmd": "grant", "t_ns": 1250000000} (lockstep: the
-  world may run to that sim time; -1 holds it) and {"cmd": "stop"}. End of stdin (the parent died
+  commands: {"cmd": "silence", "k": 2}, {"cmd": "grant", "t_ns": 1250000000, "setpoints": [3, 5]}
+  (lockstep: the world may run to that sim time, -1 holds it, once vehicle k has received
+  setpoints[k] setpoint changes; see `SitlServer.grant`) and {"cmd": "stop"}. End of stdin (the parent died
   or closed it) also stops the vehicles: the child can never outlive its trial.
 - child -> parent, stdout: 'R' ready (JSON: urls), 'S' state after each physics chunk
   (fixed binary layout of the SwarmState arrays, see `pack_state`), 'E' event (JSON),
@@ -143,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
             except ValueError:
                 continue
             if cmd.get("cmd") == "grant":
-                server.grant(int(cmd["t_ns"]))
+                server.grant(int(cmd["t_ns"]), cmd.get("setpoints"))
             elif cmd.get("cmd") == "silence":
                 server.silence(int(cmd["k"]))
             elif cmd.get("cmd") == "stop":

@@ -38,7 +38,7 @@ class Vehicles(Protocol):
     def start(self) -> None: ...
     def stop(self) -> None: ...
     def silence(self, k: int) -> None: ...
-    def grant(self, t_ns: int) -> None: ...
+    def grant(self, t_ns: int, setpoints: list[int]) -> None: ...
     @property
     def cpu_s(self) -> float: ...
     @property
@@ -84,9 +84,9 @@ class SitlVehicles:
     def silence(self, k: int) -> None:
         self.server.silence(k)
 
-    def grant(self, t_ns: int) -> None:
-        """Lockstep: the world may run to sim time `t_ns`."""
-        self.server.grant(t_ns)
+    def grant(self, t_ns: int, setpoints: list[int]) -> None:
+        """Lockstep: the world may run to sim time `t_ns` once the setpoints announced arrived."""
+        self.server.grant(t_ns, setpoints)
 
 
 def describe_exit(returncode: int | None) -> str:
@@ -220,9 +220,9 @@ class SitlVehiclesProcess:
     def silence(self, k: int) -> None:
         self._command({"cmd": "silence", "k": int(k)})
 
-    def grant(self, t_ns: int) -> None:
+    def grant(self, t_ns: int, setpoints: list[int]) -> None:
         """Lockstep: the world may run to sim time `t_ns` (one line on the child's stdin)."""
-        self._command({"cmd": "grant", "t_ns": int(t_ns)})
+        self._command({"cmd": "grant", "t_ns": int(t_ns), "setpoints": setpoints})
 
     @property
     def cpu_s(self) -> float:
