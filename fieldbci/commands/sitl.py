@@ -19,8 +19,9 @@ def register(subparsers: Any) -> None:
     p = subparsers.add_parser("sitl", help="serve a mission's vehicles as PX4-like MAVLink autopilots")
     p.add_argument("mission", metavar="MISSION", help="mission YAML file")
     p.add_argument("--speed", type=args_.speed_arg, default=1.0,
-                   help="sim time per wall time, 0.1..20 (default 1); with a lockstep client an upper bound, "
-                        "max: as fast as the client keeps up")
+                   help="sim time per wall time, 0.1..20 (default 1); with a lockstep client an upper bound; "
+                        "max (needs --lockstep-port): held until a lockstep client grants time, then as fast as "
+                        "it keeps up")
     p.add_argument("--lockstep-port", type=int, default=None, metavar="P",
                    help="UDP port of the lockstep side channel (docs/lockstep.md; 0: chosen by the OS, printed); "
                         "a ground station that knows nothing of it flies the vehicles as without")
@@ -42,8 +43,10 @@ def run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s %(name)s %(message)s")
     mission = load_mission(args.mission)
+    # At --speed max the world waits for its lockstep client from the start: run freely, it
+    # would be gone before anyone connected.
     server = SitlServer(mission, speed=args.speed, base_port=args.base_port, bind=args.bind, seed=args.seed,
-                        lockstep_port=args.lockstep_port)
+                        lockstep_port=args.lockstep_port, lockstep=args.speed == float("inf"))
     server.start()
     for k, url in enumerate(server.urls()):
         role = "master" if k == 0 else f"follower {k}"
