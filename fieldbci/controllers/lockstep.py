@@ -51,6 +51,7 @@ class _Participant:
     until_ns: int | None = BUSY  # None: no bound (waits on the others)
     target_ns: int | None = None  # waiting for this sim time
     waiting_event: asyncio.Event | None = None
+    event_fired = False  # woken by `hold_event_waiters` (not by its deadline)
     wake: asyncio.Future[None] | None = field(default=None, repr=False)
 
 
@@ -208,6 +209,7 @@ class Lockstep:
             return True
         assert self._loop is not None, "Lockstep.start() first"
         p.waiting_event = event
+        p.event_fired = False
         p.until_ns = deadline_ns
         p.target_ns = deadline_ns
         p.wake = self._loop.create_future()
@@ -221,7 +223,8 @@ class Lockstep:
             p.until_ns = BUSY
             self._set_next_wake()
             self._regrant()
-        return event.is_set()
+        # Not `event.is_set()`: another waiter woken with this one may have cleared it already.
+        return p.event_fired
 
     @contextlib.asynccontextmanager
     async def released(self) -> AsyncIterator[None]:
@@ -243,6 +246,7 @@ class Lockstep:
         for p in sorted(self._parts.values(), key=lambda q: q.seq):
             if p.waiting_event is not None and p.wake is not None and not p.wake.done():
                 p.until_ns = BUSY
+                p.event_fired = True
                 p.wake.set_result(None)
                 woken = True
         if woken:

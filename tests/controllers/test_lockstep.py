@@ -86,6 +86,12 @@ def test_barrier_waiters_are_held_by_whoever_completes_the_barrier() -> None:
         async def waiter(ev: asyncio.Event, deadline_ns: int) -> None:
             got.append(await lock.wait_event(ev, deadline_ns))
 
+        async def clearing_waiter() -> None:  # as Fleet.stage does: clear, then wait again if need be
+            got.append(await lock.wait_event(event, 1000 * MS))
+            event.clear()
+
+        w0 = asyncio.create_task(clearing_waiter())
+        lock.join(w0)
         w = asyncio.create_task(waiter(event, 1000 * MS))
         lock.join(w)
         await grants.until(1000 * MS)  # waiting on the others bounds the world only by its deadline
@@ -100,7 +106,7 @@ def test_barrier_waiters_are_held_by_whoever_completes_the_barrier() -> None:
         c = asyncio.create_task(completer())
         lock.join(c)
         await asyncio.wait_for(w, 5.0)
-        assert got == [True]
+        assert got == [True, True]  # the second one too, though the first cleared the event
         done.set()
         await c
 
@@ -109,7 +115,7 @@ def test_barrier_waiters_are_held_by_whoever_completes_the_barrier() -> None:
         await grants.until(200 * MS)
         _world(lock, 200 * MS)  # the deadline came first
         await asyncio.wait_for(w2, 5.0)
-        assert got == [True, False]
+        assert got == [True, True, False]
         await lock.stop()
 
     asyncio.run(main())

@@ -1,0 +1,70 @@
+"""Same seed, same trial: in lockstep a trial's score depends on its seed, never on the machine.
+
+The full stack (JSBSim vehicles in their own process or a thread, MAVSDK over UDP, the
+controllers, radio and MCAP log) flies a short mission at --speed max: seed 0 twice (the
+vehicles once in a child process, once in a thread: different timing, the same world), and
+seed 1 for the spread that seeds make. Issue 13 asks the same-seed spread to be at most a
+tenth of the spread across seeds; lockstep makes it zero. (`fieldbci bench lockstep` does the
+five-and-five version on missions/tiny.yaml.)
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from fieldbci.mission import parse_mission
+from fieldbci.trial.trial import Trial
+
+SHORT = """
+name: lockstep-short
+swarm:
+  followers: 3
+  formation: [left, right, back]
+path:
+  spiral: {start_radius_m: 30.0, end_radius_m: 31.0, turns: 0.1, start_alt_m: 6.0, end_alt_m: 7.0}
+  cruise_speed_mps: 9.0
+  hover_points:
+    - {at: 1.0, hover_s: 1.0}
+  settle_timeout_s: 5.0
+"""
+METRICS = ("normalized_reward", "mean_position_error_m", "mean_position_error_cruise_m", "completion_time_s",
+           "min_separation_m", "energy_per_vehicle_j")
+
+
+def _fly(tmp_path: Path, seed: int, vehicles: str) -> tuple[Any, dict[str, Any]]:
+    mission = parse_mission(SHORT)
+
+    async def go() -> Any:
+        async with Trial(mission, policy="expert", speed=math.inf, seed=seed, base_port=0, vehicles=vehicles,
+                         log_path=tmp_path / f"seed{seed}-{vehicles}.mcap") as trial:
+            return await trial.run()
+
+    result = asyncio.run(go())
+    assert result.completed and not result.failures, result.failures
+    assert result.score is not None
+    return result, result.score
+
+
+def test_same_seed_same_trial(tmp_path: Path) -> None:
+    r_a, a = _fly(tmp_path, 0, "process")
+    r_b, b = _fly(tmp_path, 0, "thread")
+    _, c = _fly(tmp_path, 1, "thread")
+    for m in METRICS:
+        assert a[m] == b[m], (m, a[m], b[m])  # identical, not merely close
+    across = {m: abs(float(a[m]) - float(c[m])) for m in METRICS}
+    assert across["mean_position_error_m"] > 1e-4, across  # the seeds do make a difference
+    for m in METRICS:
+        assert abs(float(a[m]) - float(b[m])) <= 0.1 * across[m]
+    assert r_a.sim_s == r_b.sim_s and r_a.missed_ticks == r_b.missed_ticks == 0
+    print(f"speed max achieved {r_a.realtime_factor:.1f}x (process) and {r_b.realtime_factor:.1f}x (thread); "
+          f"seed 1 vs 0: {across}")
+
+
+def test_max_speed_needs_lockstep() -> None:
+    with pytest.raises(Exception, match="needs lockstep"):
+        Trial(parse_mission(SHORT), speed=math.inf, lockstep=False)
