@@ -44,11 +44,12 @@ def _wait_mode(conn, name: str, timeout_s: float, **sim: object) -> None:  # typ
     _recv(conn, "HEARTBEAT", timeout_s, lambda m: mavutil.interpret_px4_mode(m.base_mode, m.custom_mode) == name, **sim)
 
 
-@pytest.mark.parametrize("speed", [1.0, 5.0])
-def test_mavutil_gcs_arms_changes_modes_reads_params(speed: float) -> None:
+# The last case: the server offers lockstep (`--lockstep-port`) and this GCS knows nothing of it.
+@pytest.mark.parametrize(("speed", "lockstep_port"), [(1.0, None), (5.0, None), (5.0, 0)])
+def test_mavutil_gcs_arms_changes_modes_reads_params(speed: float, lockstep_port: int | None) -> None:
     m = mission("tiny.yaml")
     SEEN_MODES.clear()
-    with served(m, speed=speed, base_port=0) as srv:
+    with served(m, speed=speed, base_port=0, lockstep_port=lockstep_port) as srv:
         # Vehicle 1 (sysid 2) sends to its ground-station port (the OS chose it), where this GCS listens.
         conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{srv.gcs_port(1)}", source_system=250, source_component=190,
                                           dialect="common")
@@ -95,5 +96,6 @@ def test_mavutil_gcs_arms_changes_modes_reads_params(speed: float) -> None:
             assert "LAND" in SEEN_MODES[-2:], SEEN_MODES  # after landing and disarming PX4 shows hold
             assert abs(srv.vehicles[1].state.alt_above_ground_m()) < 0.1
             assert not srv.vehicles[0].state.armed  # the others were never touched
+            assert not srv.lockstep  # nobody granted: the world ran on the wall clock throughout
         finally:
             conn.close()
