@@ -189,7 +189,10 @@ class Lockstep:
         p.wake = self._loop.create_future()
         self._set_next_wake()
         self._regrant()
-        self._on_ready()  # the world may already be there
+        # The world may already be there (its thread can report between the grant and here):
+        # wake through the loop, never inline, so this task cannot run before those that
+        # joined earlier and wait for the same time.
+        self._loop.call_soon(self._on_ready)
         try:
             await p.wake
         finally:
@@ -215,7 +218,7 @@ class Lockstep:
         p.wake = self._loop.create_future()
         self._set_next_wake()
         self._regrant()
-        self._on_ready()
+        self._loop.call_soon(self._on_ready)
         try:
             await p.wake
         finally:

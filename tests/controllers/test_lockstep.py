@@ -141,3 +141,34 @@ def test_a_vehicle_whose_telemetry_stops_goes_stale_and_stops_holding_the_clock(
         await lock.stop()
 
     asyncio.run(main())
+
+
+def test_a_world_that_reports_at_once_still_wakes_waiters_in_join_order() -> None:
+    """The world's thread may report t between the last waiter's grant and its wait: the
+    last waiter must still run after those that joined before it (the master before its
+    followers, or a follower reads the master's previous command)."""
+
+    async def main() -> None:
+        lock: Lockstep
+
+        def grant(t_ns: int, setpoints: list[int]) -> None:
+            if t_ns > 0:  # a world so fast it is there before the grant call returns
+                _world(lock, t_ns)
+
+        lock = Lockstep(2, 5.0, grant)
+        lock.start()
+        _world(lock, 0)
+        ran: list[str] = []
+
+        async def part(name: str) -> None:
+            await lock.wait_until(50 * MS)
+            ran.append(name)
+
+        tasks = [asyncio.create_task(part(n)) for n in ("master", "follower")]
+        for t in tasks:
+            lock.join(t)
+        await asyncio.wait_for(asyncio.gather(*tasks), 5.0)
+        assert ran == ["master", "follower"]
+        await lock.stop()
+
+    asyncio.run(main())
