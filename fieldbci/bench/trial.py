@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
+import math
 import tempfile
 import time
 from pathlib import Path
@@ -66,8 +67,6 @@ async def _fly_once(mission: Any, policy: str, speed: float, base_port: int, log
 
 def _latency_probe(mission: Any, policy: str, n_steps: int) -> dict[str, float]:
     """act() latency of one follower's copy (reset(1), one view per call), 1 torch thread."""
-    import math
-
     import torch
 
     from fieldbci.controllers.policies import ExpertPolicy
@@ -97,13 +96,16 @@ def run(args: argparse.Namespace) -> int:
     from fieldbci.mission import load_mission
 
     mission = load_mission(args.mission)
-    speeds = [float(s) for s in args.speeds.split(",") if s.strip()]
+    from fieldbci.commands.args import speed_arg
+
+    speeds = [speed_arg(s) for s in args.speeds.split(",") if s.strip()]  # "max": as fast as it goes (lockstep)
     runs: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory(prefix="fieldbci-bench-trial-") as tmp:
         for i, speed in enumerate(speeds):
             port = 0 if args.base_port == 0 else args.base_port + 100 * i  # 0: the OS chooses
             r = asyncio.run(_fly_once(mission, args.policy, speed, port, Path(tmp)))
-            r["keeps_clock"] = abs(r["speed_actual"] / speed - 1.0) <= args.tolerance
+            # At max there is no clock to keep: the figure is the speed it reached.
+            r["keeps_clock"] = None if speed == math.inf else abs(r["speed_actual"] / speed - 1.0) <= args.tolerance
             runs.append(r)
             if not args.json:
                 print(f"speed {speed:5.1f}x: actual {r['speed_actual']:5.2f}x  sim {r['sim_s']:6.1f} s  "

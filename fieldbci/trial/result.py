@@ -12,6 +12,10 @@ from fieldbci.controllers.fleet import Failure
 from fieldbci.core.units import ns_to_s
 
 
+def _speed(x: float) -> str:
+    return "max" if x == float("inf") else f"{x:g}x"
+
+
 @dataclass(frozen=True)
 class TrialProgress:
     """One live progress sample (for `fieldbci fly`'s status line)."""
@@ -30,7 +34,7 @@ class TrialProgress:
         hover = f"hover point {min(self.hover_index + 1, self.n_hover)} of {self.n_hover}"
         failed = f"  failed: {list(self.failed)}" if self.failed else ""
         return (f"{self.stage:<9} {self.phase:<6} {hover}  sim {self.sim_s:7.1f} s  "
-                f"wall {self.wall_s:6.1f} s  speed {self.speed_actual:4.1f}x (asked {self.speed_asked:g}x){failed}")
+                f"wall {self.wall_s:6.1f} s  speed {self.speed_actual:4.1f}x (asked {_speed(self.speed_asked)}){failed}")
 
 
 @dataclass
