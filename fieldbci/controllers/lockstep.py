@@ -4,7 +4,9 @@ PX4 SITL's lockstep makes the simulator wait for the autopilot each step, so a s
 gives a slower run, never a different one. Here the world (the shim's `SitlServer`, in a
 child process or a thread) waits for the trial's controllers, which talk to it over real
 MAVLink/UDP through MAVSDK; only the grant of sim time travels on a side channel (the
-vehicles' pipe, or a call in the same process).
+vehicles' pipe, or a call in the same process), with the number of changed setpoints sent
+to each vehicle so far: the world steps on only once they have all arrived (a datagram can
+be later than the grant).
 
 The rule. Every task that acts on the world is a *participant*. A participant is either
 busy (the world must hold: it is computing, or awaiting a MAVLink answer on wall time),
@@ -60,9 +62,9 @@ class Lockstep:
 
     `grant(t_ns, setpoints)` is how the world is told how far it may run (called on the event
     loop's thread, whenever the bound changes), with `setpoints()`: the setpoint changes sent
-    to each vehicle so far (`VehicleLink.setpoint_changes`), which the world waits for. `on_world(t_ns)` (world's tick reached t) and
-    `on_marker(k, t_ns)` (vehicle k's end-of-tick ATTITUDE came through MAVSDK) may be
-    called from any thread.
+    to each vehicle so far (`VehicleLink.setpoint_changes`), which the world waits for.
+    `on_world(t_ns)` (the world's tick reached t) and `on_marker(k, t_ns)` (vehicle k's
+    end-of-tick ATTITUDE came through MAVSDK) may be called from any thread.
     """
 
     def __init__(self, n_vehicles: int, speed: float, grant: Callable[[int, list[int]], None],

@@ -300,7 +300,12 @@ class Trial:
                 lock.join()
                 # Every stream has sent once (the first tick sends all): the vehicles look the
                 # same to MAVSDK in every run before any controller acts.
-                await lock.wait_until(self.truth.now_ns() + LOCKSTEP_WARMUP_NS)
+                try:
+                    async with asyncio.timeout(self.timeouts.connect_s + self.timeouts.health_s):
+                        await lock.wait_until(self.truth.now_ns() + LOCKSTEP_WARMUP_NS)
+                except TimeoutError:
+                    raise FieldbciError("lockstep: the vehicles' clock did not start (no telemetry of their "
+                                        f"first {ns_to_s(LOCKSTEP_WARMUP_NS):g} s)") from None
             progress = tg.create_task(self._progress_loop())
             flight = tg.create_task(self._fly(fleet))
             abort_wait = tg.create_task(self._abort.wait())
