@@ -18,6 +18,7 @@ from typing import Any
 import pytest
 
 from fieldbci.mission import parse_mission
+from fieldbci.telemetry.reader import read_log
 from fieldbci.trial.trial import Trial
 
 SHORT = """
@@ -36,12 +37,13 @@ METRICS = ("normalized_reward", "mean_position_error_m", "mean_position_error_cr
            "min_separation_m", "energy_per_vehicle_j")
 
 
-def _fly(tmp_path: Path, seed: int, vehicles: str) -> tuple[Any, dict[str, Any]]:
+def _fly(tmp_path: Path, seed: int, vehicles: str, *, lockstep: bool = True,
+         speed: float = math.inf) -> tuple[Any, dict[str, Any]]:
     mission = parse_mission(SHORT)
 
     async def go() -> Any:
-        async with Trial(mission, policy="expert", speed=math.inf, seed=seed, base_port=0, vehicles=vehicles,
-                         log_path=tmp_path / f"seed{seed}-{vehicles}.mcap") as trial:
+        async with Trial(mission, policy="expert", speed=speed, seed=seed, base_port=0, vehicles=vehicles,
+                         log_path=tmp_path / f"seed{seed}-{vehicles}.mcap", lockstep=lockstep) as trial:
             return await trial.run()
 
     result = asyncio.run(go())
@@ -63,6 +65,13 @@ def test_same_seed_same_trial(tmp_path: Path) -> None:
     assert r_a.sim_s == r_b.sim_s and r_a.missed_ticks == r_b.missed_ticks == 0
     print(f"speed max achieved {r_a.realtime_factor:.1f}x (process) and {r_b.realtime_factor:.1f}x (thread); "
           f"seed 1 vs 0: {across}")
+
+
+def test_without_lockstep_the_world_keeps_the_wall_clock(tmp_path: Path) -> None:
+    """`--no-lockstep`: the path before lockstep still flies the mission, at the speed asked."""
+    result, score = _fly(tmp_path, 0, "thread", lockstep=False, speed=5.0)
+    assert score["complete"] and 4.0 < result.realtime_factor <= 5.1, result.realtime_factor
+    assert read_log(tmp_path / "seed0-thread.mcap").info["lockstep"] == "false"
 
 
 def test_max_speed_needs_lockstep() -> None:
