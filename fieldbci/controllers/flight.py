@@ -53,6 +53,13 @@ def link_silent(fleet: Fleet, link: VehicleLink) -> bool:
     return lock.is_stale(link.k) if lock is not None else link.tel.age_s() > fleet.timeouts.link_loss_s
 
 
+def link_lost(fleet: Fleet, link: VehicleLink) -> bool:
+    """Silent, or MAVSDK says disconnected (3 s of wall time without a heartbeat). In lockstep
+    only silence counts: a busy machine can delay wall-time heartbeats while the world, and
+    the vehicle's telemetry with it, is simply slower."""
+    return link_silent(fleet, link) or (fleet.lockstep is None and not link.tel.connected)
+
+
 def check_link(fleet: Fleet, link: VehicleLink, *, offboard: bool) -> None:
     """Raise VehicleFailure if the vehicle went silent, or left offboard on its own.
 
@@ -60,7 +67,7 @@ def check_link(fleet: Fleet, link: VehicleLink, *, offboard: bool) -> None:
     (the world went on and the vehicle's did not follow within the lockstep's wall bound).
     """
     tel = link.tel
-    if link_silent(fleet, link) or not tel.connected:
+    if link_lost(fleet, link):
         lock = fleet.lockstep
         how = (f"telemetry stale: none for {lock.stale_wall_s:g} s (wall) while the world went on"
                if lock is not None and lock.is_stale(link.k) else f"no telemetry for {tel.age_s():.1f} s (wall)")

@@ -38,6 +38,9 @@ MAX_RATE_HZ = 400.0  # one per physics step at most; the loop sends at most once
 MAX_INTERVAL_US = 100e6  # slower than one per 100 s is refused (and MESSAGE_INTERVAL is int32)
 
 
+ALIGN = -1  # next_ns after a rate change: the next multiple of the new interval
+
+
 @dataclass
 class Stream:
     msg_id: int
@@ -64,12 +67,16 @@ class StreamTable:
         if s is None or not math.isfinite(interval_us) or interval_us > MAX_INTERVAL_US:
             return False
         if interval_us < 0:
-            s.interval_ns = 0
+            new_ns = 0
         elif interval_us == 0:
-            s.interval_ns = interval_ns_from_hz(DEFAULT_RATES_HZ[msg_id])
+            new_ns = interval_ns_from_hz(DEFAULT_RATES_HZ[msg_id])
         else:
-            s.interval_ns = max(int(interval_us * 1000), interval_ns_from_hz(MAX_RATE_HZ))
-        s.next_ns = 0
+            new_ns = max(int(interval_us * 1000), interval_ns_from_hz(MAX_RATE_HZ))
+        if new_ns != s.interval_ns:
+            # On the new interval's grid of sim time, not from the moment the request came:
+            # the request comes on the client's wall clock, the grid stays the same every run.
+            s.interval_ns = new_ns
+            s.next_ns = ALIGN
         return True
 
     def interval_us(self, msg_id: int) -> int:
@@ -79,8 +86,12 @@ class StreamTable:
     def due(self, t_ns: int) -> list[int]:
         out = []
         for s in self.streams.values():
-            if s.interval_ns and t_ns >= s.next_ns:
+            if not s.interval_ns:
+                continue
+            if s.next_ns == ALIGN:
+                s.next_ns = -(-t_ns // s.interval_ns) * s.interval_ns  # the first multiple >= t
+            if t_ns >= s.next_ns:
                 out.append(s.msg_id)
-                # Stay on the grid, but never queue up a burst after a pause.
-                s.next_ns = max(s.next_ns + s.interval_ns, t_ns - s.interval_ns + 1)
+                # On the grid of multiples of the interval; never a burst after a pause.
+                s.next_ns = (t_ns // s.interval_ns + 1) * s.interval_ns
         return out

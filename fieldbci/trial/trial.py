@@ -29,7 +29,7 @@ from typing import Any
 
 from fieldbci.controllers.clock import wall_s
 from fieldbci.controllers.fleet import ControllerTimeouts, Fleet, NullLog, TrialLog
-from fieldbci.controllers.flight import VehicleFailure, link_silent, return_and_land
+from fieldbci.controllers.flight import VehicleFailure, link_lost, return_and_land
 from fieldbci.controllers.follower import FollowerController
 from fieldbci.controllers.lockstep import Lockstep
 from fieldbci.controllers.master import MasterController
@@ -398,7 +398,7 @@ class Trial:
             self.abort(f"master failed: {fleet.failures[0].message}")
             return
         link = self._links[k]
-        if link.tel.connected and not link_silent(fleet, link) and link.action is not None:
+        if not link_lost(fleet, link) and link.action is not None:
             # Hold where it is (PX4 HOLD) until the trial lands everyone.
             with contextlib.suppress(Exception):
                 await link.call("hold", link.action.hold(), self.timeouts.command_s)
@@ -414,7 +414,7 @@ class Trial:
                 fleet.fail(link.k, "vehicle_lost", self._vehicles_dead)
                 results[link.k] = False
                 return
-            lost = link_silent(fleet, link) or not link.tel.connected
+            lost = link_lost(fleet, link)
             if lost:
                 fleet.fail(link.k, "vehicle_lost", "no telemetry at landing time")
                 results[link.k] = False
