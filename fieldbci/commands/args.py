@@ -26,15 +26,17 @@ def speed_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(f"expected a number of x real time or max, got {text!r}") from None
 
 
-def check_speed(value: float, flag: str = "--speed", *, allow_max: bool = False) -> float:
+def check_speed(value: float, flag: str = "--speed", *, allow_max: bool = False,
+                max_needs: str = "lockstep") -> float:
     """Sim time per wall time: the vehicles' range, MIN_SPEED..MAX_SPEED, or with `allow_max`
-    math.inf ("max", meaningful in lockstep)."""
-    if allow_max and value == math.inf:
-        return value
+    math.inf ("max", meaningful in lockstep; `max_needs` says what it takes otherwise)."""
+    if value == math.inf:
+        if allow_max:
+            return value
+        raise FieldbciError(f"{flag}: max needs {max_needs} (without it the world would outrun its controllers)")
     if not (math.isfinite(value) and MIN_SPEED <= value <= MAX_SPEED):
-        more = " or max" if allow_max else ""
         raise FieldbciError(f"{flag}: must be within {MIN_SPEED:g}..{MAX_SPEED:g} x real time, got {value:g}"
-                            + (f" (use a number{more})" if more else ""))
+                            + (" (or max)" if allow_max else ""))
     return value
 
 

@@ -148,7 +148,8 @@ def _notify(message: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    args_.check_speed(args.speed, allow_max=args.lockstep)  # the same range and words as `sitl`
+    # The same range and words as `sitl`.
+    args_.check_speed(args.speed, allow_max=args.lockstep, max_needs="lockstep (drop --no-lockstep)")
     args_.check_base_port(args.base_port)
     try:
         return asyncio.run(fly(options_from_args(args)))

@@ -36,7 +36,8 @@ def register(subparsers: Any) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    args_.check_speed(args.speed, allow_max=args.lockstep_port is not None)
+    args_.check_speed(args.speed, allow_max=args.lockstep_port is not None,
+                      max_needs="a lockstep client (--lockstep-port)")
     args_.check_base_port(args.base_port)
     if args.lockstep_port is not None and args.lockstep_port != 0:
         args_.check_base_port(args.lockstep_port, "--lockstep-port")
