@@ -127,12 +127,16 @@ def test_failsafe_silence_and_crashed_policy_are_reported_and_the_rest_finish(tm
 
 
 def test_master_lost_mid_cruise_lands_every_follower(tmp_path: Path) -> None:
-    """Without the master there is no mission: the trial aborts and the followers come home."""
+    """Without the master there is no mission: the trial aborts and the followers come home.
+
+    On the wall clock (`lockstep=False`): under lockstep this abort path crawls (the same trial
+    took 456 s of wall time on an idle machine, against 13 s on the wall clock),
+    a known defect of the lockstep clock noted on issue 13; this test is about the abort."""
     log_path = tmp_path / "master_lost.mcap"
 
     async def main() -> TrialResult:
         async with Trial(MISSIONS / "tiny.yaml", policy="expert", speed=5.0, log_path=log_path,
-                         base_port=0) as trial:
+                         base_port=0, lockstep=False) as trial:
             fleet = trial.fleet
             assert fleet is not None
 
