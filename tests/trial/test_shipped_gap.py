@@ -34,5 +34,7 @@ def test_shipped_bci_spiral5_scores_alike_headless_and_through_sitl(tmp_path: Pa
         # settles at once; each settle timeout would add up to 30 s.
         assert side["completion_time_s"] < 115.0, out
     assert gap["normalized_reward"] <= 0.03, out
-    assert gap["mean_position_error_m"] <= 0.25, out
+    # Issue 10's bar. Under lockstep the SITL side is the same trial at any speed and load
+    # (seed 0: 0.624 m headless, 0.596 m SITL, 4.5 %); before it, this had to allow 25 %.
+    assert gap["mean_position_error_m"] <= 0.10, out
     assert gap["completion_time_s"] <= 0.10, out
