@@ -115,14 +115,13 @@ def _unique(values: list[Any]) -> list[Any]:
 def _lost_job(path: str) -> int:
     """Followers lost in one log: slot error > 5 m for 5 s, cruise start to end (the scorer's
     definition, `fieldbci.scoring.lost`)."""
-    from fieldbci.scoring.lost import followers_lost
+    from fieldbci.scoring.lost import followers_lost_in_flight
     from fieldbci.scoring.trial import score_data
     from fieldbci.telemetry import read_log
 
     _, series = score_data(read_log(path), with_series=True)
     assert series is not None
-    t = series.mission_times
-    return len(followers_lost(series.t_ns, series.error_m, t.cruise_start_ns, t.end_ns))
+    return len(followers_lost_in_flight(series))
 
 
 def _add_lost(rows: list[dict[str, Any]], cache_path: Path, workers: int) -> None:

@@ -106,6 +106,16 @@ def _colours(names: list[str]) -> dict[str, Any]:
     return {n: cmap(i % 10) for i, n in enumerate(names)}
 
 
+def _save(fig: Any, path: Path) -> Path:
+    """Lay out, write and close a figure."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def _plot_robustness(section: dict[str, Any], stem: str, out: Path) -> Path:
     import matplotlib.pyplot as plt
 
@@ -151,11 +161,7 @@ def _plot_robustness(section: dict[str, Any], stem: str, out: Path) -> Path:
         axes[0][j].set_title("extra loss" if group is loss else "Gilbert-Elliott bursts", fontsize=10)
     axes[0][0].legend(fontsize=7)
     fig.suptitle("learning bench, robustness: mean and 95 % CI over the completed runs", fontsize=10)
-    fig.tight_layout()
-    p = out / f"{stem}-robustness.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    return p
+    return _save(fig, out / f"{stem}-robustness.png")
 
 
 def _plot_generalisation(section: dict[str, Any], stem: str, out: Path) -> Path:
@@ -179,11 +185,7 @@ def _plot_generalisation(section: dict[str, Any], stem: str, out: Path) -> Path:
         ax.grid(alpha=0.3)
     fig.suptitle(f"learning bench, generalisation: {section['n_missions']} unseen missions (family seed "
                  f"{section['family_seed']}), own radio; mean and 95 % CI", fontsize=9)
-    fig.tight_layout()
-    p = out / f"{stem}-generalisation.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    return p
+    return _save(fig, out / f"{stem}-generalisation.png")
 
 
 def _plot_ablation(section: dict[str, Any], stem: str, out: Path) -> Path:
@@ -207,11 +209,7 @@ def _plot_ablation(section: dict[str, Any], stem: str, out: Path) -> Path:
     ax.set_xlabel(f"paired slot error difference, policy - {section['reference']} (m); < 0: policy better")
     ax.grid(alpha=0.3)
     fig.suptitle("learning bench, ablation: mean paired difference and 95 % CI", fontsize=10)
-    fig.tight_layout()
-    p = out / f"{stem}-ablation.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    return p
+    return _save(fig, out / f"{stem}-ablation.png")
 
 
 def figures(result: dict[str, Any], out: Path) -> list[Path]:

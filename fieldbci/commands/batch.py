@@ -112,7 +112,7 @@ def check_workers(workers: int, n_flights: int) -> int:
 def fly(task: Flight) -> dict[str, Any]:
     """Fly one task headless, log it, score the log: one table row (a worker's entry point)."""
     from fieldbci.headless.runner import run_headless
-    from fieldbci.scoring.lost import followers_lost
+    from fieldbci.scoring.lost import followers_lost_in_flight
     from fieldbci.scoring.trial import score_data
     from fieldbci.telemetry import FlightLog, read_log
 
@@ -133,7 +133,7 @@ def fly(task: Flight) -> dict[str, Any]:
     scores, series = score_data(read_log(task.log_path), with_series=True)
     assert series is not None
     times = series.mission_times
-    lost = followers_lost(series.t_ns, series.error_m, times.cruise_start_ns, times.end_ns)
+    lost = followers_lost_in_flight(series)
     if times.cruise_start_ns is None:
         err = series.error_m[:0]
     else:

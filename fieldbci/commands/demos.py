@@ -43,8 +43,6 @@ def run(args: argparse.Namespace) -> int:
         raise FieldbciError(f"--extra-loss must be in [0, 1], got {args.extra_loss}")
     t0 = time.perf_counter()
     cfg = EnvConfig(horizon_steps=args.horizon, extra_loss_prob=args.extra_loss, obs=args.obs)
-    if args.episodes < 1:
-        raise FieldbciError(f"--episodes must be >= 1, got {args.episodes}")
     demos = record_set_demos(missions, args.episodes, env_config=cfg, seed=args.seed, noise_std_mps=args.noise)
     path = demos.save(args.out)
     over = "" if len(missions) == 1 else f" over {len(missions)} missions"

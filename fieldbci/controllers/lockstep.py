@@ -187,7 +187,32 @@ class Lockstep:
             return self.now_ns()
         assert self._loop is not None, "Lockstep.start() first"
         self.waits += 1
-        p.target_ns, p.until_ns = int(t_ns), int(t_ns)
+        await self._park(p, int(t_ns), int(t_ns))
+        return self.now_ns()
+
+    async def wait_event(self, event: asyncio.Event, deadline_ns: int | None) -> bool:
+        """Wait for `event` (set by another participant) without holding the world, at most
+        until sim time `deadline_ns`; True if the event came. Whoever sets the event calls
+        `hold_event_waiters()` first: that wakes the waiters and makes them busy at once.
+        """
+        p = self._me()
+        if event.is_set():
+            return True
+        assert self._loop is not None, "Lockstep.start() first"
+        p.waiting_event = event
+        p.event_fired = False
+        try:
+            await self._park(p, deadline_ns, deadline_ns)
+        finally:
+            p.waiting_event = None
+        # Not `event.is_set()`: another waiter woken with this one may have cleared it already.
+        return p.event_fired
+
+    async def _park(self, p: _Participant, target_ns: int | None, until_ns: int | None) -> None:
+        """Let the world run to `until_ns` (None: unbounded by `p`) and sleep until `p` is woken
+        (at `target_ns`, or by an event); busy again after."""
+        assert self._loop is not None
+        p.target_ns, p.until_ns = target_ns, until_ns
         p.wake = self._loop.create_future()
         self._set_next_wake()
         self._regrant()
@@ -202,34 +227,6 @@ class Lockstep:
             p.until_ns = BUSY
             self._set_next_wake()
             self._regrant()
-        return self.now_ns()
-
-    async def wait_event(self, event: asyncio.Event, deadline_ns: int | None) -> bool:
-        """Wait for `event` (set by another participant) without holding the world, at most
-        until sim time `deadline_ns`; True if the event came. Whoever sets the event calls
-        `hold_event_waiters()` first: that wakes the waiters and makes them busy at once.
-        """
-        p = self._me()
-        if event.is_set():
-            return True
-        assert self._loop is not None, "Lockstep.start() first"
-        p.waiting_event = event
-        p.event_fired = False
-        p.until_ns = deadline_ns
-        p.target_ns = deadline_ns
-        p.wake = self._loop.create_future()
-        self._set_next_wake()
-        self._regrant()
-        self._loop.call_soon(self._on_ready)
-        try:
-            await p.wake
-        finally:
-            p.waiting_event, p.target_ns, p.wake = None, None, None
-            p.until_ns = BUSY
-            self._set_next_wake()
-            self._regrant()
-        # Not `event.is_set()`: another waiter woken with this one may have cleared it already.
-        return p.event_fired
 
     @contextlib.asynccontextmanager
     async def released(self) -> AsyncIterator[None]:

@@ -167,6 +167,8 @@ def record_set_demos(missions: list[Mission], n_episodes: int, *, env_config: En
                      noise_std_mps: float) -> Demos:
     """`n_episodes` expert episodes spread round-robin over `missions` (mission i % K flies
     episode i), recorded as `generate_demos` does; `mission_sha256` is `set_sha256`."""
+    if n_episodes < 1:
+        raise FieldbciError(f"--episodes must be >= 1, got {n_episodes}")
     if len(missions) == 1:
         return generate_demos(missions[0], n_episodes, env_config=env_config, seed=seed, noise_std_mps=noise_std_mps)
     counts = [len(range(i, n_episodes, len(missions))) for i in range(len(missions))]

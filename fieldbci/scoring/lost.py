@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import NDArray
 
 from fieldbci.core.units import s_to_ns
+
+if TYPE_CHECKING:
+    from fieldbci.scoring.trial import TrialSeries
 
 LOST_ERROR_M = 5.0
 LOST_DURATION_S = 5.0
@@ -42,3 +47,10 @@ def followers_lost(
             else:
                 start = None
     return lost
+
+
+def followers_lost_in_flight(series: TrialSeries) -> list[int]:
+    """`followers_lost` over a scored flight's mission window (cruise start to the end of the
+    last hover), the window `fieldbci sim`, `fieldbci eval` and the learning bench judge."""
+    times = series.mission_times
+    return followers_lost(series.t_ns, series.error_m, times.cruise_start_ns, times.end_ns)

@@ -17,7 +17,7 @@ from fieldbci.learning.checkpoint import load_checkpoint
 from fieldbci.learning.policy import load_policy
 from fieldbci.mission import load_mission
 from fieldbci.mission.family import load_family
-from fieldbci.scoring.lost import followers_lost
+from fieldbci.scoring.lost import followers_lost_in_flight
 from fieldbci.scoring.trial import score_data
 from fieldbci.telemetry import read_log
 from fieldbci.trial.compare import fly_headless
@@ -47,8 +47,7 @@ def test_shipped_family_policy_headers(algo: str, n: int) -> None:
 def _lost(log_path: Path) -> int:
     _, series = score_data(read_log(log_path), with_series=True)
     assert series is not None
-    t = series.mission_times
-    return len(followers_lost(series.t_ns, series.error_m, t.cruise_start_ns, t.end_ns))
+    return len(followers_lost_in_flight(series))
 
 
 @pytest.mark.parametrize("n", [5])
