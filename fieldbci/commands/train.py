@@ -34,8 +34,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--horizon", type=int, default=EnvConfig.horizon_steps, help="control steps per episode")
     p.add_argument("--extra-loss", type=float, default=0.0,
                    help="extra independent broadcast loss probability, on top of the mission's radio.extra_loss (docs/radio.md)")
-    p.add_argument("--obs", choices=("engineered", "raw"), default="engineered",
-                   help="observation layout, stored in the checkpoint (raw: the broadcast as delivered, no dead-reckoning, command or phase)")
+    p.add_argument("--obs", choices=("engineered", "raw", "plan"), default="engineered",
+                   help="observation layout, stored in the checkpoint (raw: the broadcast as delivered, no dead-reckoning, command or phase; plan: the master predicted along the mission's flight plan)")
     p.add_argument("--config", metavar="JSON", default="{}", help='algorithm overrides, e.g. \'{"lr": 3e-4}\'')
     p.add_argument("--eval-every", type=int, default=5, help="evaluate every N iterations (0: only at the end)")
     p.add_argument("--threads", type=int, default=1, help="torch threads")

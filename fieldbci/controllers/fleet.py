@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -86,6 +87,10 @@ class MasterCommand:
     phase: int = 0  # fieldbci.mission.guidance.Phase
     hover_index: int = 0
     cruising: bool = False
+    # The guidance's carrot along the plan (fieldbci.mission.predict), NaN outside the cruise.
+    path_s_m: float = math.nan
+    path_speed_mps: float = 0.0
+    hover_elapsed_s: float = 0.0
 
 
 @dataclass

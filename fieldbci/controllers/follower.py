@@ -43,6 +43,10 @@ class FollowerController:
         self.k = k
         self.link: VehicleLink = fleet.links[k]
         self.policy = policy
+        # A policy whose observation uses the flight plan gets this trial's mission.
+        bind = getattr(policy, "bind_mission", None)
+        if callable(bind):
+            bind(fleet.mission)
         self.offset_frd_m = fleet.offsets_frd_m[k - 1]
         self.prev_action: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self.latency_s: list[float] = []

@@ -23,7 +23,7 @@ from fieldbci.core.rates import CONTROL_DT_NS
 from fieldbci.core.records import MasterBroadcast
 from fieldbci.core.units import ns_to_s, period_ns, s_to_ns
 from fieldbci.mission.assembly import AssemblyPlan
-from fieldbci.mission.guidance import MasterGuidance, Phase
+from fieldbci.mission.guidance import MasterGuidance, Phase, plan_fields
 from fieldbci.radio.compute import compute_cycles
 
 log = logging.getLogger(__name__)
@@ -128,6 +128,7 @@ class MasterController:
                 cmd = fleet.master_cmd
                 cmd.t_ns, cmd.vel_cmd_ned_mps, cmd.yaw_cmd_rad = t, vel, yaw  # type: ignore[assignment]
                 cmd.yaw_rate_cmd_radps, cmd.phase, cmd.hover_index = yaw_rate, int(out.phase[0]), int(out.hover_index[0])
+                cmd.path_s_m, cmd.path_speed_mps, _, cmd.hover_elapsed_s = plan_fields(guidance)
                 await link.set_velocity_ned(vel, yaw)  # type: ignore[arg-type]
                 fleet.log.setpoint(t, 0, vel, yaw_rad=yaw, mode="velocity", yaw_rate_radps=yaw_rate)
                 fleet.log.policy(t, 0, vel, obs_age_s=0.0, belief_norm=0.0, compute_cycles=self.cycles)
@@ -167,5 +168,10 @@ class MasterController:
                 yaw_rad=tel.yaw_rad if not math.isnan(tel.yaw_rad) else 0.0,
                 vel_cmd_ned_mps=cmd.vel_cmd_ned_mps,
                 phase=cmd.phase,
+                # Outside the cruise there is no plan point: followers guess in a straight line.
+                path_s_m=cmd.path_s_m if cmd.cruising else math.nan,
+                path_speed_mps=cmd.path_speed_mps,
+                hover_index=cmd.hover_index if cmd.cruising else -1,
+                hover_elapsed_s=cmd.hover_elapsed_s if cmd.cruising else 0.0,
             )
             fleet.radio.broadcast(t, msg)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 
@@ -42,6 +43,13 @@ class MasterBroadcast:
     yaw_rad: float
     vel_cmd_ned_mps: tuple[float, float, float]
     phase: int  # fieldbci.mission.guidance.Phase value
+    # Where the master is along the flight plan (fieldbci.mission.predict): its guidance's arc
+    # length (NaN before the cruise starts), the carrot's speed, the current or next hover
+    # point and how long the current hover has lasted (0 outside a hover).
+    path_s_m: float = math.nan
+    path_speed_mps: float = 0.0
+    hover_index: int = -1
+    hover_elapsed_s: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,7 @@ from fieldbci.headless.result import HeadlessResult, MetricsRecorder
 from fieldbci.headless.settle import GpsSettleJudge
 from fieldbci.mission.assembly import assembly_plan
 from fieldbci.mission.formation import expert_follower_velocity
-from fieldbci.mission.guidance import MasterGuidance, Phase
+from fieldbci.mission.guidance import MasterGuidance, Phase, plan_fields
 from fieldbci.mission.loader import Mission
 from fieldbci.radio.broadcast import BroadcastLinks, log_packets
 from fieldbci.radio.compute import compute_cycles
@@ -233,6 +233,9 @@ class _Trial:
         m = self.mission
         guidance = MasterGuidance(m, 1)
         if self.kind == "learned":
+            bind = getattr(self.policy, "bind_mission", None)
+            if callable(bind):
+                bind(m)
             self.policy.reset(self.nf)
         tol = m.path.settle_tolerance_m
         bcast_period_ns = period_ns(m.radio.broadcast_hz)
@@ -278,7 +281,7 @@ class _Trial:
                 self.flog.policy(t_ns, 0, vel_cmd, obs_age_s=0.0, belief_norm=None, compute_cycles=self.cycles)
             self.channel.deliver(t_ns)
             if t_ns >= next_bcast_ns:
-                self.broadcast(s, vel_cmd, t_ns)
+                self.broadcast(s, vel_cmd, t_ns, guidance)
                 next_bcast_ns += bcast_period_ns
 
             # Followers.
@@ -310,12 +313,16 @@ class _Trial:
                 return None
         return None
 
-    def broadcast(self, s: SwarmState, vel_cmd: NDArray[np.float64], t_ns: int) -> None:
+    def broadcast(self, s: SwarmState, vel_cmd: NDArray[np.float64], t_ns: int,
+                  guidance: MasterGuidance | None = None) -> None:
         # The master broadcasts what it believes of itself (its estimate), as in SITL.
+        path_s_m, path_speed_mps, hover_index, hover_elapsed_s = plan_fields(guidance)
         msg = MasterBroadcast(
             t_sent_ns=t_ns, pos_ned_m=_t3(self.nav.position(s.pos_ned_m[0:1])[0]),
             vel_ned_mps=_t3(self.nav.velocity(s.vel_ned_mps[0:1])[0]),
             yaw_rad=float(s.rpy_rad[0, 2]), vel_cmd_ned_mps=_t3(vel_cmd), phase=int(self.phase),
+            path_s_m=path_s_m, path_speed_mps=path_speed_mps, hover_index=hover_index,
+            hover_elapsed_s=hover_elapsed_s,
         )
         dist = np.linalg.norm(s.pos_ned_m[1:] - s.pos_ned_m[0], axis=1)
         pk = self.channel.send(msg, dist)

@@ -48,8 +48,9 @@ from fieldbci.mission.formation import (
     rigid_slot_velocity_ned_mps,
     slot_errors_m,
 )
-from fieldbci.mission.guidance import MasterGuidance
+from fieldbci.mission.guidance import MasterGuidance, Phase
 from fieldbci.mission.loader import Mission
+from fieldbci.mission.predict import FlightPlan
 from fieldbci.mission.slots import slot_positions_ned
 from fieldbci.radio.channel import RADIO_STREAM, Channel
 
@@ -184,7 +185,11 @@ class FormationEnv:
         self.channel = Channel(self.radio, (e, n), [c.seed, RADIO_STREAM], payload={
             "pos": ((3,), np.float64), "vel": ((3,), np.float64), "yaw": ((), np.float64),
             "cmd": ((3,), np.float64), "phase": ((), np.int64),
+            "path_s": ((), np.float64), "path_v": ((), np.float64), "hover": ((), np.int64),
+            "hover_t": ((), np.float64),
         })
+        # The flight plan every follower carries (used by the `plan` observation).
+        self.plan = FlightPlan.from_mission(mission)
         sens = mission.sensors
         # Every vehicle's own navigation estimate (master first): the world's one error model,
         # the same the headless runner and the SITL shim apply.
@@ -391,6 +396,9 @@ class FormationEnv:
             "pos": per_link(self.m_pos + self.nav.pos_err_m[:, 0]),
             "vel": per_link(self.m_vel + self.nav.vel_err_mps[:, 0]),
             "yaw": per_link(self.m_yaw), "cmd": per_link(self.m_cmd), "phase": per_link(self.m_phase),
+            "path_s": per_link(self.guidance.s_m), "path_v": per_link(self.guidance.speed_mps),
+            "hover": per_link(self.guidance.hover_index),
+            "hover_t": per_link(np.where(self.guidance.phase == Phase.HOVER, self.guidance.t_s - self.guidance.hover_t0_s, 0.0)),
         })
         self.next_broadcast_s[due] += self.broadcast_period_s
 
@@ -405,7 +413,8 @@ class FormationEnv:
         age = self.t_s[:, None] - ch.newest_sent_ns / NS_PER_S
         obs = build_obs(
             self.config.obs, gps, vel, b["pos"], b["vel"], b["yaw"], b["cmd"], b["phase"], has, age,
-            self.offsets_frd_m,
+            self.offsets_frd_m, plan=self.plan, bc_path_s_m=b["path_s"], bc_path_speed_mps=b["path_v"],
+            bc_hover_index=b["hover"], bc_hover_elapsed_s=b["hover_t"],
         )
         expert = expert_follower_velocity(
             self.m_pos, self.m_yaw, self.m_yaw_rate, self.m_cmd, self.f_pos, self.offsets_frd_m,
@@ -466,4 +475,4 @@ def _norm(x: F64) -> F64:
     return np.sqrt(np.einsum("...k,...k->...", x, x))
 
 
-_GUIDANCE_STATE = ("s_m", "speed_mps", "phase", "hover_index", "hover_t0_s")
+_GUIDANCE_STATE = ("s_m", "speed_mps", "phase", "hover_index", "hover_t0_s", "t_s")

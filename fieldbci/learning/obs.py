@@ -42,6 +42,14 @@ Two layouts, chosen at train time (`fieldbci train --obs`) and stored in the che
 Own state enters relative to the broadcast master position (an absolute NED position means
 nothing on another mission); there is no master command, no phase and no slot prediction, so a
 policy must carry what it needs between messages itself.
+
+* `plan` (the engineered table's names and order): the master is predicted over the message's
+  age along the mission's flight plan (`fieldbci.mission.predict`: the broadcast carries the
+  master's arc length along the plan, the carrot's speed and the next hover point) instead of
+  in a straight line; features 0-2 use that prediction, 3-5 are the predicted master velocity,
+  6-8 the broadcast command turned by the heading change the plan predicts, 14-15 and 19-21
+  the predicted heading. A broadcast without a plan point (before the cruise) falls back to the
+  straight line. The policy needs the mission's plan at run time (`LearnedPolicy.bind_mission`).
 """
 
 from __future__ import annotations
@@ -53,6 +61,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fieldbci.core.records import FollowerView
+from fieldbci.mission.predict import FlightPlan, PlanPrediction
 
 OBS_VERSION = 1
 OBS_LAYOUT: tuple[str, ...] = (
@@ -75,7 +84,8 @@ RAW_LAYOUT: tuple[str, ...] = (
     "age_s", "has_broadcast", "yaw_cos", "yaw_sin",
     "slot_f_m", "slot_r_m", "slot_d_m",
 )
-OBS_KINDS: tuple[str, ...] = ("engineered", "raw")
+OBS_KINDS: tuple[str, ...] = ("engineered", "raw", "plan")
+PLAN_KINDS: tuple[str, ...] = ("plan",)  # layouts that need the mission's flight plan
 DEFAULT_OBS_KIND = "engineered"
 
 POS_CLIP_M = 20.0
@@ -94,12 +104,14 @@ def obs_from_arrays(
     has_broadcast: ArrayLike,
     age_s: ArrayLike,
     slot_offset_frd_m: ArrayLike,
+    prediction: PlanPrediction | None = None,
 ) -> NDArray[np.float32]:
     """Observations (..., OBS_DIM) float32 from arrays that broadcast against each other.
 
     Vectors are (..., 3), scalars (...): e.g. (E, N, 3) and (E, N) in the env, (N, 3) and
     (N,) in the runtime. `slot_offset_frd_m` may be (N, 3). Where `has_broadcast` is False
-    the broadcast fields are ignored (may hold anything finite).
+    the broadcast fields are ignored (may hold anything finite). With `prediction` (the
+    `plan` layout) the master's state now is that prediction instead of a straight line.
     """
     own_pos = np.asarray(own_pos_ned_m, dtype=np.float64)
     own_vel = np.asarray(own_vel_ned_mps, dtype=np.float64)
@@ -111,6 +123,13 @@ def obs_from_arrays(
     bc_cmd = np.asarray(bc_cmd_ned_mps, dtype=np.float64)
     age_a = np.asarray(age_s, dtype=np.float64)
     phase = np.asarray(bc_phase, dtype=np.int64)
+    if prediction is not None:
+        # The heading the plan predicts turns the slot and the master's command with it.
+        yaw = np.asarray(prediction.yaw_rad, dtype=np.float64)
+        tc, ts = np.cos(prediction.turned_rad), np.sin(prediction.turned_rad)
+        bc_cmd = np.stack([tc * bc_cmd[..., 0] - ts * bc_cmd[..., 1], ts * bc_cmd[..., 0] + tc * bc_cmd[..., 1],
+                           bc_cmd[..., 2] + 0.0 * tc], axis=-1)
+        bc_vel = np.asarray(prediction.vel_ned_mps, dtype=np.float64)
     lead = np.broadcast_shapes(
         own_pos.shape[:-1], own_vel.shape[:-1], bc_pos.shape[:-1], bc_vel.shape[:-1], bc_cmd.shape[:-1],
         offset.shape[:-1], has.shape, yaw.shape, age_a.shape, phase.shape,
@@ -127,7 +146,7 @@ def obs_from_arrays(
     hm = hf[..., None]
     # Dead-reckon the master over the age of the message: stale state is the POMDP's point,
     # but a constant-velocity guess is what any follower would do with it.
-    pred = bc_pos + bc_vel * age[..., None]
+    pred = bc_pos + bc_vel * age[..., None] if prediction is None else np.asarray(prediction.pos_ned_m)
     out[..., 0] = pred[..., 0] + off_n - own_pos[..., 0]
     out[..., 1] = pred[..., 1] + off_e - own_pos[..., 1]
     out[..., 2] = pred[..., 2] + off_d - own_pos[..., 2]
@@ -153,7 +172,7 @@ def obs_from_arrays(
 
 def obs_layout(kind: str) -> tuple[str, ...]:
     """The feature names of observation layout `kind` (`OBS_KINDS`)."""
-    if kind == "engineered":
+    if kind in ("engineered", "plan"):
         return OBS_LAYOUT
     if kind == "raw":
         return RAW_LAYOUT
@@ -205,23 +224,36 @@ def raw_obs_from_arrays(
 def build_obs(
     kind: str, own_pos_ned_m: ArrayLike, own_vel_ned_mps: ArrayLike, bc_pos_ned_m: ArrayLike,
     bc_vel_ned_mps: ArrayLike, bc_yaw_rad: ArrayLike, bc_cmd_ned_mps: ArrayLike, bc_phase: ArrayLike,
-    has_broadcast: ArrayLike, age_s: ArrayLike, slot_offset_frd_m: ArrayLike,
+    has_broadcast: ArrayLike, age_s: ArrayLike, slot_offset_frd_m: ArrayLike, *,
+    plan: FlightPlan | None = None, bc_path_s_m: ArrayLike | None = None,
+    bc_path_speed_mps: ArrayLike | None = None, bc_hover_index: ArrayLike | None = None,
+    bc_hover_elapsed_s: ArrayLike | None = None,
 ) -> NDArray[np.float32]:
-    """Observations of layout `kind` from the same inputs (the raw layout ignores command and phase)."""
+    """Observations of layout `kind` from the same inputs (the raw layout ignores command and
+    phase; the plan layout also needs `plan` and the broadcast's plan fields)."""
     if kind == "raw":
         return raw_obs_from_arrays(
             own_pos_ned_m, own_vel_ned_mps, bc_pos_ned_m, bc_vel_ned_mps, bc_yaw_rad, has_broadcast,
             age_s, slot_offset_frd_m,
         )
     obs_layout(kind)  # raises on an unknown kind
+    prediction = None
+    if kind in PLAN_KINDS:
+        if (plan is None or bc_path_s_m is None or bc_path_speed_mps is None or bc_hover_index is None
+                or bc_hover_elapsed_s is None):
+            raise ValueError(f"the {kind} observation needs the mission's flight plan and the broadcast's plan fields")
+        prediction = plan.predict(bc_pos_ned_m, bc_vel_ned_mps, bc_yaw_rad, bc_path_s_m, bc_path_speed_mps,
+                                  bc_hover_index, bc_phase, age_s, bc_hover_elapsed_s)
     return obs_from_arrays(
         own_pos_ned_m, own_vel_ned_mps, bc_pos_ned_m, bc_vel_ned_mps, bc_yaw_rad, bc_cmd_ned_mps,
-        bc_phase, has_broadcast, age_s, slot_offset_frd_m,
+        bc_phase, has_broadcast, age_s, slot_offset_frd_m, prediction,
     )
 
 
-def obs_from_views(views: Sequence[FollowerView], kind: str = DEFAULT_OBS_KIND) -> NDArray[np.float32]:
-    """Observations (N, dim of `kind`) for one control step of N followers (the policy runtime)."""
+def obs_from_views(views: Sequence[FollowerView], kind: str = DEFAULT_OBS_KIND,
+                   plan: FlightPlan | None = None) -> NDArray[np.float32]:
+    """Observations (N, dim of `kind`) for one control step of N followers (the policy runtime);
+    the plan layout needs the mission's `plan`."""
     n = len(views)
     own_pos = np.zeros((n, 3))
     own_vel = np.zeros((n, 3))
@@ -230,6 +262,10 @@ def obs_from_views(views: Sequence[FollowerView], kind: str = DEFAULT_OBS_KIND) 
     bc_cmd = np.zeros((n, 3))
     bc_yaw = np.zeros(n)
     bc_phase = np.zeros(n, dtype=np.int64)
+    bc_s = np.full(n, np.nan)
+    bc_speed = np.zeros(n)
+    bc_hover = np.full(n, -1, dtype=np.int64)
+    bc_hover_t = np.zeros(n)
     has = np.zeros(n, dtype=bool)
     age = np.full(n, AGE_CLIP_S)
     offset = np.zeros((n, 3))
@@ -245,5 +281,9 @@ def obs_from_views(views: Sequence[FollowerView], kind: str = DEFAULT_OBS_KIND) 
             bc_cmd[i] = b.vel_cmd_ned_mps
             bc_yaw[i] = b.yaw_rad
             bc_phase[i] = b.phase
+            bc_s[i], bc_speed[i], bc_hover[i] = b.path_s_m, b.path_speed_mps, b.hover_index
+            bc_hover_t[i] = b.hover_elapsed_s
             age[i] = v.broadcast_age_s if math.isfinite(v.broadcast_age_s) else AGE_CLIP_S
-    return build_obs(kind, own_pos, own_vel, bc_pos, bc_vel, bc_yaw, bc_cmd, bc_phase, has, age, offset)
+    return build_obs(kind, own_pos, own_vel, bc_pos, bc_vel, bc_yaw, bc_cmd, bc_phase, has, age, offset,
+                     plan=plan, bc_path_s_m=bc_s, bc_path_speed_mps=bc_speed, bc_hover_index=bc_hover,
+                     bc_hover_elapsed_s=bc_hover_t)

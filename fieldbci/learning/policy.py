@@ -23,7 +23,9 @@ from numpy.typing import NDArray
 from fieldbci.core.records import FollowerView
 from fieldbci.learning.checkpoint import load_checkpoint
 from fieldbci.learning.env import FormationEnv
-from fieldbci.learning.obs import DEFAULT_OBS_KIND, obs_from_views
+from fieldbci.learning.obs import DEFAULT_OBS_KIND, PLAN_KINDS, obs_from_views
+from fieldbci.mission.loader import Mission
+from fieldbci.mission.predict import FlightPlan
 
 MAX_SPEED_MPS = 12.0
 
@@ -47,6 +49,17 @@ class LearnedPolicy:
         self._h: torch.Tensor | None = None
         self.n_followers = 0
         self.last_belief_norm: NDArray[np.float64] = np.zeros(0)
+        self.plan: FlightPlan | None = None
+
+    @property
+    def needs_mission(self) -> bool:
+        """Whether this actor's observation needs the mission's flight plan (`bind_mission`)."""
+        return self.obs_kind in PLAN_KINDS
+
+    def bind_mission(self, mission: Mission) -> None:
+        """Give the policy the flight plan of the mission it flies (every runner calls this
+        before the first `act`; only the plan observation uses it)."""
+        self.plan = FlightPlan.from_mission(mission)
 
     def reset(self, n_followers: int) -> None:
         """Start an episode for `n_followers` followers (fresh beliefs)."""
@@ -65,7 +78,9 @@ class LearnedPolicy:
         """Velocity setpoints (N, 3) NED m/s for the N followers' views of this step."""
         if len(views) != self.n_followers:
             self.reset(len(views))
-        obs = torch.from_numpy(obs_from_views(views, self.obs_kind))
+        if self.needs_mission and self.plan is None:
+            raise RuntimeError(f"a {self.obs_kind}-observation policy flies only with its mission bound (bind_mission)")
+        obs = torch.from_numpy(obs_from_views(views, self.obs_kind, self.plan))
         with torch.inference_mode():
             if self.recurrent:
                 prev = torch.tensor([v.prev_action_ned_mps for v in views], dtype=torch.float32)

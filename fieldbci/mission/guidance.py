@@ -13,6 +13,7 @@ whichever is first; poor imitation therefore prolongs the mission.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -79,6 +80,7 @@ class MasterGuidance:
             self.phase = np.zeros(e, dtype=np.int64)
             self.hover_index = np.zeros(e, dtype=np.int64)
             self.hover_t0_s = np.zeros(e)
+            self.t_s = np.zeros(e)  # the clock of the last step (for the hover's elapsed time)
         self.s_m[mask] = s0_m
         self.speed_mps[mask] = 0.0
         self.phase[mask] = Phase.CRUISE
@@ -99,6 +101,7 @@ class MasterGuidance:
         """Advance by `dt_s`; `master_pos_ned_m` (E, 3) is the master's position now,
         `settled` (E,) whether every follower is within settle tolerance of its slot."""
         t = np.broadcast_to(np.asarray(t_s, dtype=np.float64), (self.n_envs,))
+        self.t_s = t.copy()
         n_hover = len(self.hover_s_m)
         started = np.zeros(self.n_envs, dtype=bool)
         ended = np.zeros(self.n_envs, dtype=bool)
@@ -174,3 +177,17 @@ class MasterGuidance:
             finished=finished,
             yaw_rate_cmd_radps=yaw_rate,
         )
+
+
+
+
+def plan_fields(guidance: MasterGuidance | None, env: int = 0) -> tuple[float, float, int, float]:
+    """The broadcast's flight-plan fields (`MasterBroadcast.path_s_m`, `path_speed_mps`,
+    `hover_index`, `hover_elapsed_s`) for trial `env` of `guidance` after its last step;
+    without a guidance (before the cruise) the "no plan point" values."""
+    if guidance is None:
+        return math.nan, 0.0, -1, 0.0
+    hovering = int(guidance.phase[env]) == Phase.HOVER
+    elapsed_s = float(guidance.t_s[env] - guidance.hover_t0_s[env]) if hovering else 0.0
+    return (float(guidance.s_m[env]), float(guidance.speed_mps[env]), int(guidance.hover_index[env]),
+            elapsed_s)

@@ -213,10 +213,10 @@ class IlpoTrainer:
         self.env = env
         self.config = parse_config(IlpoConfig, config, name="ilpo config")
         cfg = self.config
-        if getattr(env.config, "obs", "engineered") != "engineered":
+        if getattr(env.config, "obs", "engineered") not in ("engineered", "plan"):
             # Its primitives are offsets from the broadcast master command, which only the
-            # engineered layout carries.
-            raise FieldbciError(f"ilpo needs the engineered observation layout, not {env.config.obs!r}")
+            # engineered layout and its plan variant carry.
+            raise FieldbciError(f"ilpo needs the engineered or plan observation layout, not {env.config.obs!r}")
         torch.manual_seed(seed)
         self.gen = torch.Generator().manual_seed(seed)
         self.np_rng = np.random.default_rng(seed)
