@@ -11,6 +11,9 @@
         print(score(result.log_path))
 
     asyncio.run(main())
+
+`Trial(..., live="127.0.0.1:8765")` also streams the trial's log topics to the Foxglove app
+while it flies (port 0: the OS chooses; `trial.live.url` says where): docs/live.md.
 """
 
 from __future__ import annotations

@@ -19,6 +19,7 @@ from typing import Any
 from fieldbci.commands import args as args_
 from fieldbci.core.units import ns_to_s
 from fieldbci.errors import FieldbciError
+from fieldbci.telemetry.live import DEFAULT_ADDRESS, parse_address
 
 
 def register(subparsers: Any) -> None:
@@ -47,6 +48,9 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
                    help="run the shim vehicles in a child process (default) or a thread of this one")
     p.add_argument("--json", action="store_true", help="print the result and score as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
+    p.add_argument("--live", nargs="?", const=DEFAULT_ADDRESS, metavar="HOST:PORT",
+                   help="stream the trial's topics to the Foxglove app over its WebSocket protocol while it flies "
+                        f"(docs/live.md); without a value {DEFAULT_ADDRESS}; port 0: chosen by the OS")
 
 
 @dataclass(frozen=True)
@@ -64,6 +68,7 @@ class FlyOptions:
     json: bool = False
     quiet: bool = False
     lockstep: bool = True  # the world waits for the controllers (docs/lockstep.md)
+    live: str | None = None  # "HOST:PORT": a Foxglove WebSocket server for the app (docs/live.md)
 
 
 async def fly(opts: FlyOptions) -> int:
@@ -87,7 +92,7 @@ async def fly(opts: FlyOptions) -> int:
     trial = Trial(mission, policy=opts.policy, speed=opts.speed, seed=opts.seed, log_path=log_path,
                   base_port=opts.base_port, progress=progress, allow_other_mission=opts.allow_other_mission,
                   vehicles=opts.vehicles, progress_period_s=0.5 if tty else 1.0,
-                  notify=_notify, lockstep=opts.lockstep)
+                  notify=_notify, lockstep=opts.lockstep, live=opts.live)
     loop = asyncio.get_running_loop()
     main_task = asyncio.current_task()
     interrupts = 0
@@ -109,6 +114,8 @@ async def fly(opts: FlyOptions) -> int:
     loop.add_signal_handler(signal.SIGTERM, on_signal, signal.SIGTERM)
     try:
         async with trial:
+            if trial.live is not None:  # the bound port (the OS's choice for port 0) for the app to connect to
+                print(f"fieldbci fly: live: Foxglove WebSocket server on {trial.live.url}", file=sys.stderr, flush=True)
             result = await trial.run()
     finally:
         loop.remove_signal_handler(signal.SIGINT)
@@ -136,7 +143,8 @@ async def fly(opts: FlyOptions) -> int:
 def options_from_args(args: argparse.Namespace) -> FlyOptions:
     return FlyOptions(mission=args.mission, policy=args.policy, speed=args.speed, seed=args.seed, log=args.log,
                       base_port=args.base_port, allow_other_mission=args.allow_other_mission,
-                      vehicles=args.vehicles, json=args.json, quiet=args.quiet, lockstep=args.lockstep)
+                      vehicles=args.vehicles, json=args.json, quiet=args.quiet, lockstep=args.lockstep,
+                      live=args.live)
 
 
 _SIGNALLED: list[int] = []  # signals received during this process's trial, first first
@@ -151,6 +159,8 @@ def run(args: argparse.Namespace) -> int:
     # The same range and words as `sitl`.
     args_.check_speed(args.speed, allow_max=args.lockstep, max_needs="lockstep (drop --no-lockstep)")
     args_.check_base_port(args.base_port)
+    if args.live is not None:
+        parse_address(args.live)  # a bad address is exit 2 before anything starts
     try:
         return asyncio.run(fly(options_from_args(args)))
     except asyncio.CancelledError:

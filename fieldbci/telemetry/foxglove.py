@@ -1,5 +1,5 @@
-"""Messages in Foxglove's well-known JSON schemas: the map (LocationFix) and the 3D view
-(SceneUpdate of the formation). The 3D scene is ENU about the mission home (frame_id
+"""Messages in Foxglove's well-known JSON schemas: the map (LocationFix), the 3D view
+(SceneUpdate of the formation) and the Log panel (Log: the trial's events and phases). The 3D scene is ENU about the mission home (frame_id
 `home_enu`): Foxglove, like ROS, draws z up, while the rest of the log is NED."""
 
 from __future__ import annotations
@@ -60,6 +60,16 @@ def _entity(t_ns: int, ident: str, lifetime_ns: int = 0, **prims: list[dict[str,
     return ent
 
 
+# foxglove.Log levels (its enum): the project's severities, in order.
+LOG_LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "critical": 5}
+
+
+def log_entry(t_ns: int, severity: str, name: str, message: str) -> dict[str, Any]:
+    """foxglove.Log of one event or mission phase; `name` says whose (uav{k}, trial, mission)."""
+    return {"timestamp": _time(t_ns), "level": LOG_LEVELS[severity], "message": message, "name": name,
+            "file": "", "line": 0}
+
+
 class FormationScene:
     """Builds foxglove.SceneUpdate messages: vehicles, the master's slots, the planned path."""
 
@@ -80,18 +90,19 @@ class FormationScene:
             }
             entities.append(_entity(t_ns, "planned_path", lines=[line]))
             self._sent_path = True
-        spheres, texts = [], []
+        # One entity per vehicle (uav{k}) and per follower's slot (slot{k}): the 3D panel names
+        # each one it is clicked on.
         for k in sorted(pos_ned_m):
             p = pos_ned_m[k]
-            spheres.append({"pose": _pose(p, yaw_rad.get(k, 0.0)), "size": {"x": 0.6, "y": 0.6, "z": 0.3},
-                            "color": MASTER_RGBA if k == 0 else FOLLOWER_RGBA})
+            sphere = {"pose": _pose(p, yaw_rad.get(k, 0.0)), "size": {"x": 0.6, "y": 0.6, "z": 0.3},
+                      "color": MASTER_RGBA if k == 0 else FOLLOWER_RGBA}
             above = [p[0], p[1], p[2] - 0.8]
-            texts.append({"pose": _pose(above), "billboard": True, "font_size": 14.0, "scale_invariant": True,
-                          "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}, "text": f"uav{k}"})
-        entities.append(_entity(t_ns, "vehicles", spheres=spheres, texts=texts))
+            text = {"pose": _pose(above), "billboard": True, "font_size": 14.0, "scale_invariant": True,
+                    "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0}, "text": f"uav{k}"}
+            entities.append(_entity(t_ns, f"uav{k}", spheres=[sphere], texts=[text]))
         if 0 in pos_ned_m:
             slots = slot_positions_ned(np.asarray(pos_ned_m[0]), yaw_rad.get(0, 0.0), self.offsets_frd_m)
-            cubes = [{"pose": _pose(s, yaw_rad.get(0, 0.0)), "size": {"x": 0.5, "y": 0.5, "z": 0.5}, "color": SLOT_RGBA}
-                     for s in slots]
-            entities.append(_entity(t_ns, "slots", cubes=cubes))
+            for k, s in enumerate(slots, start=1):
+                cube = {"pose": _pose(s, yaw_rad.get(0, 0.0)), "size": {"x": 0.5, "y": 0.5, "z": 0.5}, "color": SLOT_RGBA}
+                entities.append(_entity(t_ns, f"slot{k}", cubes=[cube]))
         return {"deletions": [], "entities": entities}

@@ -1,9 +1,9 @@
 """Topics of a fieldbci flight log and the JSON Schema registered for each.
 
 Every message is one JSON object (message encoding `json`, schema encoding `jsonschema`).
-The project's own topics use NED and SI units, named in the fields; the two Foxglove
-well-known schemas (`foxglove.LocationFix`, `foxglove.SceneUpdate`) are what Foxglove's map
-and 3D panels read, and the 3D one is in ENU about the mission home (frame_id `home_enu`).
+The project's own topics use NED and SI units, named in the fields; the Foxglove
+well-known schemas (`foxglove.LocationFix`, `foxglove.SceneUpdate`, `foxglove.Log`) are what
+Foxglove's map, 3D and Log panels read, and the 3D one is in ENU about the mission home (frame_id `home_enu`).
 """
 
 from __future__ import annotations
@@ -124,6 +124,29 @@ EVENT = _obj(
     },
 )
 
+# Derived by the writer (fieldbci.telemetry.status): lists over the followers, index i = vehicle i + 1.
+SLOT_ERROR = _obj(
+    "fieldbci.SlotError",
+    {
+        "slot_error_m": {"type": "array", "items": _NUM, "description": "each follower's distance from its slot (m), truth"},
+        "mean_m": {**_NUM, "description": "mean over the followers (m)"},
+        "max_m": {**_NUM, "description": "largest over the followers (m)"},
+    },
+)
+LINK = _obj(
+    "fieldbci.LinkState",
+    {
+        "delivery_ratio": {"type": "array", "items": _NUM_OR_NULL,
+                           "description": "per follower, delivered share of its last `window` broadcasts; null: none yet"},
+        "delivery_ratio_mean": {**_NUM_OR_NULL, "description": "mean of delivery_ratio over the followers"},
+        "delivery_ratio_min": {**_NUM_OR_NULL, "description": "worst follower's delivery_ratio"},
+        "sinr_db": {"type": "array", "items": _NUM_OR_NULL, "description": "per follower, SINR of its last broadcast (dB)"},
+        "window": {"type": "integer"},
+        "sent": {"type": "integer", "description": "transmissions so far (a broadcast is one per follower)"},
+        "delivered": {"type": "integer", "description": "of which delivered"},
+    },
+)
+
 # Foxglove well-known schemas, written from the field list of Foxglove's schema reference.
 _TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
 _VEC3 = {"type": "object", "properties": {k: _NUM for k in "xyz"}}
@@ -142,6 +165,18 @@ LOCATION_FIX = {
         "position_covariance": {"type": "array", "items": _NUM, "minItems": 9, "maxItems": 9},
         "position_covariance_type": {"type": "integer"},
         "color": _COLOR,
+    },
+}
+LOG = {
+    "title": "foxglove.Log",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "level": {"type": "integer", "description": "1 DEBUG, 2 INFO, 3 WARNING, 4 ERROR, 5 FATAL"},
+        "message": {"type": "string"},
+        "name": {"type": "string"},
+        "file": {"type": "string"},
+        "line": {"type": "integer"},
     },
 }
 _SPHERE = {"type": "object", "properties": {"pose": _POSE, "size": _VEC3, "color": _COLOR}}
@@ -210,6 +245,9 @@ TRIAL_TOPICS: dict[str, tuple[str, dict[str, Any]]] = {
     "/mission": ("fieldbci.MissionPhase", MISSION),
     "/events": ("fieldbci.Event", EVENT),
     "/formation": ("foxglove.SceneUpdate", SCENE_UPDATE),
+    "/slot_error": ("fieldbci.SlotError", SLOT_ERROR),
+    "/link": ("fieldbci.LinkState", LINK),
+    "/log": ("foxglove.Log", LOG),
 }
 
 

@@ -47,6 +47,7 @@ from fieldbci.telemetry.schemas import (
     schema_bytes,
     vehicle_topic,
 )
+from fieldbci.telemetry.status import TrialStatus
 
 log = logging.getLogger(__name__)
 
@@ -127,6 +128,8 @@ class FlightLog:
         self._mission_ch = self._channels["/mission"]
         self._event_ch = self._channels["/events"]
         self._scene_ch = self._channels["/formation"]
+        self._status = TrialStatus(mission, self._channels)  # /slot_error, /link, /log
+        self._tee: Any | None = None  # a live stream (fieldbci.telemetry.live), once attached
 
         self._flush_sim_ns = s_to_ns(flush_sim_s)
         self._flush_wall_s = flush_wall_s
@@ -220,6 +223,11 @@ class FlightLog:
         cid = self._writer.register_channel(topic, MessageEncoding.JSON, schema_id, meta)
         self._channels[topic] = cid
         self._seq[cid] = 0
+
+    def tee(self, stream: Any) -> None:
+        """Hand each message written from now on to `stream.publish(cid, t_ns, data)` too (writer thread)."""
+        stream.declare(dict(self._channels))
+        self._tee = stream
 
     # ---- producer API (hot path: snapshot, enqueue, return) -------------------------------
     def _check(self, k: int | None) -> bool:
@@ -399,8 +407,11 @@ class FlightLog:
     def _add(self, cid: int, t_ns: int, msg: Mapping[str, Any]) -> None:
         seq = self._seq[cid]
         self._seq[cid] = seq + 1
-        self._writer.add_message(cid, t_ns, _encode(msg), t_ns, seq & 0xFFFFFFFF)
+        data = _encode(msg)
+        self._writer.add_message(cid, t_ns, data, t_ns, seq & 0xFFFFFFFF)
         self.messages_written += 1
+        if self._tee is not None:
+            self._tee.publish(cid, t_ns, data)
 
     def _run(self) -> None:
         last_flush_wall = time.monotonic()
@@ -421,6 +432,8 @@ class FlightLog:
                         self._write_truth(t_ns, a, payload)
                     elif op == 1:
                         self._add(a, t_ns, payload)
+                        for cid, msg in self._status.on_message(a, t_ns, payload):
+                            self._add(cid, t_ns, msg)
                     else:
                         last_flush_wall = 0.0  # forced flush below
                     max_t = max(max_t, t_ns)
@@ -459,8 +472,11 @@ class FlightLog:
             "alt_m": geo_l[2],
         }
         # A new tick means the previous one is complete: time for the formation scene?
-        if self._tick_ns is not None and t_ns > self._tick_ns and self._tick_ns >= self._next_scene_ns:
-            self._emit_scene()
+        if self._tick_ns is not None and t_ns > self._tick_ns:
+            if self._tick_ns >= self._next_scene_ns:
+                self._emit_scene()
+            for cid, status in self._status.on_tick(self._tick_ns, self._latest_pos, self._latest_yaw):
+                self._add(cid, self._tick_ns, status)
         self._tick_ns = t_ns if self._tick_ns is None else max(self._tick_ns, t_ns)
         self._add(self._truth_ch[k], t_ns, msg)
         self._latest_pos[k] = msg["pos_ned_m"]

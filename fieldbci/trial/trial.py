@@ -48,6 +48,7 @@ from fieldbci.errors import FieldbciError
 from fieldbci.mission.assembly import assembly_plan
 from fieldbci.mission.loader import Mission, load_mission
 from fieldbci.shim.server import MAX_SPEED, MIN_SPEED
+from fieldbci.telemetry.live import live_stream
 from fieldbci.trial.result import TrialProgress, TrialResult
 from fieldbci.trial.vehicles import SitlVehicles, SitlVehiclesProcess, Vehicles, describe_exit
 from fieldbci.trial.world import RadioWorld, TruthRecorder
@@ -115,6 +116,7 @@ class Trial:
         vehicles: str = "process",
         notify: Callable[[str], None] | None = None,
         lockstep: bool = True,
+        live: str | tuple[str, int] | None = None,
     ) -> None:
         self.mission = mission if isinstance(mission, Mission) else load_mission(Path(mission))
         if speed == math.inf and not lockstep:
@@ -139,6 +141,7 @@ class Trial:
         self.speed = float(speed)
         self.seed = int(seed)
         self.log_path = None if log_path is None else Path(log_path)
+        self.live = live_stream(live, self.log_path)  # "HOST:PORT": the log's topics to Foxglove (`live.url`)
         self.base_port = base_port
         self.bind = bind
         self.timeouts = timeouts or ControllerTimeouts()
@@ -181,6 +184,8 @@ class Trial:
 
     async def _open(self) -> None:
         m = self.mission
+        if self.live is not None:  # bound first: a taken port leaves no log file behind
+            self.live.start()
         if self.log_path is not None:
             from fieldbci.telemetry import FlightLog
 
@@ -189,6 +194,8 @@ class Trial:
                 policy_algo=policy_algo(self.policy), policy_sha256=policy_sha256(self.policy),
                 metadata={"base_port": str(self.base_port), "lockstep": str(self.lockstep is not None).lower()},
             )
+            if self.live is not None:
+                self._flight_log.tee(self.live)
         self.truth.log = self._flight_log
         if self.vehicles_mode == "process":
             self._vehicles = SitlVehiclesProcess(
@@ -227,6 +234,8 @@ class Trial:
             await asyncio.to_thread(self._vehicles.stop)
         if self._flight_log is not None:
             self._flight_log.close()
+        if self.live is not None:
+            self.live.stop()
 
     def _close_links(self) -> None:
         for link in self._links:

@@ -116,7 +116,8 @@ def test_roundtrip_identical_messages_and_metadata(trial: Any) -> None:
     assert scene.schema_name == "foxglove.SceneUpdate"
     assert 12 <= len(scene) <= 13
     ents = scene.messages[0]["entities"]
-    assert {e["id"] for e in ents} == {"planned_path", "vehicles", "slots"}
+    # One entity per vehicle and per follower's slot (4 vehicles: the master and 3 followers).
+    assert {e["id"] for e in ents} == {"planned_path", *(f"uav{k}" for k in range(4)), *(f"slot{k}" for k in range(1, 4))}
     assert all(e["frame_id"] == "home_enu" for e in ents)
     v0 = expect["/uav0/truth"][0][1]["pos_ned_m"]
     assert ents[1]["spheres"][0]["pose"]["position"] == {"x": v0[1], "y": v0[0], "z": -v0[2]}  # NED -> ENU
@@ -155,7 +156,8 @@ def test_summary_and_indexes(trial: Any) -> None:
     assert stats is not None
     assert stats.message_count == data.message_count
     assert stats.chunk_count == data.chunks == len(summary.chunk_indexes) > 10  # ~16 KiB chunks
-    assert stats.channel_count == len(summary.channels) == 4 * 5 + 4
+    # Five topics per vehicle, then the trial's: radio, mission, events, formation, slot_error, link, log.
+    assert stats.channel_count == len(summary.channels) == 4 * 5 + 7
     topics = {c.topic: c for c in summary.channels.values()}
     for name, t in data.topics.items():
         assert stats.channel_message_counts.get(topics[name].id, 0) == len(t), name

@@ -1,0 +1,283 @@
+"""`fieldbci fly --live`: a real tiny trial streams its log's topics over the Foxglove WebSocket
+protocol (foxglove-sdk's server on a port the OS chose) to real WebSocket clients, one that
+reads everything and one that subscribes and then never reads again (the trial must not
+care). The shipped Foxglove layout names only topics that the trial's MCAP log holds."""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import ClientConnection, connect
+
+from fieldbci.mission.loader import load_mission
+from fieldbci.mission.slots import slot_positions_ned
+from fieldbci.telemetry.mcapfile import scan_mcap
+from fieldbci.telemetry.schemas import TRIAL_TOPICS
+from fieldbci.telemetry.status import TrialStatus
+
+ROOT = Path(__file__).resolve().parents[2]
+LAYOUT = ROOT / "docs" / "foxglove-layout.json"
+SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]  # the SDK's name of protocol v1, and the older one
+TRIAL_TIMEOUT_S = 240.0
+
+
+@dataclass
+class Client:
+    """What one WebSocket client saw: advertised channels, messages per channel, time messages."""
+
+    subprotocol: str | None = None
+    server_info: dict[str, Any] = field(default_factory=dict)
+    channels: dict[int, dict[str, Any]] = field(default_factory=dict)
+    messages: dict[int, list[tuple[int, bytes]]] = field(default_factory=dict)
+    times_ns: list[int] = field(default_factory=list)
+    error: str = ""
+
+
+def _subscribe(ws: ClientConnection, channels: list[dict[str, Any]]) -> None:
+    subs = [{"id": ch["id"], "channelId": ch["id"]} for ch in channels]  # subscription id = channel id
+    ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+
+def _read_all(url: str, seen: Client) -> None:
+    """Subscribe to every channel as it is advertised; read until the server goes away."""
+    try:
+        with connect(url, subprotocols=SUBPROTOCOLS, open_timeout=20) as ws:  # type: ignore[arg-type]
+            seen.subprotocol = ws.subprotocol
+            deadline = time.monotonic() + TRIAL_TIMEOUT_S
+            while time.monotonic() < deadline:
+                try:
+                    frame = ws.recv(timeout=30)
+                except (ConnectionClosed, TimeoutError):
+                    return
+                if isinstance(frame, str):
+                    msg = json.loads(frame)
+                    if msg["op"] == "serverInfo":
+                        seen.server_info = msg
+                    elif msg["op"] == "advertise":
+                        for ch in msg["channels"]:
+                            seen.channels[ch["id"]] = ch
+                        _subscribe(ws, msg["channels"])
+                elif frame[0] == 1:  # message data: subscription id, log time, payload
+                    sub, t_ns = struct.unpack_from("<IQ", frame, 1)
+                    seen.messages.setdefault(sub, []).append((t_ns, bytes(frame[13:])))
+                elif frame[0] == 2:  # time
+                    seen.times_ns.append(struct.unpack_from("<Q", frame, 1)[0])
+    except Exception as exc:  # reported by the test, not lost in the thread
+        seen.error = repr(exc)
+
+
+def _stall(url: str, stop: threading.Event) -> None:
+    """Subscribe to the first channels advertised, then never read again until the trial ends."""
+    with connect(url, subprotocols=SUBPROTOCOLS, open_timeout=20) as ws:  # type: ignore[arg-type]
+        while True:
+            msg = json.loads(ws.recv(timeout=30))
+            if msg["op"] == "advertise":
+                _subscribe(ws, msg["channels"])
+                break
+        stop.wait(TRIAL_TIMEOUT_S)
+
+
+@dataclass
+class LiveTrial:
+    returncode: int
+    stdout: str
+    stderr: str
+    log_path: Path
+    seen: Client
+    log_messages: dict[str, set[tuple[int, bytes]]]
+    log_schemas: dict[str, str]
+
+
+@pytest.fixture(scope="module")
+def live_trial(tmp_path_factory: pytest.TempPathFactory) -> LiveTrial:
+    log_path = tmp_path_factory.mktemp("live") / "tiny.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "fieldbci", "fly", "missions/tiny.yaml", "--speed", "10", "--base-port", "0",
+         "--log", str(log_path), "--quiet", "--json", "--live", "127.0.0.1:0"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    lines: list[str] = []
+    url_found = threading.Event()
+    url: list[str] = []
+
+    def read_stderr() -> None:
+        assert proc.stderr is not None
+        for line in proc.stderr:
+            lines.append(line)
+            m = re.search(r"live: Foxglove WebSocket server on (ws://127\.0\.0\.1:(\d+))", line)
+            if m and int(m.group(2)) > 0:
+                url.append(m.group(1))
+                url_found.set()
+
+    stderr_reader = threading.Thread(target=read_stderr, daemon=True)
+    stderr_reader.start()
+    seen = Client()
+    stop_stall = threading.Event()
+    try:
+        assert url_found.wait(60), "no live address printed:\n" + "".join(lines)
+        reader = threading.Thread(target=_read_all, args=(url[0], seen), daemon=True)
+        reader.start()
+        staller = threading.Thread(target=_stall, args=(url[0], stop_stall), daemon=True)
+        staller.start()
+        out, _ = proc.communicate(timeout=TRIAL_TIMEOUT_S)
+        stop_stall.set()
+        reader.join(60)
+        staller.join(60)
+    finally:
+        stop_stall.set()
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    stderr_reader.join(10)
+    scan = scan_mcap(log_path.read_bytes())
+    log_messages: dict[str, set[tuple[int, bytes]]] = {}
+    for cid, ch in scan.channels.items():
+        log_messages[ch.topic] = set(zip(scan.log_times.get(cid, []), scan.datas.get(cid, []), strict=True))
+    log_schemas = {ch.topic: scan.schemas[ch.schema_id].name for ch in scan.channels.values()}
+    return LiveTrial(proc.returncode, out, "".join(lines), log_path, seen, log_messages, log_schemas)
+
+
+def test_live_stream_carries_every_advertised_topic_as_logged(live_trial: LiveTrial) -> None:
+    t = live_trial
+    assert t.returncode == 0, t.stderr[-3000:]
+    result = json.loads(t.stdout)["result"]
+    assert result["completed"] is True and result["failures"] == [], result  # the stalled client cost nothing
+    seen = t.seen
+    assert seen.error == "", seen.error
+    assert seen.subprotocol in SUBPROTOCOLS
+    assert "time" in seen.server_info["capabilities"]
+    topics = {ch["topic"]: cid for cid, ch in seen.channels.items()}
+    n = 4  # tiny: the master and 3 followers
+    expected = {*TRIAL_TOPICS, *(f"/uav{k}/{name}" for k in range(n) for name in ("truth", "location", "setpoint"))}
+    assert expected <= set(topics), expected - set(topics)
+    # At least one message of each advertised topic, each under the schema the log declares.
+    empty = sorted(ch["topic"] for cid, ch in seen.channels.items() if not seen.messages.get(cid))
+    assert empty == [], empty
+    for cid, ch in seen.channels.items():
+        assert ch["encoding"] == "json" and ch["schemaEncoding"] == "jsonschema"
+        assert ch["schemaName"] == t.log_schemas[ch["topic"]], ch["topic"]
+        # The same names and the same payloads: every message received is one the log holds.
+        stray = [m for m in seen.messages[cid] if m not in t.log_messages[ch["topic"]]]
+        assert stray == [], (ch["topic"], stray[:2])
+    # The busy topics streamed for the whole flight, not just a replay on subscribing.
+    truth_times = [ts for ts, _ in seen.messages[topics["/uav1/truth"]]]
+    assert len(truth_times) > 100 and truth_times == sorted(truth_times)
+    # The 3D scene: one entity per vehicle and per follower's slot, and the planned path
+    # (sent once, at the start) replayed to this client that subscribed later.
+    scenes = [json.loads(d) for _, d in seen.messages[topics["/formation"]]]
+    ids = [{e["id"] for e in s["entities"]} for s in scenes]
+    assert any("planned_path" in i for i in ids)
+    assert {f"uav{k}" for k in range(n)} | {f"slot{k}" for k in range(1, n)} <= ids[-1]
+    # Sim time as the server's clock: increasing, within the trial's log time.
+    assert len(seen.times_ns) > 10 and seen.times_ns == sorted(seen.times_ns)
+    log_end_ns = max(ts for msgs in t.log_messages.values() for ts, _ in msgs)
+    assert 0 < seen.times_ns[-1] <= log_end_ns
+    # Slot error and link state carry one number per follower.
+    err = json.loads(seen.messages[topics["/slot_error"]][-1][1])
+    assert len(err["slot_error_m"]) == n - 1 and err["max_m"] == max(err["slot_error_m"])
+    link = json.loads(seen.messages[topics["/link"]][-1][1])
+    assert len(link["delivery_ratio"]) == n - 1 and 0 < link["delivered"] <= link["sent"]
+
+
+def _layout_paths(layout: dict[str, Any]) -> dict[str, list[str]]:
+    """Panel id -> the topics or message paths it names."""
+    out: dict[str, list[str]] = {}
+    for pid, cfg in layout["configById"].items():
+        kind = pid.split("!")[0]
+        if kind == "3D":
+            out[pid] = list(cfg["topics"])
+        elif kind == "Plot":
+            out[pid] = [p["value"] for p in cfg["paths"]]
+        elif kind == "RawMessages":
+            out[pid] = [cfg["topicPath"]]
+        elif kind == "RosOut":
+            out[pid] = [cfg["topicToRender"]]
+    return out
+
+
+def _resolve(msg: Any, path: str) -> Any:
+    """`a.b[1].c` in a decoded message (KeyError/IndexError when it is not there)."""
+    for part in path.split("."):
+        name, _, index = part.partition("[")
+        msg = msg[name]
+        if index:
+            msg = msg[int(index.rstrip("]"))]
+    return msg
+
+
+def test_layout_names_topics_of_the_log_and_the_stream(live_trial: LiveTrial) -> None:
+    layout = json.loads(LAYOUT.read_text())
+    panels = _layout_paths(layout)
+    kinds = sorted(pid.split("!")[0] for pid in panels)
+    assert kinds.count("3D") == 1 and kinds.count("Plot") >= 2 and "RosOut" in kinds and "RawMessages" in kinds
+    live_topics = {ch["topic"] for ch in live_trial.seen.channels.values()}
+    checked = 0
+    for pid, paths in panels.items():
+        for path in paths:
+            topic, _, fields = path.partition(".")
+            assert topic in live_trial.log_messages, (pid, topic)
+            assert topic in live_topics, (pid, topic)
+            assert live_trial.log_messages[topic], (pid, topic)
+            if fields:  # a plot's message path resolves to a number in a logged message
+                _, data = max(live_trial.log_messages[topic])
+                assert isinstance(_resolve(json.loads(data), fields), int | float), (pid, path)
+            checked += 1
+    assert checked >= 8
+    assert panels and all(paths for paths in panels.values())
+    # Every panel the layout tree places has a config, and every config is placed.
+    placed = re.findall(r'"([A-Za-z0-9]+![A-Za-z0-9]+)"', json.dumps(layout["layout"]))
+    assert sorted(placed) == sorted(layout["configById"])
+
+
+def test_slot_error_and_link_state_numbers() -> None:
+    mission = load_mission(ROOT / "missions" / "tiny.yaml")
+    channels = {t: i for i, t in enumerate(TRIAL_TOPICS)}
+    status = TrialStatus(mission, channels, window=4)
+    yaw = 0.7
+    slots = slot_positions_ned(np.array([10.0, -5.0, -12.0]), yaw, mission.slot_offsets_frd_m())
+    pos = {0: [10.0, -5.0, -12.0], 1: list(slots[0] + [3.0, 4.0, 0.0]), 2: list(slots[1]), 3: list(slots[2] + [0, 0, 2.0])}
+    err = status.slot_error(pos, {0: yaw})
+    assert err is not None and err["slot_error_m"] == pytest.approx([5.0, 0.0, 2.0])
+    assert err["max_m"] == pytest.approx(5.0) and err["mean_m"] == pytest.approx(7.0 / 3)
+    assert status.slot_error({0: pos[0], 1: pos[1]}, {0: yaw}) is None  # not every follower yet
+    # Follower 1 delivered 3 of its last 4 (the oldest of 5 left the window), follower 2 none.
+    for ok in (False, True, False, True, True):
+        status.radio({"sender": 0, "receiver": 1, "delivered": ok, "sinr_db": 7.5})
+    status.radio({"sender": 0, "receiver": 2, "delivered": False, "sinr_db": None})
+    link = status.link()
+    assert link["delivery_ratio"] == [0.75, 0.0, None]
+    assert link["delivery_ratio_min"] == 0.0 and link["delivery_ratio_mean"] == pytest.approx(0.375)
+    assert (link["sent"], link["delivered"], link["sinr_db"]) == (6, 3, [7.5, None, None])
+    # Due at 5 Hz of sim time: a tick at 0.1 s after one at 0 s adds nothing.
+    assert [c for c, _ in status.on_tick(0, pos, {0: yaw})] == [channels["/slot_error"], channels["/link"]]
+    assert status.on_tick(100_000_000, pos, {0: yaw}) == []
+    assert len(status.on_tick(200_000_000, pos, {0: yaw})) == 2
+
+
+def test_bad_live_address_exit_2_before_anything_starts(tmp_path: Path) -> None:
+    log_path = tmp_path / "never.mcap"
+    base = [sys.executable, "-m", "fieldbci", "fly", "missions/tiny.yaml", "--base-port", "0", "--log", str(log_path)]
+    r = subprocess.run([*base, "--live", "localhost:http"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--live" in r.stderr and "HOST:PORT" in r.stderr and "Traceback" not in r.stderr
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        r = subprocess.run([*base, "--live", f"127.0.0.1:{port}"], cwd=ROOT, capture_output=True, text=True,
+                           timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert f"--live: cannot listen on 127.0.0.1:{port}" in r.stderr and "Traceback" not in r.stderr
+    assert not log_path.exists()  # the port is checked before the log is opened
