@@ -48,9 +48,18 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
                    help="run the shim vehicles in a child process (default) or a thread of this one")
     p.add_argument("--json", action="store_true", help="print the result and score as one JSON object")
     p.add_argument("--quiet", action="store_true", help="no live progress line")
-    p.add_argument("--live", nargs="?", const=DEFAULT_ADDRESS, metavar="HOST:PORT",
+    p.add_argument("--live", nargs="?", const=DEFAULT_ADDRESS, type=_live_arg, metavar="HOST:PORT",
                    help="stream the trial's topics to the Foxglove app over its WebSocket protocol while it flies "
                         f"(docs/live.md); without a value {DEFAULT_ADDRESS}; port 0: chosen by the OS")
+
+
+def _live_arg(text: str) -> str:
+    """argparse type of --live: checked now (exit 2 before anything starts), kept as written."""
+    try:
+        parse_address(text, flag="")
+    except FieldbciError as exc:
+        raise argparse.ArgumentTypeError(str(exc).removeprefix(": ")) from None
+    return text
 
 
 @dataclass(frozen=True)
@@ -159,8 +168,6 @@ def run(args: argparse.Namespace) -> int:
     # The same range and words as `sitl`.
     args_.check_speed(args.speed, allow_max=args.lockstep, max_needs="lockstep (drop --no-lockstep)")
     args_.check_base_port(args.base_port)
-    if args.live is not None:
-        parse_address(args.live)  # a bad address is exit 2 before anything starts
     try:
         return asyncio.run(fly(options_from_args(args)))
     except asyncio.CancelledError:

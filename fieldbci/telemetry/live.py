@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import queue
+import threading
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, cast
 
@@ -37,6 +38,7 @@ DEFAULT_ADDRESS = f"{DEFAULT_HOST}:{DEFAULT_PORT}"
 KEEP_FIRST_TOPICS = frozenset({"/formation"})  # first scene: the planned path, sent once
 TIME_PERIOD_NS = s_to_ns(0.05)  # sim time between two `time` broadcasts
 BACKLOG_MESSAGES = 1024  # per client; the oldest are dropped beyond it
+STOP_WAIT_S = 2.0
 
 
 def live_stream(live: str | tuple[str, int] | None, log_path: object) -> LiveStream | None:
@@ -100,6 +102,7 @@ class LiveStream:
         self.requested_port = port
         self.name = name
         self._server: Any | None = None
+        self._port: int | None = None  # bound, kept after stop() for messages
         self._context: Any | None = None
         self._topics: dict[int, _Topic] = {}  # the log's channel id -> what it carries
         self._channels: dict[int, Any] = {}  # the log's channel id -> foxglove Channel, once advertised
@@ -114,9 +117,9 @@ class LiveStream:
     @property
     def port(self) -> int:
         """The bound port (the OS's choice when asked for 0)."""
-        if self._server is None:
+        if self._port is None:
             raise RuntimeError("live stream not started")
-        return int(self._server.port)
+        return self._port
 
     @property
     def url(self) -> str:
@@ -125,6 +128,8 @@ class LiveStream:
 
     def start(self) -> LiveStream:
         """Bind and listen; FieldbciError (exit 2) when the address cannot be had."""
+        if self._server is not None:
+            return self
         import foxglove  # the Rust server loads only for a live trial
         from foxglove.websocket import Capability
 
@@ -138,13 +143,22 @@ class LiveStream:
         except RuntimeError as exc:
             reason = str(exc).removeprefix("FoxgloveError: ")
             raise FieldbciError(f"--live: cannot listen on {self.host}:{self.requested_port}: {reason}") from None
+        self._port = int(self._server.port)
         log.info("live: Foxglove WebSocket server on %s", self.url)
         return self
 
     def stop(self) -> None:
-        if self._server is not None:
-            self._server.stop()
-            self._server = None
+        """Stop serving. foxglove-sdk's stop() waits for every client to close, and one that
+        stopped reading (a frozen app) holds it about 50 s: wait STOP_WAIT_S, then let it end
+        on its own thread, so the trial's exit does not wait for a client."""
+        server, self._server = self._server, None
+        if server is None:
+            return
+        stopper = threading.Thread(target=server.stop, name="live-stop", daemon=True)
+        stopper.start()
+        stopper.join(STOP_WAIT_S)
+        if stopper.is_alive():
+            log.warning("live: a client is not closing; the server on port %d stops when it does", self._port)
 
     # ---- the flight log's side (its writer thread) ------------------------------------------
     def declare(self, channels: dict[str, int]) -> None:

@@ -79,14 +79,18 @@ def _read_all(url: str, seen: Client) -> None:
         seen.error = repr(exc)
 
 
-def _stall(url: str, stop: threading.Event) -> None:
-    """Subscribe to the first channels advertised, then never read again until the trial ends."""
-    with connect(url, subprotocols=SUBPROTOCOLS, open_timeout=20) as ws:  # type: ignore[arg-type]
-        while True:
-            msg = json.loads(ws.recv(timeout=30))
-            if msg["op"] == "advertise":
-                _subscribe(ws, msg["channels"])
-                break
+def _stall(url: str, stop: threading.Event, subscribed: list[str]) -> None:
+    """Subscribe to every channel until the busy ones are there, then never read again until
+    the trial ends (its backlog fills: the server must drop for it, not wait)."""
+    # close_timeout: the server is gone by the time this closes, no need to wait for its answer
+    with connect(url, subprotocols=SUBPROTOCOLS, open_timeout=20, close_timeout=1) as ws:  # type: ignore[arg-type]
+        deadline = time.monotonic() + 120
+        while not {"/uav0/truth", "/uav3/setpoint", "/radio"} <= set(subscribed) and time.monotonic() < deadline:
+            frame = ws.recv(timeout=30)
+            if isinstance(frame, str) and json.loads(frame)["op"] == "advertise":
+                channels = json.loads(frame)["channels"]
+                _subscribe(ws, channels)
+                subscribed.extend(ch["topic"] for ch in channels)
         stop.wait(TRIAL_TIMEOUT_S)
 
 
@@ -99,6 +103,8 @@ class LiveTrial:
     seen: Client
     log_messages: dict[str, set[tuple[int, bytes]]]
     log_schemas: dict[str, str]
+    stalled_on: list[str]  # the topics the client that stopped reading had subscribed to
+    open_s: float  # wall time from the server's address printed to the process's exit
 
 
 @pytest.fixture(scope="module")
@@ -112,6 +118,7 @@ def live_trial(tmp_path_factory: pytest.TempPathFactory) -> LiveTrial:
     lines: list[str] = []
     url_found = threading.Event()
     url: list[str] = []
+    flying_from: list[float] = []
 
     def read_stderr() -> None:
         assert proc.stderr is not None
@@ -120,19 +127,22 @@ def live_trial(tmp_path_factory: pytest.TempPathFactory) -> LiveTrial:
             m = re.search(r"live: Foxglove WebSocket server on (ws://127\.0\.0\.1:(\d+))", line)
             if m and int(m.group(2)) > 0:
                 url.append(m.group(1))
+                flying_from.append(time.monotonic())
                 url_found.set()
 
     stderr_reader = threading.Thread(target=read_stderr, daemon=True)
     stderr_reader.start()
     seen = Client()
     stop_stall = threading.Event()
+    stalled_on: list[str] = []
     try:
         assert url_found.wait(60), "no live address printed:\n" + "".join(lines)
         reader = threading.Thread(target=_read_all, args=(url[0], seen), daemon=True)
         reader.start()
-        staller = threading.Thread(target=_stall, args=(url[0], stop_stall), daemon=True)
+        staller = threading.Thread(target=_stall, args=(url[0], stop_stall, stalled_on), daemon=True)
         staller.start()
         out, _ = proc.communicate(timeout=TRIAL_TIMEOUT_S)
+        open_s = time.monotonic() - flying_from[0]  # the live line to the process's exit
         stop_stall.set()
         reader.join(60)
         staller.join(60)
@@ -147,14 +157,19 @@ def live_trial(tmp_path_factory: pytest.TempPathFactory) -> LiveTrial:
     for cid, ch in scan.channels.items():
         log_messages[ch.topic] = set(zip(scan.log_times.get(cid, []), scan.datas.get(cid, []), strict=True))
     log_schemas = {ch.topic: scan.schemas[ch.schema_id].name for ch in scan.channels.values()}
-    return LiveTrial(proc.returncode, out, "".join(lines), log_path, seen, log_messages, log_schemas)
+    return LiveTrial(proc.returncode, out, "".join(lines), log_path, seen, log_messages, log_schemas, stalled_on,
+                     open_s)
 
 
 def test_live_stream_carries_every_advertised_topic_as_logged(live_trial: LiveTrial) -> None:
     t = live_trial
     assert t.returncode == 0, t.stderr[-3000:]
     result = json.loads(t.stdout)["result"]
-    assert result["completed"] is True and result["failures"] == [], result  # the stalled client cost nothing
+    # The client that stopped reading held busy topics for the whole flight; the trial did not care.
+    assert len(t.stalled_on) >= 20 and "/uav0/truth" in t.stalled_on, t.stalled_on
+    assert result["completed"] is True and result["failures"] == [], result
+    # Nor did its exit wait for that client (foxglove-sdk's own stop() waits ~50 s for it).
+    assert t.open_s - result["wall_s"] < 25, (t.open_s, result["wall_s"])
     seen = t.seen
     assert seen.error == "", seen.error
     assert seen.subprotocol in SUBPROTOCOLS
