@@ -187,12 +187,12 @@ class LiveStream:
         ch = self._channels.get(cid)
         if ch is None:
             ch = self._advertise(cid)
-        if cid in self._topics and self._topics[cid].name in KEEP_FIRST_TOPICS and cid not in self._first:
-            self._first[cid] = (t_ns, data)
-        self._newest[cid] = (t_ns, data)
-        while not self._replay.empty():
+            if self._topics[cid].name in KEEP_FIRST_TOPICS:
+                self._first[cid] = (t_ns, data)
+        while not self._replay.empty():  # before this message: a replay is of older ones
             self._replay_channel(self._replay.get_nowait())
         ch.log(data, log_time=t_ns)
+        self._newest[cid] = (t_ns, data)
         self.published += 1
         if t_ns >= self._next_time_ns:
             self._server.broadcast_time(t_ns)

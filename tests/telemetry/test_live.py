@@ -22,6 +22,8 @@ import pytest
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
 
+from fieldbci.api import Trial
+from fieldbci.errors import FieldbciError
 from fieldbci.mission.loader import load_mission
 from fieldbci.mission.slots import slot_positions_ned
 from fieldbci.telemetry.mcapfile import scan_mcap
@@ -296,3 +298,9 @@ def test_bad_live_address_exit_2_before_anything_starts(tmp_path: Path) -> None:
     assert r.returncode == 2, r.stderr
     assert f"--live: cannot listen on 127.0.0.1:{port}" in r.stderr and "Traceback" not in r.stderr
     assert not log_path.exists()  # the port is checked before the log is opened
+    # The Python API: the stream is the log's tee, so it needs a log; a port is a port.
+    with pytest.raises(FieldbciError, match="log_path"):
+        Trial(ROOT / "missions" / "tiny.yaml", live="127.0.0.1:0")
+    with pytest.raises(FieldbciError, match="port 70000"):
+        Trial(ROOT / "missions" / "tiny.yaml", log_path=log_path, live=("127.0.0.1", 70000))
+    assert Trial(ROOT / "missions" / "tiny.yaml", log_path=log_path, live=":0").live is not None
