@@ -22,14 +22,13 @@ import logging
 import math
 import os
 import time
-import traceback
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 from typing import Any
 
 from fieldbci.controllers.clock import wall_s
 from fieldbci.controllers.fleet import ControllerTimeouts, Fleet, NullLog, TrialLog
-from fieldbci.controllers.flight import VehicleFailure, link_lost, return_and_land
+from fieldbci.controllers.flight import link_lost, return_and_land
 from fieldbci.controllers.follower import FollowerController
 from fieldbci.controllers.lockstep import Lockstep
 from fieldbci.controllers.master import MasterController
@@ -49,6 +48,7 @@ from fieldbci.mission.assembly import assembly_plan
 from fieldbci.mission.loader import Mission, load_mission
 from fieldbci.shim.server import MAX_SPEED, MIN_SPEED
 from fieldbci.telemetry.live import live_stream
+from fieldbci.trial.failures import describe_exception, vehicle_failure_in
 from fieldbci.trial.result import TrialProgress, TrialResult
 from fieldbci.trial.vehicles import SitlVehicles, SitlVehiclesProcess, Vehicles, describe_exit
 from fieldbci.trial.world import RadioWorld, TruthRecorder
@@ -398,11 +398,11 @@ class Trial:
             await flight
             return
         except Exception as exc:  # MAVSDK errors, timeouts, bugs: report, keep the others flying
-            vf = _vehicle_failure(exc)
+            vf = vehicle_failure_in(exc)
             if vf is not None:
                 fleet.fail(k, vf.kind, vf.message)
             else:
-                fleet.fail(k, "controller_failed", _describe(exc))
+                fleet.fail(k, "controller_failed", describe_exception(exc))
         if k == 0:
             self.abort(f"master failed: {fleet.failures[0].message}")
             return
@@ -431,7 +431,7 @@ class Trial:
             try:
                 results[link.k] = await return_and_land(fleet, link, plan)
             except Exception as exc:
-                fleet.log.event(fleet.now_ns(), link.k, "land_failed", _describe(exc), "error")
+                fleet.log.event(fleet.now_ns(), link.k, "land_failed", describe_exception(exc), "error")
                 results[link.k] = False
 
         lock = self.lockstep
@@ -474,29 +474,3 @@ async def _released(lock: Lockstep | None) -> AsyncIterator[None]:
         return
     async with lock.released():
         yield
-
-
-def _vehicle_failure(exc: BaseException) -> VehicleFailure | None:
-    """The VehicleFailure in `exc`, also from inside a controller's own TaskGroup."""
-    if isinstance(exc, VehicleFailure):
-        return exc
-    if isinstance(exc, BaseExceptionGroup):
-        for e in exc.exceptions:
-            found = _vehicle_failure(e)
-            if found is not None:
-                return found
-    return None
-
-
-def _describe(exc: BaseException) -> str:
-    if isinstance(exc, BaseExceptionGroup):
-        return "; ".join(_describe(e) for e in exc.exceptions)
-    if str(exc):
-        return f"{type(exc).__name__}: {exc}"
-    # No message (a bare asyncio timeout): say where it was raised instead of "TimeoutError: ".
-    frames = traceback.extract_tb(exc.__traceback__)
-    ours = [f for f in frames if "fieldbci" in f.filename] or [f for f in frames if "asyncio" not in f.filename]
-    if not ours:
-        return f"{type(exc).__name__} (no message)"
-    f = ours[-1]
-    return f"{type(exc).__name__} (no message) in {f.name}, {Path(f.filename).name}:{f.lineno}"
