@@ -172,6 +172,11 @@ async def land(fleet: Fleet, link: VehicleLink) -> bool:
     k, to = link.k, fleet.timeouts
     if link.tel.on_ground():
         return True
+    if link_lost(fleet, link):
+        # Gone silent on the way home: no answer will come, and waiting for one (command_s of
+        # wall time, with a lockstep world held) would only stall the vehicles still landing.
+        fleet.fail(k, "vehicle_lost", "telemetry lost before landing")
+        return False
     await link.call("land", link.action.land(), to.command_s)
     fleet.log.event(fleet.now_ns(), k, "land", "landing")
     try:

@@ -320,7 +320,15 @@ class VehicleLink:
     async def _offboard_call(self, fn: Callable[..., Any], *args: Any) -> Any:
         return await asyncio.get_running_loop().run_in_executor(self._setpoints, fn, *args)
 
-    def _count_setpoint(self, key: tuple[object, ...]) -> None:
+    def _send_setpoint(self, key: tuple[object, ...], send: Callable[[Any], Any], setpoint: Any) -> None:
+        """On the setpoint thread: hand the setpoint to MAVSDK, then count it if it changed.
+
+        Counted here, once it is sent, never when it is asked for: a caller cancelled while its
+        setpoint still waited for this thread (the trial's abort cancels every controller) sent
+        nothing, and a change announced but never sent would make a lockstep world wait
+        LATE_SETPOINT_WALL_S for it at every grant (the shim counts what it receives).
+        """
+        send(setpoint)
         if key != self._setpoint_key:
             self._setpoint_key = key
             self.setpoint_changes += 1
@@ -328,14 +336,16 @@ class VehicleLink:
     async def set_velocity_ned(self, vel_ned_mps: tuple[float, float, float], yaw_rad: float) -> None:
         assert self.offboard is not None
         n, e, d = vel_ned_mps
-        self._count_setpoint(("v", *(float(np.float32(x)) for x in vel_ned_mps)))
-        await self._offboard_call(self.offboard.set_velocity_ned, VelocityNedYaw(n, e, d, math.degrees(yaw_rad)))
+        key = ("v", *(float(np.float32(x)) for x in vel_ned_mps))
+        await self._offboard_call(self._send_setpoint, key, self.offboard.set_velocity_ned,
+                                  VelocityNedYaw(n, e, d, math.degrees(yaw_rad)))
 
     async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
         assert self.offboard is not None
         n, e, d = pos_ned_m
-        self._count_setpoint(("p", *(float(np.float32(x)) for x in pos_ned_m)))
-        await self._offboard_call(self.offboard.set_position_ned, PositionNedYaw(n, e, d, math.degrees(yaw_rad)))
+        key = ("p", *(float(np.float32(x)) for x in pos_ned_m))
+        await self._offboard_call(self._send_setpoint, key, self.offboard.set_position_ned,
+                                  PositionNedYaw(n, e, d, math.degrees(yaw_rad)))
 
     async def start_offboard(self) -> None:
         """Offboard start (after a first setpoint, as PX4 requires); raises MAVSDK's OffboardError."""

@@ -142,6 +142,8 @@ class SitlServer:
         self._engaged = False  # the vehicles' clock mode as last set (see _set_engaged)
         self._expect_setpoints: list[int] | None = None
         self._expect_since_s = 0.0
+        # Announced setpoint changes per vehicle given up as lost (waited LATE_SETPOINT_WALL_S for).
+        self._setpoints_lost: dict[int, int] = {}
         self._lockstep_port = lockstep_port  # the UDP side channel (shim.lockstep_link); None: none
         self.lockstep_link: LockstepLink | None = None
 
@@ -350,20 +352,38 @@ class SitlServer:
             self._close()
 
     def _setpoints_in(self, now: float) -> bool:
-        """Every setpoint change the lockstep client announced has arrived (or waited long enough)."""
+        """Every setpoint change the lockstep client announced has arrived (or waited long enough).
+
+        The counts are totals since the start: a change given up as lost is written off for
+        good, or the world would wait LATE_SETPOINT_WALL_S for it again at every later grant
+        (a lost datagram must cost one wait, not slow the rest of the trial to 1 s per grant).
+        """
         expect = self._expect_setpoints
         if expect is None:
             return True
-        # A silenced vehicle drops what it receives: nothing to wait for.
-        if all(v.state.silenced or v.state.setpoint_changes >= c
-               for v, c in zip(self.vehicles, expect, strict=False)):
+        missing = self._missing_setpoints(expect)
+        if not missing:
             return True
         if now - self._expect_since_s > LATE_SETPOINT_WALL_S:
-            self.stats.late_setpoints += 1
-            log.warning("lockstep: announced setpoints missing after %.1f s (wall): stepping on", LATE_SETPOINT_WALL_S)
+            self.stats.late_setpoints += sum(missing.values())
+            for k, n in missing.items():
+                self._setpoints_lost[k] = self._setpoints_lost.get(k, 0) + n
+            log.warning("lockstep: announced setpoint changes missing after %.1f s (wall), written off as "
+                        "lost, stepping on: %s", LATE_SETPOINT_WALL_S,
+                        ", ".join(f"vehicle {k}: {n}" for k, n in sorted(missing.items())))
             self._expect_setpoints = None
             return True
         return False
+
+    def _missing_setpoints(self, expect: Sequence[int]) -> dict[int, int]:
+        """Vehicle -> announced changes not received (nor written off); a silenced vehicle drops
+        what it receives: nothing to wait for."""
+        out: dict[int, int] = {}
+        for k, (v, c) in enumerate(zip(self.vehicles, expect, strict=False)):
+            n = c - v.state.setpoint_changes - self._setpoints_lost.get(k, 0)
+            if n > 0 and not v.state.silenced:
+                out[k] = n
+        return out
 
     def _poll_lockstep_link(self, now: float) -> None:
         link = self.lockstep_link

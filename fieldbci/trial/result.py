@@ -57,6 +57,8 @@ class TrialResult:
     clock_slips: int = 0  # times the vehicles' physics fell behind speed x wall
     missed_ticks: int = 0  # controller steps skipped because the event loop ran late
     vehicles_died: str = ""  # "vehicle process died: signal 9 (SIGKILL)" when it did
+    # Lockstep: announced setpoint changes the world gave up waiting for (lost datagrams).
+    late_setpoints: int = 0
 
     @property
     def realtime_factor(self) -> float:
@@ -92,4 +94,5 @@ class TrialResult:
             "clock_slips": self.clock_slips,
             "missed_ticks": self.missed_ticks,
             "vehicles_died": self.vehicles_died,
+            "late_setpoints": self.late_setpoints,
         }

@@ -351,6 +351,7 @@ class Trial:
             vehicles_cpu_s=self._vehicles.cpu_s if self._vehicles is not None else 0.0,
             clock_slips=self._vehicles.clock_slips if self._vehicles is not None else 0,
             missed_ticks=fleet.missed_ticks, vehicles_died=self._vehicles_dead,
+            late_setpoints=self._vehicles.late_setpoints if self._vehicles is not None else 0,
         )
 
     def _end_reason(self, fleet: Fleet, landed: dict[int, bool]) -> str:

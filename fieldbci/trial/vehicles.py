@@ -43,6 +43,8 @@ class Vehicles(Protocol):
     def cpu_s(self) -> float: ...
     @property
     def clock_slips(self) -> int: ...
+    @property
+    def late_setpoints(self) -> int: ...
 
 
 class SitlVehicles:
@@ -80,6 +82,10 @@ class SitlVehicles:
     @property
     def clock_slips(self) -> int:
         return int(self.server.stats.clock_slips)
+
+    @property
+    def late_setpoints(self) -> int:
+        return int(self.server.stats.late_setpoints)
 
     def silence(self, k: int) -> None:
         self.server.silence(k)
@@ -231,3 +237,7 @@ class SitlVehiclesProcess:
     @property
     def clock_slips(self) -> int:
         return int(self._summary.get("clock_slips", 0))
+
+    @property
+    def late_setpoints(self) -> int:
+        return int(self._summary.get("late_setpoints", 0))

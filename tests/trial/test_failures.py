@@ -129,14 +129,15 @@ def test_failsafe_silence_and_crashed_policy_are_reported_and_the_rest_finish(tm
 def test_master_lost_mid_cruise_lands_every_follower(tmp_path: Path) -> None:
     """Without the master there is no mission: the trial aborts and the followers come home.
 
-    On the wall clock (`lockstep=False`): under lockstep this abort path crawls (the same trial
-    took 456 s of wall time on an idle machine, against 13 s on the wall clock),
-    a known defect of the lockstep clock noted on issue 13; this test is about the abort."""
+    In lockstep (the default). The abort cancels the followers in the middle of a step, with a
+    setpoint of theirs maybe still waiting for its thread: one counted but never sent made the
+    world wait 1 s of wall time at every later grant (456 s for this trial instead of 13 s).
+    Every setpoint change announced to the world must arrive: none is given up as lost."""
     log_path = tmp_path / "master_lost.mcap"
 
     async def main() -> TrialResult:
         async with Trial(MISSIONS / "tiny.yaml", policy="expert", speed=5.0, log_path=log_path,
-                         base_port=0, lockstep=False) as trial:
+                         base_port=0) as trial:
             fleet = trial.fleet
             assert fleet is not None
 
@@ -156,6 +157,7 @@ def test_master_lost_mid_cruise_lands_every_follower(tmp_path: Path) -> None:
     assert "master failed" in result.abort_reason
     assert [(f.k, f.kind) for f in result.failures] == [(0, "vehicle_lost")]
     assert result.landed == {0: False, 1: True, 2: True, 3: True}
+    assert result.late_setpoints == 0, result.summary()
     data = read_log(log_path)
     assert not data.truncated
     phases = [m["phase"] for m in data.topic("/mission").messages]
