@@ -79,7 +79,9 @@ def check_link(fleet: Fleet, link: VehicleLink, *, offboard: bool) -> None:
 async def wait_tel(fleet: Fleet, link: VehicleLink, predicate: Callable[[TelemetrySnapshot], bool], what: str,
                    *, wall_s: float, sim_s: float) -> None:
     """Wait until `predicate` holds on the vehicle's telemetry: within `wall_s` of wall time,
-    or in lockstep within `sim_s` of sim time (checked each control step), then TimeoutError."""
+    or in lockstep within `sim_s` of sim time (checked each control step), then TimeoutError.
+    In lockstep a vehicle whose telemetry went stale raises VehicleFailure at once: its
+    telemetry will not change, and the world would run the whole `sim_s` for nothing."""
     lock = fleet.lockstep
     if lock is None:
         await link.wait_for(predicate, wall_s, what)
@@ -88,6 +90,8 @@ async def wait_tel(fleet: Fleet, link: VehicleLink, predicate: Callable[[Telemet
     try:
         async with asyncio.timeout(wall_bound_s(fleet, sim_s)):
             while not predicate(link.tel):
+                if lock.is_stale(link.k):
+                    raise VehicleFailure("vehicle_lost", f"telemetry stale while waiting for {what}")
                 now = fleet.now_ns()
                 if now >= deadline_ns:
                     raise TimeoutError
@@ -184,6 +188,9 @@ async def land(fleet: Fleet, link: VehicleLink) -> bool:
                        sim_s=to.land_sim_s)
     except TimeoutError as exc:
         fleet.log.event(fleet.now_ns(), k, "warning", str(exc), "warning")
+        return False
+    except VehicleFailure as exc:
+        fleet.fail(k, exc.kind, exc.message)
         return False
     fleet.log.event(fleet.now_ns(), k, "landed", "on the ground")
     return True
