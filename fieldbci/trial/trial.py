@@ -277,7 +277,23 @@ class Trial:
         if self._loop is None or self._abort is None:
             return
         self._abort_reason = self._abort_reason or reason
-        self._loop.call_soon_threadsafe(self._abort.set)
+        try:
+            on_loop = asyncio.get_running_loop() is self._loop
+        except RuntimeError:
+            on_loop = False
+        if on_loop:
+            self._stop_flight()
+        else:
+            self._loop.call_soon_threadsafe(self._stop_flight)
+
+    def _stop_flight(self) -> None:
+        """On the loop: wake `run()` to stop the controllers. In lockstep it is made busy first,
+        so the world stays where the abort came (a controller that failed is busy when it
+        calls this): every run of a seed then lands from the same sim time."""
+        assert self._abort is not None
+        if self.lockstep is not None:
+            self.lockstep.hold_event_waiters()
+        self._abort.set()
 
     def silence(self, k: int) -> None:
         """Make vehicle k stop answering MAVLink (fault injection for tests)."""
@@ -308,16 +324,19 @@ class Trial:
                                         f"first {ns_to_s(LOCKSTEP_WARMUP_NS):g} s)") from None
             progress = tg.create_task(self._progress_loop())
             flight = tg.create_task(self._fly(fleet))
-            abort_wait = tg.create_task(self._abort.wait())
-            async with _released(lock):
-                await asyncio.wait({flight, abort_wait}, return_when=asyncio.FIRST_COMPLETED)
+            # The flight's end wakes this task as an abort does (the flag `flight.done()` tells them apart).
+            flight.add_done_callback(lambda _task: self._stop_flight())
+            while not self._abort.is_set():
+                if lock is None:
+                    await self._abort.wait()
+                else:  # not bounding the world; woken (busy) by whoever sets the event
+                    await lock.wait_event(self._abort, None)
             if not flight.done():
                 aborted = True
                 fleet.log.event(fleet.now_ns(), None, "abort", self._abort_reason or "aborted", "warning")
                 flight.cancel()
                 with contextlib.suppress(asyncio.CancelledError):
                     await flight
-            abort_wait.cancel()
             fleet.progress.stage = "land"
             landed = await self._land_all(fleet)
             fleet.progress.stage = "done"

@@ -160,7 +160,14 @@ def test_master_lost_mid_cruise_lands_every_follower(tmp_path: Path) -> None:
     assert result.late_setpoints == 0, result.summary()
     data = read_log(log_path)
     assert not data.truncated
-    phases = [m["phase"] for m in data.topic("/mission").messages]
+    mission = data.topic("/mission")
+    phases = [m["phase"] for m in mission.messages]
     assert "cruise_end" not in phases and phases[-2:] == ["land", "landed"]
     for k in (1, 2, 3):
         assert data.vehicle(k, "truth").messages[-1]["on_ground"], k
+    # The world held from the master's failure to the landing's start: the followers stopped
+    # flying the cruise at the sim time the master was lost, as in every run of this seed.
+    events = data.topic("/events")
+    abort_t = [int(t) for t, e in zip(events.t_ns, events.messages, strict=True) if e["kind"] == "abort"]
+    land_t = int(mission.t_ns[phases.index("land")])
+    assert abort_t == [result.failures[0].t_ns] and land_t == abort_t[0], (abort_t, land_t, result.failures)
