@@ -29,7 +29,8 @@ def fly_headless(mission: Mission, policy: PolicyLike, *, seed: int, log_path: P
     from fieldbci.telemetry import FlightLog
 
     pol = resolve_policy(policy)
-    follower: Any = "expert" if isinstance(pol, ExpertPolicy) else pol
+    # The expert's own name: "expert" (truth) or "expert-telemetry" (every vehicle's noisy GPS).
+    follower: Any = pol.algo if isinstance(pol, ExpertPolicy) else pol
     log = FlightLog.create(log_path, mission=mission, seed=seed, speed=0.0, source="eval",
                            policy_algo=policy_algo(pol), policy_sha256=policy_sha256(pol))
     try:

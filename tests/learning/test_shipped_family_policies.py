@@ -3,8 +3,9 @@
 Their headers say what they were trained for (the shipped family, 50 missions of family seed
 0, every slot name of the family) and how (one demonstration set, link and budget for every
 algorithm); the BCI policies fly the shipped missions headless on JSBSim, scored from the MCAP
-log. On unseen family missions they do NOT yet meet issue 11's bar (no follower lost in 20
-missions): docs/results.md has those figures, and a test asserting that bar would fail today.
+log. On unseen family missions (generated with a family seed training never used) the BCI
+policy for 5 followers keeps every follower, crowds none and stays within 1.25x of the
+telemetry-fed law: one mission of that 20-mission table (docs/results.md) is flown here.
 """
 
 from __future__ import annotations
@@ -67,3 +68,21 @@ def test_shipped_family_bci_flies_the_shipped_mission(n: int, tmp_path: Path) ->
     # ~0.6 m is the floor that the 0.3 m navigation error of master and follower sets.
     assert s["mean_position_error_cruise_m"] < 1.0, summary
     assert s["completion_time_s"] < 115.0, summary
+
+
+def test_shipped_bci_5_on_an_unseen_mission(tmp_path: Path) -> None:
+    """Issue 11's bar on mission 000 of family seed 9001 (the first one, not a pick; training
+    used family seed 0): no follower lost, no separation violation, slot error within 1.25x of
+    `expert-telemetry` on the same mission and run seed. Measured: 0.844 / 0.700 m = 1.21x."""
+    from fieldbci.api import generate_missions
+
+    mission = list(generate_missions(FAMILIES / "spiral_5.yaml", 1, 9001))[0]
+    assert mission.name == "spiral_5-s9001-000"
+    scores = {}
+    for name, policy in (("bci", load_policy(POLICIES / "bci_5.pt")), ("tele", "expert-telemetry")):
+        log_path = tmp_path / f"{name}.mcap"
+        s = fly_headless(mission, policy, seed=9001, log_path=log_path)
+        assert s["completed"] and _lost(log_path) == 0 and s["separation_violations"] == 0, (name, s)
+        scores[name] = s["mean_position_error_cruise_m"]
+    print(scores)
+    assert scores["bci"] <= 1.25 * scores["tele"], scores
