@@ -15,6 +15,7 @@ from pydantic import ValidationError
 
 from fieldbci.core.frames import Geodetic
 from fieldbci.errors import FieldbciError
+from fieldbci.mission.faults import FAULT_KINDS
 from fieldbci.mission.path import SpiralPath
 from fieldbci.mission.schema import (
     Compute,
@@ -133,6 +134,8 @@ class Mission:
             at_default = {n for n in names if getattr(model, n) == fields[n].default}
             if at_default:
                 exclude[section] = at_default
+        if not self.spec.faults:  # `faults:` came later too: a mission without any hashes as before
+            exclude["faults"] = True  # type: ignore[assignment]
         return hashlib.sha256(self.spec.model_dump_json(exclude=exclude).encode()).hexdigest()  # type: ignore[arg-type]
 
     def summary(self) -> str:
@@ -167,15 +170,33 @@ def _message(err: Any) -> str:
         return "must be a finite number"
     if kind == "literal_error":
         return f"must be one of {ctx.get('expected')}"
+    if kind == "union_tag_invalid":  # faults: an unknown `kind`
+        return f"unknown kind {ctx.get('tag')!r} (known: {ctx.get('expected_tags')})"
+    if kind == "union_tag_not_found":
+        return "required field is missing"
     msg = str(err.get("msg", "invalid"))
     return msg.removeprefix("Value error, ")
+
+
+def _without_union_tags(loc: tuple[int | str, ...]) -> tuple[int | str, ...]:
+    """`faults.0.gps_loss.at_s` -> `faults.0.at_s`: pydantic names the kind a fault was read
+    as; the user's file has no such level."""
+    out: list[int | str] = []
+    for i, p in enumerate(loc):
+        if i >= 2 and loc[i - 2] == "faults" and isinstance(loc[i - 1], int) and p in FAULT_KINDS:
+            continue
+        out.append(p)
+    return tuple(out)
 
 
 def _format_validation(exc: ValidationError) -> list[str]:
     lines: list[str] = []
     for err in exc.errors():
         loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
+        loc = _without_union_tags(loc)
         msg = _message(err)
+        if err.get("type") in ("union_tag_invalid", "union_tag_not_found"):
+            loc = (*loc, "kind")
         # Model-level validators report "field: problem" in their message; keep the path whole.
         if err.get("type") == "value_error" and ": " in msg:
             sub, _, rest = msg.partition(": ")

@@ -11,6 +11,8 @@ from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from fieldbci.mission.faults import Fault, fault_mission_errors
+
 _CORNER = 1.0 / math.sqrt(3.0)
 SLOT_OFFSETS_FRD: dict[str, tuple[float, float, float]] = {
     "up": (0.0, 0.0, -1.0),
@@ -214,6 +216,14 @@ class MissionModel(Strict):
     environment: Environment = Environment()
     geofence: Geofence = Geofence()
     scoring: Scoring = Scoring()
+    faults: tuple[Fault, ...] = ()  # scripted failures, fieldbci/mission/faults.py
+
+    @model_validator(mode="after")
+    def _faults_fit(self) -> MissionModel:
+        errs = fault_mission_errors(self.faults, self.swarm.followers, len(self.path.hover_points))
+        if errs:
+            raise ValueError(errs[0])
+        return self
 
     @model_validator(mode="after")
     def _profiles_exist(self) -> MissionModel:
