@@ -74,9 +74,21 @@ def _text(s: dict[str, Any]) -> str:
             f"    uav{row['vehicle']} {row['slot']:<{width}} reward {_fmt(row['normalized_reward'])}"
             f" (master cmd {_fmt(row.get('normalized_reward_master_cmd'))})  "
             f"error {_fmt(row['mean_position_error_m'], ' m')}  delivery {_fmt(row['link']['delivery_ratio'])}"
+            + (f"  FAULTED {row['faults']}" if row.get("faults") else "")
         )
+    lines += [_fault_line(f) for f in s.get("faults", [])]
     lines += [f"  warning: {w}" for w in s["warnings"]]
     return "\n".join(lines)
+
+
+def _fault_line(f: dict[str, Any]) -> str:
+    """One line per scripted fault: when, on whom, what followed."""
+    if not f["started"]:
+        return f"  fault {f['index']} {f['kind']}: never started (its anchor never came)"
+    seq = ", ".join(f"{e['kind']} uav{e['vehicle']} +{e['after_s']:g} s" for e in f["followed"]
+                    if e["kind"] != "vehicle:mode") or "nothing"
+    return (f"  fault {f['index']} {f['kind']} on {f['vehicles'] or 'all'} at {f['start_s']:g} s: {seq}; "
+            f"closest approach {_fmt(f.get('closest_m'), ' m')}")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -28,6 +28,11 @@ class NavErrorModel:
         self.rng = rng
         self.pos_err_m = np.zeros(self.shape)
         self.vel_err_mps = np.zeros(self.shape)
+        # Scripted faults (fieldbci.faults.nav): a drift or jump on top of the error above, and
+        # which vehicles have no GPS fix. Zero / False unless a fault sets them.
+        self.bias_m = np.zeros(self.shape)
+        self.gps_lost = np.zeros(batch_shape, dtype=bool)
+        self.lost_s = np.full(batch_shape, -1.0)  # seconds without a fix; < 0: has one
         self.reset()
 
     def reset(self, mask: NDArray[np.bool_] | None = None) -> None:
@@ -51,7 +56,7 @@ class NavErrorModel:
             self.vel_err_mps = self.rng.normal(0.0, self.vel_noise_mps, self.shape)
 
     def position(self, true_pos_ned_m: NDArray[np.float64]) -> NDArray[np.float64]:
-        return true_pos_ned_m + self.pos_err_m
+        return true_pos_ned_m + self.pos_err_m + self.bias_m
 
     def velocity(self, true_vel_ned_mps: NDArray[np.float64]) -> NDArray[np.float64]:
         return true_vel_ned_mps + self.vel_err_mps

@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from fieldbci.core.frames import Geodetic, wrap_pi
 from fieldbci.core.rates import PHYSICS_DT_NS, PHYSICS_HZ
 from fieldbci.core.units import FT_TO_M, ns_to_s
+from fieldbci.dynamics.airframe import throttle_for_thrust, thrust_for_throttle
 from fieldbci.dynamics.controller import RATE_LOOP_HZ, FlightController
 from fieldbci.dynamics.gusts import GaussMarkovGusts
 from fieldbci.dynamics.jsbsim_vehicle import N_STATE, JSBSimVehicle
@@ -79,6 +80,9 @@ class JSBSimSwarm:
         wind = np.asarray(mission.environment.wind_ned_mps, dtype=np.float64)
         for v in self.vehicles:
             v.set_wind_ned(wind)
+        self._wind_ned_mps = wind
+        # Scripted faults (fieldbci.faults): each motor's share of its commanded thrust.
+        self.thrust_fraction = np.ones((self.n_vehicles, 4))
         self.gusts = GaussMarkovGusts(n_all, mission.environment.gust_std_mps, seed=seed)
         self._gusty = mission.environment.gust_std_mps > 0.0
         self._write_gusts()
@@ -86,6 +90,7 @@ class JSBSimSwarm:
         self.controller = FlightController(self.n_vehicles, dt_s=self.dt_s * self.control_every,
                                            ground_down_m=offsets[:, 2])
         self._frame = 0
+        self._scaled = False
         self._geo0, self._geo_scale = geodetic_linearisation(home)
         self._raw = np.empty((self.n_vehicles, N_STATE))
         self._read()
@@ -102,6 +107,23 @@ class JSBSimSwarm:
         self._pos, self._vel, self._rpy, self._rates, self._wow = raw_to_si(self._raw, self._geo0, self._geo_scale)
 
     # --- API ---------------------------------------------------------------------------
+    def set_extra_wind(self, extra_ned_mps: NDArray[np.float64]) -> None:
+        """The mission's wind plus `extra_ned_mps` on every vehicle (a wind_gust fault)."""
+        wind = self._wind_ned_mps + np.asarray(extra_ned_mps, dtype=np.float64)
+        for v in self.vehicles:
+            v.set_wind_ned(wind)
+
+    def set_motor_thrust_fraction(self, k: int, motor: int, fraction: float) -> None:
+        """Motor `motor` (1..4: PX4's and JSBSim's order, FR, BL, FL, BR) of vehicle k gives
+        `fraction` of the thrust its command asks for (0: a dead motor), through the F450's
+        measured static thrust curve (`airframe`)."""
+        self.thrust_fraction[k, motor - 1] = max(0.0, min(1.0, float(fraction)))
+        self._scaled = bool((self.thrust_fraction != 1.0).any())
+
+    def _faulted_cmd(self, cmd: NDArray[np.float64]) -> NDArray[np.float64]:
+        frac = self.thrust_fraction
+        return np.where(frac == 1.0, cmd, throttle_for_thrust(thrust_for_throttle(np.clip(cmd, 0.0, 1.0)) * frac))
+
     def step(self, n_steps: int = 1) -> None:
         """Advance `n_steps` physics frames of 2.5 ms: controller, gusts, JSBSim, read back."""
         ctrl = self.controller
@@ -114,7 +136,8 @@ class JSBSimSwarm:
                 if self._stale:
                     self._read()
                     self._stale = False
-                cmd = ctrl.compute(self._pos, self._vel, self._rpy, self._rates, self._wow).tolist()
+                raw_cmd = ctrl.compute(self._pos, self._vel, self._rpy, self._rates, self._wow)
+                cmd = (self._faulted_cmd(raw_cmd) if self._scaled else raw_cmd).tolist()
                 for v, c in zip(vehicles, cmd, strict=True):
                     v.set_motor_cmd(c[0], c[1], c[2], c[3])
             if self._gusty:

@@ -24,6 +24,7 @@ built from the follower's noisy GPS/velocity and the broadcasts its link deliver
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -41,6 +42,7 @@ from fieldbci.dynamics.parallel import ParallelJSBSimSwarm
 from fieldbci.dynamics.sensors import NavErrorModel
 from fieldbci.dynamics.state import SwarmState
 from fieldbci.dynamics.swarm import JSBSimSwarm
+from fieldbci.headless.faults import HeadlessFaults
 from fieldbci.headless.result import HeadlessResult, MetricsRecorder
 from fieldbci.headless.settle import GpsSettleJudge
 from fieldbci.mission.assembly import assembly_plan
@@ -122,6 +124,9 @@ class _Trial:
         self.cycles = float(compute_cycles(mission.compute.sample_bits, mission.compute.workload_cycles_per_bit))
         self.metrics = MetricsRecorder(mission)
         self.state = self.swarm.state()
+        if mission.spec.faults and workers > 1:
+            raise ValueError("faults: the headless runner flies scripted faults with workers=1 only")
+        self.faults = HeadlessFaults(self, seed)  # the mission's `faults:` (headless/faults.py)
         self.phase = -1  # guidance phase during cruise; -1 outside it
         self._steps = 0
 
@@ -129,7 +134,9 @@ class _Trial:
     def advance_control_period(self) -> None:
         """One 50 ms control period of physics, sampling truth at 50 Hz."""
         end = self._steps + CONTROL_DT_NS // PHYSICS_DT_NS
+        self.faults.poll(self.swarm.t_ns)
         self.nav.step(ns_to_s(CONTROL_DT_NS))
+        self.faults.step(ns_to_s(CONTROL_DT_NS))
         while self._steps < end:
             # Step to the next 50 Hz truth sample or the end of the period, whichever first:
             # as few step() calls as possible (each is a round trip for a parallel swarm).
@@ -153,17 +160,29 @@ class _Trial:
         t_end = self.swarm.t_ns + s_to_ns(timeout_s)
         while True:
             for k in range(self.n):
+                if k in self.faults.out:  # flying its own failsafe
+                    continue
                 y = None if yaw is None else float(yaw[k])
                 self.ctl.set_position(k, targets[k], yaw_rad=y)
                 if self.flog is not None:
                     self.flog.setpoint(self.swarm.t_ns, k, None, yaw_rad=y, pos_ned_m=targets[k], mode="position")
             self.advance_control_period()
-            if done(self.state):
+            if done(self._without_out(self.state, targets)):
                 return True
             if self.swarm.t_ns >= t_end:
                 log.warning("%s: %s not done after %.0f s; going on", self.mission.name, what, timeout_s)
                 self.event(None, "timeout", f"{what} not done after {timeout_s:.0f} s", "warning")
                 return False
+
+    def _without_out(self, s: SwarmState, targets: NDArray[np.float64]) -> SwarmState:
+        """`s` with the vehicles taken out of the formation shown at their targets, at rest: the
+        stage predicates then wait for the others only."""
+        if not self.faults.out:
+            return s
+        rows = sorted(self.faults.out)
+        pos, vel = s.pos_ned_m.copy(), s.vel_ned_mps.copy()
+        pos[rows], vel[rows] = targets[rows], 0.0
+        return dataclasses.replace(s, pos_ned_m=pos, vel_ned_mps=vel)
 
     def event(self, k: int | None, kind: str, message: str, severity: str = "info") -> None:
         if self.flog is not None:
@@ -171,6 +190,7 @@ class _Trial:
 
     def phase_log(self, phase: str, hover_index: int | None = None, detail: str = "") -> None:
         self.metrics.mark(phase, self.swarm.t_ns)
+        self.faults.phase(phase, hover_index, self.swarm.t_ns)
         if self.flog is not None:
             self.flog.mission(self.swarm.t_ns, phase, hover_index=hover_index, detail=detail)
 
@@ -215,7 +235,8 @@ class _Trial:
         for k in range(self.n):
             self.ctl.land(k)
         t_end = self.swarm.t_ns + s_to_ns(LAND_TIMEOUT_S)
-        while not all(self.ctl.mode(k) == Mode.IDLE for k in range(self.n)):
+        while not all(self.ctl.mode(k) == Mode.IDLE or (k in self.faults.out and self.state.on_ground[k])
+                      for k in range(self.n)):
             if self.flog is not None:
                 for k in range(self.n):
                     self.flog.setpoint(self.swarm.t_ns, k, None, mode="land")
@@ -255,7 +276,9 @@ class _Trial:
             # the followers' averaged GPS fixes say whether the formation has settled.
             m_est = self.nav.position(s.pos_ned_m[0:1])[0]
             self.fixes.sample(t_ns, s.pos_ned_m)
-            is_settled = self.fixes.settled(myaw, self.offsets, tol)
+            errs = self.fixes.slot_errors_m(myaw, self.offsets)
+            live = [i for i in range(self.nf) if i + 1 not in self.faults.out]  # as SITL: live followers only
+            is_settled = bool(errs[live].max() <= tol) if live else True
             out = guidance.step(ns_to_s(t_ns - t0_ns), dt_s, m_est[None], np.array([is_settled]))
             vel_cmd, yaw_cmd = out.vel_cmd_ned_mps[0], float(out.yaw_cmd_rad[0])
             self.metrics.track(mpos, out.ref_pos_ned_m[0])
@@ -288,6 +311,8 @@ class _Trial:
             actions, yaws = self.follower_actions(s, vel_cmd, yaw_cmd, prev_action, hold_pos)
             for i in range(self.nf):
                 k = i + 1
+                if k in self.faults.out:
+                    continue
                 if self.kind == "hover":
                     self.ctl.set_position(k, hold_pos[i])
                 else:

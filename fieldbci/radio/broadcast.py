@@ -31,6 +31,8 @@ class BroadcastLinks:
         self._msgs: dict[int, MasterBroadcast] = {}
         self._next_id = 0
         self._lock = threading.Lock()
+        # Followers that hear nothing (a radio_blackout fault), set by the trial's fault driver.
+        self.blackout = np.zeros(n_followers, dtype=bool)
         # Running totals over all links, summed in send order (the channel keeps them per link).
         self.delay_sum_s = 0.0
         self.energy_j = 0.0
@@ -44,7 +46,8 @@ class BroadcastLinks:
             mid = self._next_id
             self._next_id += 1
             self._msgs[mid] = msg
-            pk = self.channel.send(msg.t_sent_ns, distances_m, payload={"msg_id": mid})
+            dark = self.blackout.copy() if self.blackout.any() else None
+            pk = self.channel.send(msg.t_sent_ns, distances_m, payload={"msg_id": mid}, blackout=dark)
             for dt in pk.delay_s[pk.delivered]:
                 self.delay_sum_s += float(dt)
             self.energy_j += float(pk.energy_j.sum())

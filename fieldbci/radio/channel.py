@@ -70,6 +70,7 @@ class Packets:
     delay_s: NDArray[np.float64]  # send to arrival where delivered, inf where lost
     energy_j: NDArray[np.float64]  # eq. 9 transmit energy, lost or not
     bits: int
+    blackout_drop: NDArray[np.bool_] | None = None  # the receiver heard nothing (a radio_blackout fault)
 
     def drop_cause(self, i: int) -> str | None:
         """Why packet `i` was lost (the first cause in channel order), None if delivered."""
@@ -79,6 +80,8 @@ class Packets:
             return "extra_loss"
         if self.burst_drop[i]:
             return "burst"
+        if self.blackout_drop is not None and self.blackout_drop[i]:
+            return "blackout"
         return None
 
 
@@ -130,12 +133,14 @@ class Channel:
 
     # ------------------------------------------------------------------ sending
     def send(self, t_ns: ArrayLike, distance_m: ArrayLike, where: ArrayLike | None = None,
-             payload: Mapping[str, ArrayLike] | None = None) -> Packets:
+             payload: Mapping[str, ArrayLike] | None = None, blackout: ArrayLike | None = None) -> Packets:
         """Send one packet on every link in `where` (bool, broadcast to `shape`; None: all).
 
         `t_ns` (int, broadcast to `shape`) is the send time; `distance_m` and each payload
         field are given for the selected links only, (M,) and (M, *trailing) in C order (or
-        anything broadcasting to that). Returns the packets' fates, (M,) arrays.
+        anything broadcasting to that). `blackout` (bool, (M,)): links whose receiver hears
+        nothing (a scripted fault); their packets are lost after every draw was made, so the
+        other links see the same numbers with or without it. Returns the packets' fates.
         """
         payload = payload or {}
         missing = sorted(set(self._spec) - set(payload))
@@ -172,6 +177,10 @@ class Channel:
         if r.jitter_s > 0.0:
             extra_delay = np.maximum(0.0, r.latency_s + r.jitter_s * self._jitter_rng.uniform(-1.0, 1.0, m))
         ok = tx.delivered & ~extra & ~burst_drop
+        dark = None
+        if blackout is not None:
+            dark = np.broadcast_to(np.asarray(blackout, dtype=bool), (m,)) & ok
+            ok = ok & ~dark
         delay = np.where(ok, tx.delay_s + extra_delay, np.inf)
         f["sent"][rows] += 1
         f["delivered"][rows] += ok
@@ -180,7 +189,7 @@ class Channel:
         f["expected_outage_sum"][rows] += outage_probability(d, r)
         self._hold(rows, ok, t, delay, payload)
         return Packets(d, tx.sinr_db, outage, extra, burst_drop, bad, ok, tx.delay_s, extra_delay,
-                       delay, tx.energy_j, tx.bits)
+                       delay, tx.energy_j, tx.bits, dark)
 
     def _hold(self, sent_rows: NDArray[np.intp], ok: NDArray[np.bool_], t: NDArray[np.int64],
               delay_s: NDArray[np.float64], payload: Mapping[str, ArrayLike]) -> None:

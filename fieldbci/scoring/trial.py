@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 from fieldbci.mission.slots import slot_positions_ned
 from fieldbci.scoring import metrics as mt
 from fieldbci.scoring.complete import completeness
+from fieldbci.scoring.faults import fault_report, faulted_vehicles
 from fieldbci.telemetry.reader import FlightLogData, FlightLogError, read_log
 
 log = logging.getLogger(__name__)
@@ -234,6 +235,7 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
 
     # --- assemble ----------------------------------------------------------------------------
     info = data.info
+    hit = faulted_vehicles(mission)
     per_vehicle = []
     for k in range(n_v):
         row: dict[str, Any] = {
@@ -245,6 +247,7 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
             "min_separation_m": _r(sep.per_vehicle_min_m[k]),
             "samples": len(data.vehicle(k, "truth")),
             "failed": k in done.failed,  # left the trial (lost, failsafe, controller failure)
+            "faults": hit.get(k, []),  # indices of the mission's faults that hit this vehicle
         }
         if k > 0:
             row["normalized_reward"] = _r(reward_per[k - 1])
@@ -296,6 +299,7 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
             "hovers": [[_r(a / NS, 3), _r(b / NS, 3) if b is not None else None] for a, b in times.hovers],
         },
         "per_vehicle": per_vehicle,
+        "faults": fault_report(data, mission, t, pos, airborne, done.failed) if mission.spec.faults else [],
         "warnings": warnings,
     }
     if not done.complete:

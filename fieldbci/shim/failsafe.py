@@ -7,6 +7,8 @@
 - Geofence: farther than GF_MAX_HOR_DIST from home or higher than GF_MAX_VER_DIST ->
   GF_ACTION (the mission's `geofence.action`: hold or RTL).
 - Battery: at BAT_LOW_THR -> RTL, at BAT_CRIT_THR -> land (COM_LOW_BAT_ACT = 1).
+- Position estimate invalid (no GPS fix for EKF2_NOAID_TOUT + COM_POS_FS_DELAY, see
+  `fieldbci.faults.nav`) in any mode that needs a position -> land (PX4 descends).
 Landing: PX4 disarms COM_DISARM_LAND after touchdown, and COM_DISARM_PRFLT after arming if
 the vehicle never took off (wall time; sim time in lockstep).
 """
@@ -16,6 +18,7 @@ from __future__ import annotations
 from pymavlink.dialects.v20 import common as mavlink2
 
 from fieldbci.core.units import ns_to_s, s_to_ns
+from fieldbci.faults.nav import position_invalid
 from fieldbci.shim import commander, navigator
 from fieldbci.shim import params as P
 from fieldbci.shim.codec import MAVLinkMessage
@@ -89,6 +92,7 @@ def check_sim(v: VehicleState, out: Outbox) -> None:
     if flying:
         _geofence(v, out)
         _battery(v, out)
+        _position(v, out)
     land_s = v.params["COM_DISARM_LAND"]
     if v.has_taken_off and v.landed_since_ns is not None and land_s >= 0 \
             and v.t_ns - v.landed_since_ns >= s_to_ns(land_s):
@@ -113,6 +117,15 @@ def _geofence(v: VehicleState, out: Outbox) -> None:
     if act is FlightMode.AUTO_LOITER:
         # Hold just inside the fence rather than where the breach left the vehicle.
         navigator.goto_and_hold(v, v.clamp_to_geofence(v.pos_ned_m, margin_m=2.0), None)
+
+
+def _position(v: VehicleState, out: Outbox) -> None:
+    if v.failsafe.position or not position_invalid(v.est, v.k):
+        return
+    v.failsafe.position = True
+    act = None if v.mode is FlightMode.AUTO_LAND else FlightMode.AUTO_LAND
+    _act(v, out, act, "position estimate invalid",
+         f"no GPS fix for {float(v.est.lost_s[v.k]):.1f} s (EKF2_NOAID_TOUT + COM_POS_FS_DELAY)")
 
 
 def _battery(v: VehicleState, out: Outbox) -> None:

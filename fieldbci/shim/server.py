@@ -42,6 +42,7 @@ from fieldbci.core.units import NS_PER_S, ns_to_s
 from fieldbci.dynamics.swarm import JSBSimSwarm
 from fieldbci.errors import FieldbciError
 from fieldbci.mission import Mission
+from fieldbci.shim.faults import ShimFaults
 from fieldbci.shim.lockstep_link import LockstepLink
 from fieldbci.shim.sensors import NavEstimate
 from fieldbci.shim.transport import LOCAL_PORT_OFFSET, UdpEndpoint, free_udp_ports
@@ -146,6 +147,7 @@ class SitlServer:
         self._setpoints_lost: dict[int, int] = {}
         self._lockstep_port = lockstep_port  # the UDP side channel (shim.lockstep_link); None: none
         self.lockstep_link: LockstepLink | None = None
+        self.faults = ShimFaults(mission, seed)  # the mission's scripted faults (shim.faults)
 
     # --- addresses ------------------------------------------------------------------------
     def gcs_port(self, k: int) -> int:
@@ -223,6 +225,7 @@ class SitlServer:
                 raise FieldbciError(f"cannot bind the lockstep port {self.bind}:{self._lockstep_port}: {exc}") from exc
         sensors = self.mission.sensors
         self.nav_estimate = NavEstimate(self.mission.n_vehicles, sensors, np.random.default_rng([self.seed, 1000]))
+        self.faults.bind(self.nav_estimate)
         for k in range(self.mission.n_vehicles):
             ep = self.endpoints[k]
             v = Vehicle(self.mission, k, self.swarm.controller, st.pos_ned_m[k].copy(),
@@ -271,6 +274,10 @@ class SitlServer:
     def __exit__(self, *exc: object) -> None:
         self.stop()
         self.join(10.0)
+
+    def fault(self, index: int, start: bool) -> None:
+        """Mission fault `index` starts (or ends) before the next chunk (safe from any thread)."""
+        self.faults.queue(index, start)
 
     def silence(self, k: int, silent: bool = True) -> None:
         """Make vehicle k stop answering (its radio died); physics and autopilot go on."""
@@ -435,11 +442,13 @@ class SitlServer:
 
     def _step_chunk(self, now: float) -> None:
         t0 = time.thread_time()
+        self.faults.apply_pending(self.swarm, self.vehicles)
         self.swarm.step(self.chunk_steps)
         self.stats.physics_s += time.thread_time() - t0
         st = self.swarm.state()
         dt_s = ns_to_s(self.chunk_steps * self.swarm.dt_ns)
         self.nav_estimate.step(dt_s)
+        self.faults.step(dt_s)
         for k, v in enumerate(self.vehicles):
             v.state.now_wall_s = now
             self._refresh(v, st, k, dt_s)

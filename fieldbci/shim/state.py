@@ -121,6 +121,7 @@ class FailsafeFlags:
     geofence: bool = False
     bat_low: bool = False
     bat_crit: bool = False
+    position: bool = False  # position estimate invalid (no GPS: a gps_loss fault)
 
 
 @dataclass
@@ -230,7 +231,7 @@ class VehicleState:
         self.rates_frd_radps, self.accel_frd_mps2 = rates, accel
         self.on_ground = on_ground
         self.propulsion_power_w = power_w
-        self.est_pos_ned_m = pos + self.est.pos_err_m[self.k]
+        self.est_pos_ned_m = pos + self.est.pos_err_m[self.k] + self.est.bias_m[self.k]
         self.est_vel_ned_mps = vel + self.est.vel_err_mps[self.k]
         self._est_geodetic = None  # computed when a message needs it
         self.battery.step(dt_s, power_w, self.armed)
@@ -287,7 +288,8 @@ class VehicleState:
         return float(self.home_ned_m[2] - self.pos_ned_m[2])
 
     def gps_geodetic(self) -> NDArray[np.float64]:
-        return self.to_geodetic(self.est.gps_fix(self.pos_ned_m))
+        # A gps_glitch fault moves the fix itself (the estimate follows it, see faults.nav).
+        return self.to_geodetic(self.est.gps_fix(self.pos_ned_m) + self.est.bias_m[self.k])
 
     def inside_geofence(self, pos_ned_m: NDArray[np.float64], margin_m: float = 0.0) -> bool:
         r_max, z_max = self.params["GF_MAX_HOR_DIST"], self.params["GF_MAX_VER_DIST"]

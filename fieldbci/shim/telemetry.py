@@ -167,9 +167,10 @@ def gps_raw_int(v: VehicleState, mav: Any) -> MAVLinkMessage:
     vel = v.vel_ned_mps
     speed = math.hypot(float(vel[0]), float(vel[1]))
     cog = cdeg_heading(math.atan2(float(vel[1]), float(vel[0]))) if speed > 0.2 else 65535
+    lost = bool(v.est.gps_lost[v.k])  # a gps_loss fault: no fix, no satellites (PX4 SITL `failure gps off`)
     return mav.gps_raw_int_encode(
-        _usec(v), M.GPS_FIX_TYPE_3D_FIX, lat_e7(lat), lat_e7(lon), mm(alt),
-        centi_u16(GPS_HDOP), centi_u16(GPS_HDOP), cms_u16(speed), cog, GPS_SATELLITES,
+        _usec(v), M.GPS_FIX_TYPE_NO_FIX if lost else M.GPS_FIX_TYPE_3D_FIX, lat_e7(lat), lat_e7(lon), mm(alt),
+        centi_u16(GPS_HDOP), centi_u16(GPS_HDOP), cms_u16(speed), cog, 0 if lost else GPS_SATELLITES,
     )
 
 

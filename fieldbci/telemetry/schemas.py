@@ -94,7 +94,7 @@ RADIO = _obj(
         "delay_s": {**_NUM_OR_NULL, "description": "send to arrival (s): bits / R + extra_delay_s; null when lost"},
         "bits": {"type": "integer"},
         "energy_j": {**_NUM, "description": "transmit energy spent (J), lost or not"},
-        "drop": {"enum": ["outage", "extra_loss", "burst", None],
+        "drop": {"enum": ["outage", "extra_loss", "burst", "blackout", None],
                  "description": "why the packet was lost (first cause in channel order); null when delivered"},
         "burst_bad": {"type": ["boolean", "null"],
                       "description": "the link's Gilbert-Elliott state was bad; null without radio.burst"},

@@ -28,7 +28,7 @@ from typing import Any
 
 from fieldbci.controllers.clock import wall_s
 from fieldbci.controllers.fleet import ControllerTimeouts, Fleet, NullLog, TrialLog
-from fieldbci.controllers.flight import link_lost, return_and_land
+from fieldbci.controllers.flight import land, link_lost, return_and_land
 from fieldbci.controllers.follower import FollowerController
 from fieldbci.controllers.lockstep import Lockstep
 from fieldbci.controllers.master import MasterController
@@ -49,6 +49,7 @@ from fieldbci.mission.loader import Mission, load_mission
 from fieldbci.shim.server import MAX_SPEED, MIN_SPEED
 from fieldbci.telemetry.live import live_stream
 from fieldbci.trial.failures import describe_exception, vehicle_failure_in
+from fieldbci.trial.faults import TrialFaults, landing, start_faults
 from fieldbci.trial.result import TrialProgress, TrialResult
 from fieldbci.trial.vehicles import SitlVehicles, SitlVehiclesProcess, Vehicles, describe_exit
 from fieldbci.trial.world import RadioWorld, TruthRecorder
@@ -84,7 +85,6 @@ def _check_policy_fits(policy: object, mission: Mission, allow_other_mission: bo
     if not isinstance(header, dict):
         return
     from fieldbci.learning.envelope import check_policy_for_mission
-
     # The checkpoint's trained envelope decides (fieldbci.learning.envelope): accept, warn, refuse.
     for warning in check_policy_for_mission(header, mission, allow_other_mission=allow_other_mission):
         log.warning("policy: %s", warning)
@@ -219,7 +219,8 @@ class Trial:
             raise FieldbciError("cannot connect to the vehicles",
                                 details=[str(e) for e in group.exceptions]) from None
         radio = RadioWorld(m, self.truth, self._flight_log, self.seed)
-        flight_log: TrialLog = self._flight_log if self._flight_log is not None else NullLog()
+        self.faults = TrialFaults(m, self._vehicles, radio, self.truth)  # the mission's `faults:`
+        flight_log: TrialLog = self.faults.tap(self._flight_log if self._flight_log is not None else NullLog())
         clock = self.lockstep if self.lockstep is not None else self.truth
         self.fleet = Fleet(m, self._links, clock, flight_log, radio, self.timeouts, truth=self.truth)
         for link in self._links:
@@ -333,6 +334,7 @@ class Trial:
                                         f"first {ns_to_s(LOCKSTEP_WARMUP_NS):g} s)") from None
             progress = tg.create_task(self._progress_loop())
             flight = tg.create_task(self._fly(fleet))
+            faults = start_faults(tg, self.faults, fleet, lock)
             # The flight's end wakes this task as an abort does (the flag `flight.done()` tells them apart).
             flight.add_done_callback(lambda _task: self._stop_flight())
             while not self._abort.is_set():
@@ -349,7 +351,8 @@ class Trial:
             fleet.progress.stage = "land"
             landed = await self._land_all(fleet)
             fleet.progress.stage = "done"
-            progress.cancel()
+            for task in (progress, faults):
+                task.cancel()
         if lock is not None:
             await lock.stop()
         fleet.log.event(fleet.now_ns(), None, "trial_end", self._end_reason(fleet, landed),
@@ -427,8 +430,8 @@ class Trial:
             self.abort(f"master failed: {fleet.failures[0].message}")
             return
         link = self._links[k]
-        if not link_lost(fleet, link) and link.action is not None:
-            # Hold where it is (PX4 HOLD) until the trial lands everyone.
+        if not link_lost(fleet, link) and link.action is not None and not landing(link):
+            # Hold where it is (PX4 HOLD) until the trial lands everyone; a vehicle landing on its own failsafe lands.
             with contextlib.suppress(Exception):
                 await link.call("hold", link.action.hold(), self.timeouts.command_s)
                 fleet.log.event(fleet.now_ns(), k, "hold", "holding position after failure", "warning")
@@ -449,7 +452,7 @@ class Trial:
                 results[link.k] = False
                 return
             try:
-                results[link.k] = await return_and_land(fleet, link, plan)
+                results[link.k] = await (land(fleet, link) if landing(link) else return_and_land(fleet, link, plan))
             except Exception as exc:
                 fleet.log.event(fleet.now_ns(), link.k, "land_failed", describe_exception(exc), "error")
                 results[link.k] = False

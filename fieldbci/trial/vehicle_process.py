@@ -7,7 +7,8 @@ physics thread.
 
 Protocol (no pickle; frames are `type:u8 length:u32 payload`):
 - parent -> child, stdin: first one frame 'M' with the mission YAML, then JSON lines of
-  commands: {"cmd": "silence", "k": 2}, {"cmd": "grant", "t_ns": 1250000000, "setpoints": [3, 5]}
+  commands: {"cmd": "silence", "k": 2}, {"cmd": "fault", "index": 0, "start": true}
+  (mission fault 0 starts before the next physics chunk, see `shim.faults`), {"cmd": "grant", "t_ns": 1250000000, "setpoints": [3, 5]}
   (lockstep: the world may run to that sim time, -1 holds it, once vehicle k has received
   setpoints[k] setpoint changes; see `SitlServer.grant`) and {"cmd": "stop"}. End of stdin (the parent died
   or closed it) also stops the vehicles: the child can never outlive its trial.
@@ -147,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
                 server.grant(int(cmd["t_ns"]), cmd.get("setpoints"))
             elif cmd.get("cmd") == "silence":
                 server.silence(int(cmd["k"]))
+            elif cmd.get("cmd") == "fault":  # before the grant that lets the world past it
+                server.fault(int(cmd["index"]), bool(cmd["start"]))
             elif cmd.get("cmd") == "stop":
                 break
     finally:

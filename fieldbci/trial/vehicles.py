@@ -38,6 +38,7 @@ class Vehicles(Protocol):
     def start(self) -> None: ...
     def stop(self) -> None: ...
     def silence(self, k: int) -> None: ...
+    def fault(self, index: int, start: bool) -> None: ...
     def grant(self, t_ns: int, setpoints: list[int]) -> None: ...
     @property
     def cpu_s(self) -> float: ...
@@ -89,6 +90,10 @@ class SitlVehicles:
 
     def silence(self, k: int) -> None:
         self.server.silence(k)
+
+    def fault(self, index: int, start: bool) -> None:
+        """Mission fault `index` starts (or ends) before the world's next chunk."""
+        self.server.fault(index, start)
 
     def grant(self, t_ns: int, setpoints: list[int]) -> None:
         """Lockstep: the world may run to sim time `t_ns` once the setpoints announced arrived."""
@@ -225,6 +230,9 @@ class SitlVehiclesProcess:
 
     def silence(self, k: int) -> None:
         self._command({"cmd": "silence", "k": int(k)})
+
+    def fault(self, index: int, start: bool) -> None:
+        self._command({"cmd": "fault", "index": int(index), "start": bool(start)})
 
     def grant(self, t_ns: int, setpoints: list[int]) -> None:
         """Lockstep: the world may run to sim time `t_ns` (one line on the child's stdin)."""

@@ -1,0 +1,130 @@
+"""The mission's scripted faults in the headless runner: the SITL trial's schedule and outcomes,
+and the PX4 reactions the shim has, on the in-process world.
+
+The same `FaultSchedule` (anchored on the runner's `takeoff` and `hover_start` records), the
+same navigation fault model (`faults.nav`, on the runner's `NavErrorModel`, drawn from the
+same seed), the same radio channel blackout, the same JSBSim wind and motor thrust, and the
+same touchdown / crash judge as SITL (`faults.outcome`). Where SITL's reaction comes from the
+shim's failsafes, this module makes the same decision on the same rule and writes the same
+/events records (`vehicle:failsafe`, `vehicle:mode`, then the follower taken out of the
+formation as the SITL controller does: `failsafe`); a vehicle taken out flies its failsafe
+(land) and is no longer commanded by the runner.
+
+Not modelled headless (refused with a clear error): `gcs_link_loss` (the runner has no
+MAVLink link to cut) and `battery_drop` (it has no battery model); fly those in SITL.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from fieldbci.faults.nav import GpsFaults, position_invalid
+from fieldbci.faults.outcome import OutcomeWatch
+from fieldbci.faults.schedule import FaultSchedule, FaultTransition
+from fieldbci.mission.loader import Mission
+
+NOT_HEADLESS = ("gcs_link_loss", "battery_drop")
+
+
+def check_headless_faults(mission: Mission) -> None:
+    """ValueError naming the first fault the headless runner cannot fly."""
+    for i, f in enumerate(mission.spec.faults):
+        if f.kind in NOT_HEADLESS:
+            raise ValueError(f"faults.{i}.kind: {f.kind} is not modelled by the headless runner "
+                             "(no MAVLink link / battery there); fly it in SITL (`fieldbci fly`)")
+
+
+class HeadlessFaults:
+    """Faults of one headless trial; `trial` is the runner's `_Trial` (swarm, ctl, nav, channel)."""
+
+    def __init__(self, trial: Any, seed: int) -> None:
+        m: Mission = trial.mission
+        check_headless_faults(m)
+        self.trial = trial
+        self.schedule = FaultSchedule(m.spec.faults, m.n_vehicles)
+        self.watch = OutcomeWatch(m.n_vehicles)
+        self.gps = GpsFaults(trial.nav, seed)
+        self.out: set[int] = set()  # taken out of the formation: flying their own failsafe
+        self._wind: dict[int, tuple[float, float, float]] = {}
+        self._position_failsafe: set[int] = set()
+
+    def __bool__(self) -> bool:
+        return bool(self.schedule)
+
+    def phase(self, phase: str, hover_index: int | None, t_ns: int) -> None:
+        if phase == "takeoff":
+            self.schedule.takeoff(t_ns)
+        elif phase == "hover_start" and hover_index is not None:
+            self.schedule.hover_started(hover_index, t_ns)
+
+    def step(self, dt_s: float) -> None:
+        self.gps.step(dt_s)
+
+    def poll(self, t_ns: int) -> None:
+        """At each control period, before its physics: due transitions, PX4's reactions, outcomes."""
+        if not self.schedule:
+            return
+        for tr in self.schedule.due(t_ns):
+            self._apply(tr)
+            for k, kind, message in tr.event_records():
+                self.trial.event(k, kind, message, "warning")
+        for lost in np.flatnonzero(self.trial.nav.gps_lost):
+            self._position_check(int(lost))
+        st = self.trial.state
+        for k, kind, message in self.watch.sample(st.vel_ned_mps, st.rpy_rad, st.on_ground):
+            self.trial.event(k, kind, message, "error" if kind == "crashed" else "info")
+
+    def take_out(self, k: int, kind: str, message: str) -> None:
+        """Vehicle k leaves the formation (as `Fleet.fail` records it in SITL)."""
+        if k in self.out:
+            return
+        self.out.add(k)
+        self.trial.event(k, kind, message, "error")
+
+    def _position_check(self, k: int) -> None:
+        """The shim's `failsafe._position`: land once the estimate is invalid."""
+        if k in self._position_failsafe or not position_invalid(self.trial.nav, k):
+            return
+        if self.trial.state.on_ground[k]:
+            return
+        self._position_failsafe.add(k)
+        lost_s = float(self.trial.nav.lost_s[k])
+        self.trial.event(k, "vehicle:failsafe", f"position estimate invalid: no GPS fix for {lost_s:.1f} s "
+                         "(EKF2_NOAID_TOUT + COM_POS_FS_DELAY) -> AUTO_LAND", "warning")
+        self.trial.event(k, "vehicle:mode", "OFFBOARD -> AUTO_LAND (failsafe position estimate invalid)")
+        self.trial.ctl.land(k)
+        self.take_out(k, "failsafe", "vehicle left offboard: flight mode LAND")
+
+    def _apply(self, tr: FaultTransition) -> None:
+        f, swarm = tr.fault, self.trial.swarm
+        if f.kind == "wind_gust":
+            if tr.start:
+                self._wind[tr.index] = f.vector_ned_mps
+            else:
+                self._wind.pop(tr.index, None)
+            total = np.zeros(3)
+            for vec in self._wind.values():
+                total += np.asarray(vec, dtype=np.float64)
+            swarm.set_extra_wind(total)
+            return
+        for k in tr.vehicles:
+            if tr.start:
+                self.watch.watch(k)
+            if f.kind == "radio_blackout":
+                self.trial.channel.blackout[k - 1] = tr.start
+            elif f.kind == "gps_loss":
+                if tr.start:
+                    self.gps.lose(k, tr.index)
+                else:
+                    self.gps.regain(k)
+            elif f.kind == "gps_glitch":
+                self.gps.glitch(k, f.offset_ned_m if tr.start else None)
+            elif f.kind == "motor_failure":
+                swarm.set_motor_thrust_fraction(k, f.motor, f.thrust_fraction if tr.start else 1.0)
+            elif f.kind == "vehicle_crash" and tr.start:
+                for motor in range(1, 5):
+                    swarm.set_motor_thrust_fraction(k, motor, 0.0)
+                # SITL: the vehicle stops answering and its controller reports it lost.
+                self.take_out(k, "vehicle_lost", "vehicle stopped answering (vehicle_crash)")
