@@ -24,6 +24,8 @@ from fieldbci.dynamics.state import SwarmState
 from fieldbci.mission.loader import Mission
 from fieldbci.mission.slots import ground_offsets_ned_m as default_ground_offsets
 
+WRECK_SPEED_MPS = 3.0  # a faulted vehicle reaching its ground this fast (down) is wrecked
+WRECK_HEIGHT_M = 0.3
 _WGS84_A_M = 6378137.0
 _WGS84_E2 = 6.69437999014e-3
 
@@ -83,6 +85,7 @@ class JSBSimSwarm:
         self._wind_ned_mps = wind
         # Scripted faults (fieldbci.faults): each motor's share of its commanded thrust.
         self.thrust_fraction = np.ones((self.n_vehicles, 4))
+        self.wrecked = np.zeros(self.n_vehicles, dtype=bool)
         self.gusts = GaussMarkovGusts(n_all, mission.environment.gust_std_mps, seed=seed)
         self._gusty = mission.environment.gust_std_mps > 0.0
         self._write_gusts()
@@ -121,6 +124,13 @@ class JSBSimSwarm:
         self._scaled = bool((self.thrust_fraction != 1.0).any())
 
     def _faulted_cmd(self, cmd: NDArray[np.float64]) -> NDArray[np.float64]:
+        # A vehicle that hits the ground this hard is wrecked: it stays where it hit, motors dead
+        # (JSBSim's gear would otherwise throw a quad hitting it at 13 m/s back up to 90 m).
+        hit = (self._pos[:, 2] > self.ground_offsets_ned_m[:, 2] - WRECK_HEIGHT_M) & (self._vel[:, 2] > WRECK_SPEED_MPS)
+        for k in np.flatnonzero(hit & ~self.wrecked):
+            self.wrecked[k] = True
+            self.thrust_fraction[k] = 0.0
+            self.vehicles[k].fdm["forces/hold-down"] = 1
         frac = self.thrust_fraction
         return np.where(frac == 1.0, cmd, throttle_for_thrust(thrust_for_throttle(np.clip(cmd, 0.0, 1.0)) * frac))
 

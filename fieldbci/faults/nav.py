@@ -71,4 +71,5 @@ class GpsFaults:
 
 def position_invalid(nav: NavErrorModel, k: int) -> bool:
     """PX4's verdict that vehicle k's failsafe for an invalid position estimate is due."""
-    return bool(nav.lost_s[k] >= POSITION_INVALID_AFTER_S)
+    # The time is summed in steps (0.05 s, 0.025 s): allow for the sum's rounding.
+    return bool(nav.lost_s[k] >= POSITION_INVALID_AFTER_S - 1e-6)

@@ -1,9 +1,12 @@
 """What became of a faulted vehicle: it came down gently (`touchdown`) or hit the ground (`crashed`).
 
-Judged from ground truth the same way by the headless runner and the SITL trial: a vehicle
-that was in the air after its fault started and is now on the ground either touched down
-(vertical speed below CRASH_SPEED_MPS and attitude within CRASH_TILT_RAD at contact) or
-crashed. Reported once per vehicle.
+Judged from ground truth the same way by the headless runner and the SITL trial, sampled at
+the control rate (20 Hz): a vehicle that was in the air (more than AIRBORNE_M above its
+ground) after its fault started crashed if it comes within AIRBORNE_M of the ground faster
+than CRASH_SPEED_MPS (at 20 Hz a falling vehicle can cross the last metre between two
+samples: at that height and speed nothing can stop it), or lies on the ground tilted more
+than CRASH_TILT_RAD; it touched down if it reaches the ground slower and level. Reported
+once per vehicle.
 """
 
 from __future__ import annotations
@@ -13,44 +16,45 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-CRASH_SPEED_MPS = 2.0  # PX4's land detector sees anything above ~1 m/s as not landing gently
+CRASH_SPEED_MPS = 2.0  # PX4's land detector expects well under 1 m/s; a landing stays below 1.5
 CRASH_TILT_RAD = math.radians(60.0)
+AIRBORNE_M = 1.0
 
 
 class OutcomeWatch:
-    """Vehicles under watch since their fault, and what became of each."""
+    """Vehicles under watch since their fault, and what became of each.
 
-    def __init__(self, n_vehicles: int) -> None:
+    `ground_down_m` (n,): each vehicle's NED down coordinate resting on the ground."""
+
+    def __init__(self, ground_down_m: NDArray[np.float64]) -> None:
+        self.ground_down_m = np.asarray(ground_down_m, dtype=np.float64)
         self.watched: set[int] = set()
         self.outcome: dict[int, str] = {}
-        self._airborne = np.zeros(n_vehicles, dtype=bool)
-        self._peak_down_mps = np.zeros(n_vehicles)
-        self._peak_tilt_rad = np.zeros(n_vehicles)
+        self._airborne = np.zeros(len(self.ground_down_m), dtype=bool)
 
     def watch(self, k: int) -> None:
         self.watched.add(k)
 
-    def sample(self, vel_ned_mps: NDArray[np.float64], rpy_rad: NDArray[np.float64],
+    def sample(self, pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64], rpy_rad: NDArray[np.float64],
                on_ground: NDArray[np.bool_]) -> list[tuple[int, str, str]]:
         """One truth sample; returns the (vehicle, kind, message) outcomes decided by it."""
         out: list[tuple[int, str, str]] = []
         for k in sorted(self.watched - set(self.outcome)):
+            alt = float(self.ground_down_m[k] - pos_ned_m[k][2])
             vd = float(vel_ned_mps[k][2])
             tilt = max(abs(float(rpy_rad[k][0])), abs(float(rpy_rad[k][1])))
-            if not bool(on_ground[k]):
+            if alt > AIRBORNE_M:
                 self._airborne[k] = True
-                # The last samples before contact: what it hit the ground with.
-                self._peak_down_mps[k] = max(0.8 * self._peak_down_mps[k], vd)
-                self._peak_tilt_rad[k] = max(0.8 * self._peak_tilt_rad[k], tilt)
                 continue
             if not self._airborne[k]:
                 continue
-            speed = max(self._peak_down_mps[k], vd)
-            tilt = max(self._peak_tilt_rad[k], tilt)
-            if speed > CRASH_SPEED_MPS or tilt > CRASH_TILT_RAD:
+            if vd > CRASH_SPEED_MPS:
                 self.outcome[k] = "crashed"
-                out.append((k, "crashed", f"hit the ground at {speed:.1f} m/s, tilted {math.degrees(tilt):.0f} deg"))
-            else:
+                out.append((k, "crashed", f"hit the ground at {vd:.1f} m/s"))
+            elif bool(on_ground[k]) and tilt > CRASH_TILT_RAD:
+                self.outcome[k] = "crashed"
+                out.append((k, "crashed", f"on the ground tilted {math.degrees(tilt):.0f} deg"))
+            elif bool(on_ground[k]):
                 self.outcome[k] = "touchdown"
-                out.append((k, "touchdown", f"on the ground at {speed:.1f} m/s"))
+                out.append((k, "touchdown", f"on the ground at {vd:.1f} m/s"))
         return out

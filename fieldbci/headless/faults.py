@@ -44,7 +44,7 @@ class HeadlessFaults:
         check_headless_faults(m)
         self.trial = trial
         self.schedule = FaultSchedule(m.spec.faults, m.n_vehicles)
-        self.watch = OutcomeWatch(m.n_vehicles)
+        self.watch = OutcomeWatch(trial.swarm.ground_offsets_ned_m[:, 2])
         self.gps = GpsFaults(trial.nav, seed)
         self.out: set[int] = set()  # taken out of the formation: flying their own failsafe
         self._wind: dict[int, tuple[float, float, float]] = {}
@@ -67,14 +67,18 @@ class HeadlessFaults:
         if not self.schedule:
             return
         for tr in self.schedule.due(t_ns):
-            self._apply(tr)
-            for k, kind, message in tr.event_records():
+            for k, kind, message in tr.event_records():  # the fault first, then what it causes
                 self.trial.event(k, kind, message, "warning")
+            self._apply(tr)
         for lost in np.flatnonzero(self.trial.nav.gps_lost):
             self._position_check(int(lost))
         st = self.trial.state
-        for k, kind, message in self.watch.sample(st.vel_ned_mps, st.rpy_rad, st.on_ground):
-            self.trial.event(k, kind, message, "error" if kind == "crashed" else "info")
+        for k, kind, message in self.watch.sample(st.pos_ned_m, st.vel_ned_mps, st.rpy_rad, st.on_ground):
+            if kind == "crashed":  # a wreck leaves the formation, as `Fleet.fail` in SITL
+                self.out.discard(k)
+                self.take_out(k, kind, message)
+            else:
+                self.trial.event(k, kind, message, "info")
 
     def take_out(self, k: int, kind: str, message: str) -> None:
         """Vehicle k leaves the formation (as `Fleet.fail` records it in SITL)."""

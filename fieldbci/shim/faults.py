@@ -86,6 +86,7 @@ class ShimFaults:
                 b.remaining = min(b.remaining, float(f.remaining))  # type: ignore[union-attr]
             elif kind == "vehicle_crash" and start:
                 v.silence(True)
+                v.state.dead = True
                 for motor in range(1, 5):
                     swarm.set_motor_thrust_fraction(k, motor, 0.0)
             elif kind == "gcs_link_loss":

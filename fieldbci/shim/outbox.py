@@ -73,7 +73,8 @@ class Outbox:
             self._send(self._codec.encode(msg))
 
     def event(self, kind: str, message: str) -> None:
-        self._emit(kind, message)
+        if not self._state.dead:  # a dead autopilot (vehicle_crash fault) reports nothing
+            self._emit(kind, message)
 
     def event_limited(self, kind: str, message: str) -> None:
         """An event for ignored input, at most once a second per kind (fuzzing must not flood)."""

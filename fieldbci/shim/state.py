@@ -217,6 +217,7 @@ class VehicleState:
         self.has_taken_off = False
         self.landed_since_ns: int | None = None
         self.silenced = False
+        self.dead = False  # a vehicle_crash fault: the autopilot died (silent, no events, motors off)
         self.now_wall_s = 0.0
         self.mission = MissionState()
         self.nav = NavState()

@@ -18,9 +18,11 @@ from typing import Any
 
 from mavsdk.plugins.telemetry import FlightMode
 
+from fieldbci.controllers.flight import land, return_and_land
 from fieldbci.core.rates import CONTROL_DT_NS
 from fieldbci.faults.outcome import OutcomeWatch
 from fieldbci.faults.schedule import FaultSchedule, FaultTransition
+from fieldbci.mission.assembly import assembly_plan
 from fieldbci.mission.loader import Mission
 
 
@@ -48,7 +50,7 @@ class TrialFaults:
     def __init__(self, mission: Mission, vehicles: Any, radio: Any, truth: Any) -> None:
         self.mission = mission
         self.schedule = FaultSchedule(mission.spec.faults, mission.n_vehicles)
-        self.watch = OutcomeWatch(mission.n_vehicles)
+        self.watch = OutcomeWatch(assembly_plan(mission).ground_ned_m[:, 2])
         self.vehicles = vehicles
         self.radio = radio
         self.truth = truth
@@ -66,17 +68,35 @@ class TrialFaults:
         ticker = fleet.ticker(CONTROL_DT_NS)
         while True:
             t = await ticker.tick()
-            self.poll(fleet.log, t)
+            self.poll(fleet, t)
 
-    def poll(self, log: Any, t_ns: int) -> None:
+    def poll(self, fleet: Any, t_ns: int) -> None:
         for tr in self.schedule.due(t_ns):
             self._apply(tr)
             for k, kind, message in tr.event_records():
-                log.event(t_ns, k, kind, message, "warning")
+                fleet.log.event(t_ns, k, kind, message, "warning")
         state = self.truth.state
         if state is not None and self.watch.watched:
-            for k, kind, message in self.watch.sample(state.vel_ned_mps, state.rpy_rad, state.on_ground):
-                log.event(t_ns, k, kind, message, "error" if kind == "crashed" else "info")
+            for k, kind, message in self.watch.sample(state.pos_ned_m, state.vel_ned_mps, state.rpy_rad,
+                                                      state.on_ground):
+                if kind == "crashed" and k not in fleet.failures:  # a wreck leaves the formation
+                    fleet.fail(k, kind, message)
+                else:
+                    fleet.log.event(t_ns, k, kind, message, "error" if kind == "crashed" else "info")
+
+    async def bring_down(self, fleet: Any, link: Any, plan: Any) -> bool:
+        """The trial's landing of one vehicle: home and land, except a vehicle landing on its own
+        failsafe (it lands where it is) and a wreck (nothing to land: it stays, not landed)."""
+        if self.watch.outcome.get(link.k) == "crashed":
+            fleet.pass_stage("rtl_layer", link.k)
+            fleet.pass_stage("rtl_transit", link.k)
+            fleet.log.event(fleet.now_ns(), link.k, "warning", "crashed: not landed", "warning")
+            return False
+        if landing(link):
+            fleet.pass_stage("rtl_layer", link.k)
+            fleet.pass_stage("rtl_transit", link.k)
+            return bool(await land(fleet, link))
+        return bool(await return_and_land(fleet, link, plan))
 
     def _apply(self, tr: FaultTransition) -> None:
         if tr.kind == "radio_blackout":

@@ -28,7 +28,7 @@ from typing import Any
 
 from fieldbci.controllers.clock import wall_s
 from fieldbci.controllers.fleet import ControllerTimeouts, Fleet, NullLog, TrialLog
-from fieldbci.controllers.flight import land, link_lost, return_and_land
+from fieldbci.controllers.flight import link_lost
 from fieldbci.controllers.follower import FollowerController
 from fieldbci.controllers.lockstep import Lockstep
 from fieldbci.controllers.master import MasterController
@@ -452,7 +452,7 @@ class Trial:
                 results[link.k] = False
                 return
             try:
-                results[link.k] = await (land(fleet, link) if landing(link) else return_and_land(fleet, link, plan))
+                results[link.k] = await self.faults.bring_down(fleet, link, plan)
             except Exception as exc:
                 fleet.log.event(fleet.now_ns(), link.k, "land_failed", describe_exception(exc), "error")
                 results[link.k] = False
