@@ -80,6 +80,10 @@ class HeadlessFaults:
             else:
                 self.trial.event(k, kind, message, "info")
 
+    def down(self, k: int) -> bool:
+        """Vehicle k, out of the formation, is on the ground or a wreck: nothing left to land."""
+        return k in self.out and (bool(self.trial.state.on_ground[k]) or bool(self.trial.swarm.wrecked[k]))
+
     def take_out(self, k: int, kind: str, message: str) -> None:
         """Vehicle k leaves the formation (as `Fleet.fail` records it in SITL)."""
         if k in self.out:

@@ -235,8 +235,7 @@ class _Trial:
         for k in range(self.n):
             self.ctl.land(k)
         t_end = self.swarm.t_ns + s_to_ns(LAND_TIMEOUT_S)
-        while not all(self.ctl.mode(k) == Mode.IDLE or (k in self.faults.out and self.state.on_ground[k])
-                      for k in range(self.n)):
+        while not all(self.ctl.mode(k) == Mode.IDLE or self.faults.down(k) for k in range(self.n)):
             if self.flog is not None:
                 for k in range(self.n):
                     self.flog.setpoint(self.swarm.t_ns, k, None, mode="land")

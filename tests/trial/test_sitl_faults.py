@@ -1,0 +1,176 @@
+"""Scripted faults through the real stack (shim vehicles in their own process, MAVSDK, lockstep,
+MCAP, score) on missions/tiny.yaml, and the same scripts in the headless runner.
+
+Script A: follower 2 loses GPS, follower 1 hears no broadcast, a side gust, all at the first
+hover. PX4's reaction to the GPS loss (land once the estimate is invalid: EKF2_NOAID_TOUT 5 s
++ COM_POS_FS_DELAY 1 s) must come at 6 s, the follower must land and leave the formation, and
+the headless runner must give the same event sequence.
+Script B: follower 3's battery drops below BAT_CRIT_THR (land at once), at the second hover
+follower 1 loses motor 2 (it falls: no PX4 reaction exists) and follower 2's autopilot dies.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from fieldbci.api import Trial, TrialResult
+from fieldbci.headless.runner import run_headless
+from fieldbci.mission import Mission, parse_mission
+from fieldbci.scoring import score_log
+from fieldbci.scoring.faults import fault_event_sequence
+from fieldbci.telemetry import FlightLog, read_log
+
+MISSIONS = Path(__file__).resolve().parents[2] / "missions"
+SCRIPT_A = [
+    {"kind": "gps_loss", "vehicle": 2, "at_hover": 0, "duration_s": 10.0},
+    {"kind": "radio_blackout", "vehicle": 1, "at_hover": 0, "duration_s": 3.0},
+    {"kind": "wind_gust", "at_hover": 0, "duration_s": 3.0, "vector_ned_mps": [0.0, 3.0, 0.0]},
+]
+SCRIPT_B = [
+    {"kind": "battery_drop", "vehicle": 3, "at_hover": 0, "remaining": 0.05},
+    {"kind": "motor_failure", "vehicle": 1, "at_hover": 1, "motor": 2, "thrust_fraction": 0.0},
+    {"kind": "vehicle_crash", "vehicle": 2, "at_hover": 1},
+]
+CONTROL_S = 0.05  # one control step: SITL applies a hover-anchored fault at the step after the hover starts
+
+
+def _mission(faults: list[dict[str, Any]]) -> Mission:
+    spec = yaml.safe_load((MISSIONS / "tiny.yaml").read_text())
+    spec["faults"] = faults
+    return parse_mission(yaml.safe_dump(spec), source="tiny + faults")
+
+
+def _sitl(mission: Mission, log_path: Path) -> TrialResult:
+    async def main() -> TrialResult:
+        async with Trial(mission, policy="expert", speed=math.inf, seed=0, base_port=0, log_path=log_path,
+                         vehicles="process") as trial:
+            return await trial.run()
+
+    return asyncio.run(main())
+
+
+def _headless(mission: Mission, log_path: Path) -> None:
+    log = FlightLog.create(log_path, mission=mission, seed=0, speed=0.0, source="sim")
+    try:
+        assert run_headless(mission, follower_policy="expert", seed=0, log=log).completed
+    finally:
+        log.close()
+
+
+def _events(path: Path) -> list[dict[str, Any]]:
+    ev = read_log(path).topic("/events")
+    return [{**m, "t_s": int(t) / 1e9} for t, m in zip(ev.t_ns, ev.messages, strict=True)]
+
+
+def _relative(seq: list[tuple[float, int | None, str]]) -> list[tuple[float, int | None, str]]:
+    t0 = seq[0][0]
+    return [(round(t - t0, 3), k, kind) for t, k, kind in seq]
+
+
+def test_gps_loss_blackout_and_gust_in_sitl_match_the_headless_runner(tmp_path: Path) -> None:
+    mission = _mission(SCRIPT_A)
+    sitl_log, hl_log = tmp_path / "sitl.mcap", tmp_path / "headless.mcap"
+    result = _sitl(mission, sitl_log)
+    assert result.completed, result.summary()
+    # The GPS-less follower landed on its own failsafe; everyone is on the ground.
+    assert result.landed == {0: True, 1: True, 2: True, 3: True}, result.summary()
+    assert [(f.k, f.kind) for f in result.failures] == [(2, "failsafe")]
+    data = read_log(sitl_log)
+    assert not data.truncated
+
+    events = _events(sitl_log)
+    start = next(e for e in events if e["kind"] == "fault_start" and e["vehicle"] == 2)
+    failsafe = next(e for e in events if e["kind"] == "vehicle:failsafe" and e["vehicle"] == 2)
+    assert failsafe["message"].startswith("position estimate invalid") and failsafe["message"].endswith("-> AUTO_LAND")
+    assert failsafe["t_s"] - start["t_s"] == pytest.approx(6.0, abs=0.1)  # EKF2_NOAID_TOUT + COM_POS_FS_DELAY
+    assert any(e["kind"] == "vehicle:mode" and e["vehicle"] == 2 and "-> AUTO_LAND (failsafe position" in e["message"]
+               for e in events)
+    touchdown = next(e for e in events if e["kind"] == "touchdown" and e["vehicle"] == 2)
+    assert 0.0 < touchdown["t_s"] - failsafe["t_s"] < 20.0  # ~11 m down at PX4's landing speed
+    # It landed gently, where it lost GPS (PX4 descends in place), and stayed out of the formation.
+    assert float(touchdown["message"].split(" at ")[1].split(" m/s")[0]) < 1.5
+
+    # The blackout: follower 1 heard nothing for its 3 s, and did before and after.
+    radio = data.topic("/radio")
+    t_r = radio.t_ns / 1e9
+    rx = radio.column("receiver")
+    drop = [m["drop"] for m in radio.messages]
+    delivered = radio.column("delivered")
+    b0 = next(e["t_s"] for e in events if e["kind"] == "fault_start" and e["vehicle"] == 1)
+    b1 = next(e["t_s"] for e in events if e["kind"] == "fault_end" and e["vehicle"] == 1)
+    during = [i for i in range(len(rx)) if rx[i] == 1 and b0 <= t_r[i] < b1]
+    assert len(during) >= 25  # 10 Hz for ~3 s
+    assert not any(delivered[i] for i in during)
+    assert sum(drop[i] == "blackout" for i in during) > 0.6 * len(during)  # the rest: SINR outages first
+    assert any(delivered[i] for i in range(len(rx)) if rx[i] == 1 and t_r[i] >= b1)
+
+    # Nobody came closer than the mission's minimum separation (1.5 m) to anyone.
+    score = score_log(sitl_log)
+    assert score["separation_violations"] == 0 and score["min_separation_m"] >= 1.5, score["min_separation_m"]
+    assert score["per_vehicle"][3]["faults"] == [] and score["per_vehicle"][3]["min_separation_m"] >= 1.5
+    assert [row["faults"] for row in score["per_vehicle"]] == [[], [1], [0], []]
+    gps = score["faults"][0]
+    assert (gps["kind"], gps["vehicles"], gps["outcome"], gps["unexpected_failures"]) == \
+        ("gps_loss", [2], {"2": "touchdown"}, [])
+    assert gps["failsafe_after_s"] == pytest.approx(6.0, abs=0.1) and gps["closest_m"] >= 1.5
+    assert not score["complete"]  # a follower left the trial: never a good run, even when scripted
+
+    # The same script headless: the same records in the same order, at the same times after the
+    # faults started (one control step apart; the final landings fly differently).
+    _headless(mission, hl_log)
+    sitl_seq, hl_seq = _relative(fault_event_sequence(data)), _relative(fault_event_sequence(read_log(hl_log)))
+    assert [(k, kind) for _, k, kind in sitl_seq] == [(k, kind) for _, k, kind in hl_seq] == [
+        (2, "fault_start"), (1, "fault_start"), (None, "fault_start"), (1, "fault_end"), (None, "fault_end"),
+        (2, "vehicle:failsafe"), (2, "failsafe"), (2, "fault_end"), (2, "touchdown"), (1, "touchdown")]
+    for (ts, k, kind), (th, _, _) in zip(sitl_seq, hl_seq, strict=True):
+        tol = 2 * CONTROL_S if kind != "touchdown" else (1.0 if k == 2 else 5.0)
+        assert ts == pytest.approx(th, abs=tol), (k, kind, ts, th)
+
+
+def test_battery_drop_dead_motor_and_dead_autopilot_in_sitl(tmp_path: Path) -> None:
+    mission = _mission(SCRIPT_B)
+    log_path = tmp_path / "sitl.mcap"
+    result = _sitl(mission, log_path)
+    assert result.completed, result.summary()
+    assert {f.k: f.kind for f in result.failures} == {1: "crashed", 2: "vehicle_lost", 3: "failsafe"}
+    # The battery follower landed; the two wrecks cannot land; the master came home.
+    assert result.landed == {0: True, 1: False, 2: False, 3: True}, result.summary()
+    events = _events(log_path)
+
+    def first(kind: str, k: int) -> dict[str, Any]:
+        return next(e for e in events if e["kind"] == kind and e["vehicle"] == k)
+
+    bat = first("vehicle:failsafe", 3)
+    assert bat["message"].startswith("battery critical: 5.0% left -> AUTO_LAND")  # BAT_CRIT_THR 7 %
+    assert bat["t_s"] - first("fault_start", 3)["t_s"] <= CONTROL_S  # PX4 acts at once
+    assert first("touchdown", 3)["t_s"] > bat["t_s"]
+    motor = first("fault_start", 1)["t_s"]
+    # Three motors cannot hold a quad: it falls ~11 m and hits the ground within 3 s.
+    crash = first("crashed", 1)
+    assert 0.5 < crash["t_s"] - motor < 3.0 and float(crash["message"].split(" at ")[1].split(" m/s")[0]) > 8.0
+    # The dead autopilot: its controller reports it lost within a control step of sim time,
+    # the wreck hits the ground, and the dead autopilot itself says nothing more.
+    dead = first("fault_start", 2)["t_s"]
+    assert first("vehicle_lost", 2)["t_s"] - dead <= 2 * CONTROL_S
+    assert 0.5 < first("crashed", 2)["t_s"] - dead < 3.0
+    assert not [e for e in events if e["vehicle"] == 2 and e["kind"].startswith("vehicle:") and e["t_s"] > dead
+                and e["kind"] != "vehicle:radio"]
+    score = score_log(log_path)
+    assert score["separation_violations"] == 0 and score["per_vehicle"][0]["min_separation_m"] >= 1.5
+    assert [f["outcome"] for f in score["faults"]] == [{"3": "touchdown"}, {"1": "crashed"}, {"2": "crashed"}]
+    assert all(f["unexpected_failures"] == [] for f in score["faults"])
+
+    # Headless (no battery model: the battery fault is left out), the same records per vehicle.
+    hl = _mission(SCRIPT_B[1:])
+    hl_log = tmp_path / "headless.mcap"
+    _headless(hl, hl_log)
+    hl_seq = fault_event_sequence(read_log(hl_log))
+    sitl_seq = [x for x in fault_event_sequence(read_log(log_path)) if x[1] in (1, 2)]
+    for k in (1, 2):
+        assert [kind for _, j, kind in sitl_seq if j == k] == [kind for _, j, kind in hl_seq if j == k], k
