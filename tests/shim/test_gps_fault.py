@@ -41,7 +41,7 @@ def test_gps_loss_no_fix_drift_and_land_failsafe() -> None:
                 assert 6.0 - 0.05 <= ns_to_s(fs[0].t_ns - t_fault) <= 6.0 + 0.1, ns_to_s(fs[0].t_ns - t_fault)
                 # The estimate drifted as dead reckoning does (quadratic, horizontal only).
                 drift = srv.nav_estimate.bias_m[2]
-                assert drift[2] == 0.0 and 0.0 < float(np.linalg.norm(drift))
+                assert drift[2] == 0.0 and float(np.linalg.norm(drift)) > 0.0
                 await first(tel.subscribe_landed_state(), lambda s: s == LandedState.ON_GROUND, 30.0)
                 srv.fault(0, False)
                 back = await first(tel.subscribe_gps_info(), lambda g: g.fix_type == FixType.FIX_3D, 3.0)
