@@ -3,7 +3,9 @@
 - Offboard setpoint loss: in OFFBOARD, no valid setpoint for COM_OF_LOSS_T of wall time (of
   sim time in lockstep, as PX4's clock is then) -> COM_OBL_RC_ACT (hold by default).
 - Ground-station heartbeat loss: once a GCS was heard, none for COM_DL_LOSS_T wall seconds
-  while flying -> NAV_DLL_ACT (RTL by default).
+  while flying -> NAV_DLL_ACT (RTL by default). A scripted `gcs_link_loss` fault is also timed
+  on the vehicle's own clock (sim time), so a lockstep trial reacts at the same sim time in
+  every run, as PX4 SITL in lockstep does.
 - Geofence: farther than GF_MAX_HOR_DIST from home or higher than GF_MAX_VER_DIST ->
   GF_ACTION (the mission's `geofence.action`: hold or RTL).
 - Battery: at BAT_LOW_THR -> RTL, at BAT_CRIT_THR -> land (COM_LOW_BAT_ACT = 1).
@@ -53,13 +55,17 @@ def check_wall(v: VehicleState, out: Outbox) -> None:
     if not v.sim_clock_failsafes:
         _offboard_loss(v, out)
         _preflight_disarm(v, out, now - v.armed_wall_s)
+    if v.gcs_heartbeat_wall_s is not None:
+        _link_loss(v, out, now - v.gcs_heartbeat_wall_s)
+
+
+def _link_loss(v: VehicleState, out: Outbox, silent_s: float) -> None:
     dll_action = v.params.get_int("NAV_DLL_ACT")
-    if (v.gcs_heartbeat_wall_s is not None and not v.failsafe.dll and v.armed and v.has_taken_off
-            and dll_action != 0 and now - v.gcs_heartbeat_wall_s > v.params["COM_DL_LOSS_T"]):
+    if not v.failsafe.dll and v.armed and v.has_taken_off and dll_action != 0 and silent_s > v.params["COM_DL_LOSS_T"]:
         v.failsafe.dll = True
         act = {P.DLL_ACTION_HOLD: FlightMode.AUTO_LOITER, P.DLL_ACTION_LAND: FlightMode.AUTO_LAND}.get(
             dll_action, FlightMode.AUTO_RTL)
-        _act(v, out, act, "GCS link loss", f"no ground-station heartbeat for {now - v.gcs_heartbeat_wall_s:.1f} s")
+        _act(v, out, act, "GCS link loss", f"no ground-station heartbeat for {silent_s:.1f} s")
 
 
 def _offboard_loss(v: VehicleState, out: Outbox) -> None:
@@ -86,6 +92,8 @@ def check_sim(v: VehicleState, out: Outbox) -> None:
     if v.sim_clock_failsafes:
         _offboard_loss(v, out)
         _preflight_disarm(v, out, ns_to_s(v.t_ns - v.armed_t_ns))
+    if v.link_cut_t_ns is not None:  # a gcs_link_loss fault: timed on the vehicle's clock, as PX4's in SITL
+        _link_loss(v, out, ns_to_s(v.t_ns - v.link_cut_t_ns))
     if not v.armed:
         return
     flying = v.has_taken_off and not v.on_ground

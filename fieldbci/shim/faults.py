@@ -91,3 +91,4 @@ class ShimFaults:
                     swarm.set_motor_thrust_fraction(k, motor, 0.0)
             elif kind == "gcs_link_loss":
                 v.silence(start)
+                v.state.link_cut_t_ns = v.state.t_ns if start else None

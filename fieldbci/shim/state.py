@@ -218,6 +218,7 @@ class VehicleState:
         self.landed_since_ns: int | None = None
         self.silenced = False
         self.dead = False  # a vehicle_crash fault: the autopilot died (silent, no events, motors off)
+        self.link_cut_t_ns: int | None = None  # a gcs_link_loss fault: sim time the link was cut
         self.now_wall_s = 0.0
         self.mission = MissionState()
         self.nav = NavState()

@@ -20,10 +20,13 @@ from mavsdk.plugins.telemetry import FlightMode
 
 from fieldbci.controllers.flight import land, return_and_land
 from fieldbci.core.rates import CONTROL_DT_NS
-from fieldbci.faults.outcome import OutcomeWatch
+from fieldbci.core.units import s_to_ns
+from fieldbci.faults.outcome import AIRBORNE_M, OutcomeWatch
 from fieldbci.faults.schedule import FaultSchedule, FaultTransition
 from fieldbci.mission.assembly import assembly_plan
 from fieldbci.mission.loader import Mission
+
+WAIT_DOWN_S = 120.0  # sim time the trial waits at its end for faulted vehicles coming down on their own
 
 
 class _ScheduleTap:
@@ -50,7 +53,8 @@ class TrialFaults:
     def __init__(self, mission: Mission, vehicles: Any, radio: Any, truth: Any) -> None:
         self.mission = mission
         self.schedule = FaultSchedule(mission.spec.faults, mission.n_vehicles)
-        self.watch = OutcomeWatch(assembly_plan(mission).ground_ned_m[:, 2])
+        self.ground_down_m = assembly_plan(mission).ground_ned_m[:, 2]
+        self.watch = OutcomeWatch(self.ground_down_m)
         self.vehicles = vehicles
         self.radio = radio
         self.truth = truth
@@ -97,6 +101,34 @@ class TrialFaults:
             fleet.pass_stage("rtl_transit", link.k)
             return bool(await land(fleet, link))
         return bool(await return_and_land(fleet, link, plan))
+
+    async def after_landing(self, fleet: Any, landed: dict[int, bool]) -> dict[int, bool]:
+        """The trial could not land some faulted vehicles (their link is cut), but their autopilots
+        fly on (NAV_DLL_ACT: RTL by default): wait up to WAIT_DOWN_S of sim time for them to come
+        down, as a field crew would, rather than end the trial with them in the air. Returns
+        `landed` with those now on the ground (and writes a new closing `landed` record)."""
+        def aloft() -> list[int]:
+            st = self.truth.state
+            if st is None:
+                return []
+            return [k for k, ok in landed.items() if not ok and k in self.watch.watched
+                    and k not in self.watch.outcome and self.ground_down_m[k] - st.pos_ned_m[k][2] > AIRBORNE_M]
+
+        waiting = aloft()
+        if not waiting:
+            return landed
+        fleet.log.event(fleet.now_ns(), None, "waiting", f"faulted vehicles {waiting} still in the air on their "
+                        f"own failsafe: waiting up to {WAIT_DOWN_S:g} s for them", "warning")
+        ticker = fleet.ticker(CONTROL_DT_NS)
+        deadline = fleet.now_ns() + s_to_ns(WAIT_DOWN_S)
+        t = fleet.now_ns()
+        while t < deadline and any(k not in self.watch.outcome for k in waiting):
+            t = await ticker.tick()
+        out = dict(landed)
+        for k in waiting:
+            out[k] = self.watch.outcome.get(k) == "touchdown"
+        fleet.log.mission(fleet.now_ns(), "landed", detail=f"landed: {sorted(k for k, v in out.items() if v)}")
+        return out
 
     def _apply(self, tr: FaultTransition) -> None:
         if tr.kind == "radio_blackout":

@@ -349,7 +349,7 @@ class Trial:
                 with contextlib.suppress(asyncio.CancelledError):
                     await flight
             fleet.progress.stage = "land"
-            landed = await self._land_all(fleet)
+            landed = await self.faults.after_landing(fleet, await self._land_all(fleet))
             fleet.progress.stage = "done"
             for task in (progress, faults):
                 task.cancel()
