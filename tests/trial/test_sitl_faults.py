@@ -7,6 +7,7 @@ hover. PX4's reaction to the GPS loss (land once the estimate is invalid: EKF2_N
 the headless runner must give the same event sequence.
 Script B: follower 3's battery drops below BAT_CRIT_THR (land at once), at the second hover
 follower 1 loses motor 2 (it falls: no PX4 reaction exists) and follower 2's autopilot dies.
+Script C: follower 3's MAVLink link is cut (hold, then NAV_DLL_ACT), follower 1's fix jumps.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import yaml
 
@@ -174,3 +176,49 @@ def test_battery_drop_dead_motor_and_dead_autopilot_in_sitl(tmp_path: Path) -> N
     sitl_seq = [x for x in fault_event_sequence(read_log(log_path)) if x[1] in (1, 2)]
     for k in (1, 2):
         assert [kind for _, j, kind in sitl_seq if j == k] == [kind for _, j, kind in hl_seq if j == k], k
+
+
+def test_gcs_link_loss_holds_then_returns_and_a_gps_glitch_moves_the_estimate(tmp_path: Path) -> None:
+    """Follower 3's MAVLink link is cut for 15 s: its controller reports it lost, PX4's offboard
+    loss holds it (COM_OF_LOSS_T 1 s), its link loss sends it home (COM_DL_LOSS_T 10 s,
+    NAV_DLL_ACT = RTL) and the trial waits for it to land. Follower 1's fix jumps 2 m east for 3 s."""
+    mission = _mission([
+        {"kind": "gcs_link_loss", "vehicle": 3, "at_hover": 0, "duration_s": 15.0},
+        {"kind": "gps_glitch", "vehicle": 1, "at_hover": 0, "duration_s": 3.0, "offset_ned_m": [0.0, 2.0, 0.0]},
+    ])
+    log_path = tmp_path / "sitl.mcap"
+    result = _sitl(mission, log_path)
+    assert result.completed, result.summary()
+    assert result.landed == {0: True, 1: True, 2: True, 3: True}, result.summary()  # 3 came home on RTL
+    assert [(f.k, f.kind) for f in result.failures] == [(3, "vehicle_lost")]
+    events = _events(log_path)
+    cut = next(e["t_s"] for e in events if e["kind"] == "fault_start" and e["vehicle"] == 3)
+    lost = next(e["t_s"] for e in events if e["kind"] == "vehicle_lost" and e["vehicle"] == 3)
+    assert lost - cut <= 2 * CONTROL_S
+    fs = [(e["t_s"] - cut, e["message"]) for e in events if e["kind"] == "vehicle:failsafe" and e["vehicle"] == 3]
+    assert fs[0][1].startswith("offboard loss") and fs[0][1].endswith("-> AUTO_LOITER")
+    assert fs[0][0] == pytest.approx(1.0, abs=0.1)
+    assert fs[1][1].startswith("GCS link loss") and fs[1][1].endswith("-> AUTO_RTL")
+    assert fs[1][0] == pytest.approx(10.0, abs=0.1)
+    assert fs[2][1] == "ground station link regained" and fs[2][0] > 15.0
+    touchdown = next(e["t_s"] for e in events if e["kind"] == "touchdown" and e["vehicle"] == 3)
+    assert touchdown - cut > 15.0
+    score = score_log(log_path)
+    assert score["separation_violations"] == 0 and score["min_separation_m"] >= 1.5
+    assert score["per_vehicle"][2]["faults"] == [] and score["per_vehicle"][2]["min_separation_m"] >= 1.5
+
+    # The glitch: what follower 1's controller was told minus the truth, east axis.
+    data = read_log(log_path)
+    tel, truth = data.vehicle(1, "telemetry"), data.vehicle(1, "truth")
+    g0 = next(e["t_s"] for e in events if e["kind"] == "fault_start" and e["vehicle"] == 1)
+    g1 = next(e["t_s"] for e in events if e["kind"] == "fault_end" and e["vehicle"] == 1)
+    est, true = tel.vectors("pos_ned_m"), truth.vectors("pos_ned_m")
+
+    def east_error(a_s: float, b_s: float) -> float:
+        sel = [i for i, t in enumerate(tel.t_ns / 1e9) if a_s <= t < b_s]
+        j = [int(np.searchsorted(truth.t_ns, tel.t_ns[i])) for i in sel]
+        return float(np.mean([est[i, 1] - true[min(jj, len(true) - 1), 1] for i, jj in zip(sel, j, strict=True)]))
+
+    assert abs(east_error(g0 - 3.0, g0)) < 0.5
+    assert east_error(g0 + 0.5, g1) == pytest.approx(2.0, abs=0.6)
+    assert abs(east_error(g1 + 1.0, g1 + 4.0)) < 0.6
