@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from fieldbci.errors import FieldbciError
 from fieldbci.faults.nav import GpsFaults, position_invalid
 from fieldbci.faults.outcome import OutcomeWatch
 from fieldbci.faults.schedule import FaultSchedule, FaultTransition
@@ -29,11 +30,11 @@ NOT_HEADLESS = ("gcs_link_loss", "battery_drop")
 
 
 def check_headless_faults(mission: Mission) -> None:
-    """ValueError naming the first fault the headless runner cannot fly."""
+    """FieldbciError (exit 2 in the CLI) naming the first fault the headless runner cannot fly."""
     for i, f in enumerate(mission.spec.faults):
         if f.kind in NOT_HEADLESS:
-            raise ValueError(f"faults.{i}.kind: {f.kind} is not modelled by the headless runner "
-                             "(no MAVLink link / battery there); fly it in SITL (`fieldbci fly`)")
+            raise FieldbciError(f"{mission.source}: faults.{i}.kind: {f.kind} is not modelled by the headless "
+                                "runner (it has no MAVLink link and no battery); fly it in SITL (`fieldbci fly`)")
 
 
 class HeadlessFaults:

@@ -42,6 +42,7 @@ from fieldbci.dynamics.parallel import ParallelJSBSimSwarm
 from fieldbci.dynamics.sensors import NavErrorModel
 from fieldbci.dynamics.state import SwarmState
 from fieldbci.dynamics.swarm import JSBSimSwarm
+from fieldbci.errors import FieldbciError
 from fieldbci.headless.faults import HeadlessFaults
 from fieldbci.headless.result import HeadlessResult, MetricsRecorder
 from fieldbci.headless.settle import GpsSettleJudge
@@ -125,7 +126,7 @@ class _Trial:
         self.metrics = MetricsRecorder(mission)
         self.state = self.swarm.state()
         if mission.spec.faults and workers > 1:
-            raise ValueError("faults: the headless runner flies scripted faults with workers=1 only")
+            raise FieldbciError("faults: the headless runner flies scripted faults with workers=1 only")
         self.faults = HeadlessFaults(self, seed)  # the mission's `faults:` (headless/faults.py)
         self.phase = -1  # guidance phase during cruise; -1 outside it
         self._steps = 0

@@ -1,0 +1,79 @@
+"""Scripted faults in the headless runner: what it flies, what it refuses (exit 2), same seed same run."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from fieldbci.errors import FieldbciError
+from fieldbci.headless.runner import run_headless
+from fieldbci.mission import Mission, parse_mission
+from fieldbci.scoring.faults import fault_event_sequence
+from fieldbci.telemetry import FlightLog, read_log
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _mission(faults: list[dict[str, Any]]) -> Mission:
+    spec = yaml.safe_load((REPO / "missions" / "tiny.yaml").read_text())
+    spec["faults"] = faults
+    return parse_mission(yaml.safe_dump(spec), source="tiny + faults")
+
+
+def _fly(mission: Mission, path: Path, policy: str = "expert") -> Any:
+    log = FlightLog.create(path, mission=mission, seed=0, speed=0.0, source="sim")
+    try:
+        result = run_headless(mission, follower_policy=policy, seed=0, log=log)
+    finally:
+        log.close()
+    return result, read_log(path)
+
+
+def test_a_gps_glitch_pulls_a_telemetry_follower_off_its_slot_and_back(tmp_path: Path) -> None:
+    """Follower 1 flies on its own estimate ("expert-telemetry"): its fix jumps 2 m east for 4 s at
+    the first hover, so it flies 2 m west of its slot, and returns when the glitch ends."""
+    glitch = {"kind": "gps_glitch", "vehicle": 1, "at_hover": 0, "duration_s": 4.0, "offset_ned_m": [0.0, 2.0, 0.0]}
+    result, data = _fly(_mission([glitch]), tmp_path / "glitch.mcap", "expert-telemetry")
+    assert result.completed
+    seq = fault_event_sequence(data)
+    assert [(k, kind) for _, k, kind in seq] == [(1, "fault_start"), (1, "fault_end"), (1, "touchdown")]
+    t0, t1 = seq[0][0], seq[1][0]
+    assert t1 - t0 == pytest.approx(4.0, abs=1e-9)
+    m, f = data.vehicle(0, "truth"), data.vehicle(1, "truth")
+    t = f.t_ns / 1e9
+    east = f.vectors("pos_ned_m")[:, 1] - m.vectors("pos_ned_m")[:, 1]  # the master hovers: its slot is fixed
+    before = east[(t > t0 - 1.0) & (t < t0)].mean()
+    during = east[(t > t0 + 2.5) & (t < t1)].mean()
+    after = east[(t > t1 + 2.5) & (t < t1 + 3.0)].mean()
+    assert during - before == pytest.approx(-2.0, abs=0.3)  # it believes it is 2 m east of where it is
+    assert abs(after - before) < 0.3
+
+
+def test_same_seed_same_faulted_run(tmp_path: Path) -> None:
+    script = [{"kind": "gps_loss", "vehicle": 3, "at_s": 20.0, "duration_s": 8.0},
+              {"kind": "wind_gust", "at_s": 21.0, "duration_s": 2.0, "vector_ned_mps": [2.0, 0.0, 0.0]}]
+    a = fault_event_sequence(_fly(_mission(script), tmp_path / "a.mcap")[1])
+    b = fault_event_sequence(_fly(_mission(script), tmp_path / "b.mcap")[1])
+    assert a == b and [kind for _, _, kind in a][:2] == ["fault_start", "fault_start"]
+    fs = [t for t, k, kind in a if kind == "vehicle:failsafe"]
+    assert fs and fs[0] - a[0][0] == pytest.approx(6.0, abs=0.06)
+
+
+def test_faults_it_cannot_fly_are_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(FieldbciError, match=r"faults\.0\.kind: battery_drop is not modelled by the headless"):
+        run_headless(_mission([{"kind": "battery_drop", "vehicle": 1, "at_s": 1.0, "remaining": 0.1}]))
+    with pytest.raises(FieldbciError, match="workers=1 only"):
+        run_headless(_mission([{"kind": "gps_loss", "vehicle": 1, "at_s": 1.0}]), workers=2)
+    path = tmp_path / "link.yaml"
+    path.write_text(yaml.safe_dump({**yaml.safe_load((REPO / "missions" / "tiny.yaml").read_text()),
+                                    "faults": [{"kind": "gcs_link_loss", "vehicle": 2, "at_s": 1.0}]}))
+    proc = subprocess.run([sys.executable, "-m", "fieldbci", "sim", str(path)], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2
+    assert "faults.0.kind: gcs_link_loss is not modelled by the headless runner" in proc.stderr
+    assert "Traceback" not in proc.stderr
