@@ -24,6 +24,7 @@ from fieldbci.controllers.vehicle import VehicleLink
 from fieldbci.core.rates import CONTROL_DT_NS
 from fieldbci.core.records import FollowerView
 from fieldbci.core.units import ns_to_s
+from fieldbci.faults.fallback import SlotHoldFallback
 from fieldbci.mission.assembly import AssemblyPlan
 from fieldbci.radio.compute import compute_cycles
 
@@ -52,6 +53,11 @@ class FollowerController:
         self.latency_s: list[float] = []
         self.cycles = float(compute_cycles(fleet.mission.compute.sample_bits,
                                            fleet.mission.compute.workload_cycles_per_bit))
+        # swarm.link_timeout_s: hold the estimated slot without broadcasts (not for the expert,
+        # which reads the master's truth or telemetry, never the radio).
+        timeout_s = fleet.mission.swarm.link_timeout_s
+        self.fallback = (SlotHoldFallback(timeout_s, self.offset_frd_m)
+                         if timeout_s is not None and not isinstance(policy, ExpertPolicy) else None)
 
     async def run(self) -> None:
         fleet = self.fleet
@@ -131,12 +137,29 @@ class FollowerController:
         v = expert_velocity(m_pos, m_yaw, cmd.yaw_rate_cmd_radps, cmd.vel_cmd_ned_mps, own, self.offset_frd_m)
         return v, m_yaw, 0.0
 
+    async def _hold_without_link(self, view: FollowerView, t: int) -> bool:
+        """The link fallback's step; True when it holds the slot this step (position setpoint)."""
+        assert self.fallback is not None
+        step = self.fallback.step(view.broadcast_age_s, view.last_broadcast)
+        if step.event is not None:
+            self.fleet.log.event(t, self.k, step.event, step.message, "warning" if step.event == "link_timeout" else "info")
+        if step.hold_pos_ned_m is None:
+            return False
+        pos = (float(step.hold_pos_ned_m[0]), float(step.hold_pos_ned_m[1]), float(step.hold_pos_ned_m[2]))
+        await self.link.call("hold setpoint", self.link.set_position_ned(pos, view.yaw_rad), self.fleet.timeouts.command_s)
+        self.fleet.log.setpoint(t, self.k, (0.0, 0.0, 0.0), yaw_rad=view.yaw_rad, pos_ned_m=pos, mode="position")
+        self.fleet.log.telemetry(t, self.k, self.link.tel.as_fields())
+        return True
+
     async def _fly_policy(self, ticker: Ticker, t: int) -> None:
         """The policy each control step from step `t` until the master's cruise is done."""
         fleet, link = self.fleet, self.link
         while not fleet.cruise_done.is_set():
             check_link(fleet, link, offboard=True)
             view = self._view(t)
+            if self.fallback is not None and await self._hold_without_link(view, t):
+                t = await ticker.tick()
+                continue
             action, yaw, belief = self._act(view)
             speed = float(np.linalg.norm(action))
             if speed > MAX_ACTION_MPS:

@@ -20,7 +20,9 @@ from typing import Any
 
 import numpy as np
 
+from fieldbci.core.units import ns_to_s
 from fieldbci.errors import FieldbciError
+from fieldbci.faults.fallback import SlotHoldFallback
 from fieldbci.faults.nav import GpsFaults, position_invalid
 from fieldbci.faults.outcome import OutcomeWatch
 from fieldbci.faults.schedule import FaultSchedule, FaultTransition
@@ -50,6 +52,9 @@ class HeadlessFaults:
         self.out: set[int] = set()  # taken out of the formation: flying their own failsafe
         self._wind: dict[int, tuple[float, float, float]] = {}
         self._position_failsafe: set[int] = set()
+        timeout_s = m.swarm.link_timeout_s
+        offsets = m.slot_offsets_frd_m()
+        self.fallbacks = [] if timeout_s is None else [SlotHoldFallback(timeout_s, offsets[i]) for i in range(m.n_followers)]
 
     def __bool__(self) -> bool:
         return bool(self.schedule)
@@ -80,6 +85,20 @@ class HeadlessFaults:
                 self.take_out(k, kind, message)
             else:
                 self.trial.event(k, kind, message, "info")
+
+    def link_fallback(self, t_ns: int, latest: list[Any]) -> dict[int, Any]:
+        """Follower index -> slot to hold for those without broadcasts for swarm.link_timeout_s
+        (the SITL follower controller's rule, `faults.fallback`), logging each change."""
+        holds: dict[int, Any] = {}
+        for i, fb in enumerate(self.fallbacks):
+            b = latest[i]
+            age = float("inf") if b is None else ns_to_s(t_ns - b.t_sent_ns)
+            step = fb.step(age, b)
+            if step.event is not None:
+                self.trial.event(i + 1, step.event, step.message, "warning" if step.event == "link_timeout" else "info")
+            if step.hold_pos_ned_m is not None:
+                holds[i] = step.hold_pos_ned_m
+        return holds
 
     def down(self, k: int) -> bool:
         """Vehicle k, out of the formation, is on the ground or a wreck: nothing left to land."""

@@ -309,9 +309,15 @@ class _Trial:
 
             # Followers.
             actions, yaws = self.follower_actions(s, vel_cmd, yaw_cmd, prev_action, hold_pos)
+            holds = self.faults.link_fallback(t_ns, self.channel.latest) if self.kind == "learned" else {}
             for i in range(self.nf):
                 k = i + 1
                 if k in self.faults.out:
+                    continue
+                if i in holds:  # no broadcast for swarm.link_timeout_s: hold the estimated slot
+                    self.ctl.set_position(k, holds[i], yaw_rad=float(s.rpy_rad[k, 2]))
+                    if self.flog is not None:
+                        self.flog.setpoint(t_ns, k, None, pos_ned_m=holds[i], mode="position")
                     continue
                 if self.kind == "hover":
                     self.ctl.set_position(k, hold_pos[i])

@@ -39,6 +39,7 @@ G_MPS2 = 9.80665
 # Schema fields added after checkpoints and logs were first hashed (section -> field names).
 HASH_LATER_FIELDS: dict[str, tuple[str, ...]] = {
     "radio": ("extra_loss", "burst", "latency_s", "jitter_s"),
+    "swarm": ("link_timeout_s",),
 }
 
 

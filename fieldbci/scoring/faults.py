@@ -23,8 +23,9 @@ from fieldbci.telemetry.reader import FlightLogData
 NS = 1e9
 # The records both sides write for a fault and PX4's / the swarm's reaction to it.
 SEQUENCE_KINDS = ("fault_start", "fault_end", "vehicle:failsafe", "failsafe", "vehicle_lost", "touchdown",
-                  "crashed")
-REACTION_KINDS = ("vehicle:failsafe", "vehicle:mode", "failsafe", "vehicle_lost", "touchdown", "crashed", "hold")
+                  "crashed", "link_timeout", "link_regained")
+REACTION_KINDS = ("vehicle:failsafe", "vehicle:mode", "failsafe", "vehicle_lost", "touchdown", "crashed", "hold",
+                  "link_timeout", "link_regained")
 _INDEX_RE = re.compile(r"^fault (\d+):")
 
 

@@ -222,3 +222,79 @@ def test_gcs_link_loss_holds_then_returns_and_a_gps_glitch_moves_the_estimate(tm
     assert abs(east_error(g0 - 3.0, g0)) < 0.5
     assert east_error(g0 + 0.5, g1) == pytest.approx(2.0, abs=0.6)
     assert abs(east_error(g1 + 1.0, g1 + 4.0)) < 0.6
+
+
+class BroadcastFollower:
+    """A non-privileged follower: the expert law on the newest delivered broadcast, extrapolated
+    by its age (what a follower without a link would otherwise keep doing)."""
+
+    algo = "test-broadcast"
+    sha256 = ""
+
+    def reset(self, n_followers: int) -> None:
+        return None
+
+    def act(self, views: Any) -> Any:
+        from fieldbci.mission.formation import expert_follower_velocity
+
+        out = np.zeros((len(views), 3))
+        for i, v in enumerate(views):
+            b = v.last_broadcast
+            if b is None:
+                continue
+            m_pos = np.array(b.pos_ned_m) + np.array(b.vel_ned_mps) * v.broadcast_age_s
+            out[i] = expert_follower_velocity(m_pos[None], np.array([b.yaw_rad]), np.zeros(1),
+                                              np.array([b.vel_cmd_ned_mps]), np.array([[v.pos_ned_m]]),
+                                              np.array([v.slot_offset_frd_m]))[0, 0]
+        return out
+
+
+def test_a_follower_without_broadcasts_holds_its_slot_and_rejoins(tmp_path: Path) -> None:
+    """swarm.link_timeout_s = 1 s; follower 1 hears nothing for 4 s from the first hover (3 s):
+    1 s later it holds where it believed its slot was, the master leaves the hover, the
+    broadcasts return and it rejoins. Headless and SITL alike."""
+    spec = yaml.safe_load((MISSIONS / "tiny.yaml").read_text())
+    spec["swarm"]["link_timeout_s"] = 1.0
+    spec["faults"] = [{"kind": "radio_blackout", "vehicle": 1, "at_hover": 0, "duration_s": 4.0}]
+    mission = parse_mission(yaml.safe_dump(spec), source="tiny + blackout")
+    sitl_log, hl_log = tmp_path / "sitl.mcap", tmp_path / "headless.mcap"
+
+    async def main() -> TrialResult:
+        async with Trial(mission, policy=BroadcastFollower(), speed=math.inf, seed=0, base_port=0,
+                         log_path=sitl_log) as trial:
+            return await trial.run()
+
+    result = asyncio.run(main())
+    assert result.completed and result.failures == [], result.summary()
+    log = FlightLog.create(hl_log, mission=mission, seed=0, speed=0.0, source="sim")
+    try:
+        assert run_headless(mission, follower_policy=BroadcastFollower(), seed=0, log=log).completed
+    finally:
+        log.close()
+    seqs = []
+    for path in (sitl_log, hl_log):
+        data = read_log(path)
+        seq = fault_event_sequence(data)
+        # The fault's own records and the fallback's first hold and rejoin (a natural outage of
+        # more than 1 s later may hold it again: the radio is not the same draw on both sides).
+        head = seq[:4]
+        assert [(k, kind) for _, k, kind in head] == [(1, "fault_start"), (1, "link_timeout"), (1, "fault_end"),
+                                                      (1, "link_regained")], seq
+        t0, t_hold, t_end, t_back = (t for t, _, _ in head)
+        # The newest broadcast was sent at most a step before the blackout; the hold comes once it is
+        # older than 1 s, checked each control step.
+        assert 0.0 < t_hold - t0 <= 1.0 + 2 * CONTROL_S + 1e-6
+        assert 0.0 <= t_back - t_end < 0.5  # the first broadcast delivered after it
+        seqs.append([round(t - t0, 3) for t, _, _ in head])
+        # While it held, it stayed on the held point (it did not follow a master it could not hear).
+        ev = next(m for m in data.topic("/events").messages if m["kind"] == "link_timeout")
+        hold = np.array([float(x) for x in ev["message"].split("NED (")[1].split(")")[0].split(",")])
+        truth = data.vehicle(1, "truth")
+        t_s = truth.t_ns / 1e9
+        sel = (t_s > t_hold + 2.0) & (t_s < t_back)
+        assert sel.sum() > 20
+        assert float(np.linalg.norm(truth.vectors("pos_ned_m")[sel] - hold, axis=1).max()) < 0.6
+        score = score_log(path)
+        assert score["separation_violations"] == 0 and score["min_separation_m"] >= 1.5, score["min_separation_m"]
+        assert score["per_vehicle"][1]["max_position_error_m"] < 6.0  # it rejoined; it did not fly off
+    assert seqs[0] == pytest.approx(seqs[1], abs=0.2), seqs
