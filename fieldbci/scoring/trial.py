@@ -299,9 +299,10 @@ def score_data(data: FlightLogData, *, with_series: bool = False) -> tuple[dict[
             "hovers": [[_r(a / NS, 3), _r(b / NS, 3) if b is not None else None] for a, b in times.hovers],
         },
         "per_vehicle": per_vehicle,
-        "faults": fault_report(data, mission, t, pos, airborne, done.failed) if mission.spec.faults else [],
         "warnings": warnings,
     }
+    if mission.spec.faults:  # what followed each scripted fault (scoring/faults.py); absent without faults
+        scores["faults"] = fault_report(data, mission, t, pos, airborne, done.failed)
     if not done.complete:
         hide_partial(scores, done.whole_window, done.failed)
     series = None
