@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 import yaml
 
@@ -77,3 +78,30 @@ def test_faults_it_cannot_fly_are_a_clear_error(tmp_path: Path) -> None:
     assert proc.returncode == 2
     assert "faults.0.kind: gcs_link_loss is not modelled by the headless runner" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_a_wind_gust_pushes_every_vehicle_and_the_controllers_recover(tmp_path: Path) -> None:
+    """8 m/s from the west for 3 s at the first hover: JSBSim's wind moves every hovering vehicle
+    east (the F450's small drag: about 0.6 N) until its position loop takes it back; the same
+    seed without the gust stays put. (Hover anchors: the same sim times in both runs.)"""
+    gust = {"kind": "wind_gust", "at_hover": 0, "duration_s": 3.0, "vector_ned_mps": [0.0, 8.0, 0.0]}
+    _, calm = _fly(_mission([{**gust, "vector_ned_mps": [0.0, 0.0, 0.0]}]), tmp_path / "calm.mcap")
+    result, data = _fly(_mission([gust]), tmp_path / "gust.mcap")
+    assert result.completed
+    seq = fault_event_sequence(data)
+    assert [(k, kind) for _, k, kind in seq] == [(None, "fault_start"), (None, "fault_end")]
+    t0 = seq[0][0]
+    assert fault_event_sequence(calm)[0][0] == t0
+
+    def east_m(d: Any, k: int) -> tuple[Any, Any]:
+        tr = d.vehicle(k, "truth")
+        return tr.t_ns / 1e9, tr.vectors("pos_ned_m")[:, 1]
+
+    for k in range(4):
+        (t, windy), (t_calm, still) = east_m(data, k), east_m(calm, k)
+        n = min(len(t), len(t_calm))
+        assert np.array_equal(t[:n], t_calm[:n])
+        diff = windy[:n] - still[:n]  # the same flight but for the wind
+        assert np.abs(diff[t[:n] < t0]).max() == 0.0
+        during = diff[(t[:n] > t0) & (t[:n] < t0 + 3.0)]
+        assert 0.05 < during.max() < 1.0, (k, during.max())  # blown downwind, held against it
