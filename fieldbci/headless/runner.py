@@ -269,6 +269,10 @@ class _Trial:
         self.phase = int(Phase.CRUISE)
         self.phase_log("cruise_start")
         while True:
+            if 0 in self.faults.out:  # as SITL's abort: no mission without the master; the others come home
+                self.phase = -1
+                self.event(None, "abort", "master lost: the followers hold, then return and land", "warning")
+                return False
             s = self.state
             t_ns = self.swarm.t_ns
             mpos, myaw = s.pos_ned_m[0], float(s.rpy_rad[0, 2])

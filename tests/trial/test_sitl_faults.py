@@ -298,3 +298,32 @@ def test_a_follower_without_broadcasts_holds_its_slot_and_rejoins(tmp_path: Path
         assert score["separation_violations"] == 0 and score["min_separation_m"] >= 1.5, score["min_separation_m"]
         assert score["per_vehicle"][1]["max_position_error_m"] < 6.0  # it rejoined; it did not fly off
     assert seqs[0] == pytest.approx(seqs[1], abs=0.2), seqs
+
+
+def test_a_dead_master_sends_every_follower_home(tmp_path: Path) -> None:
+    """The master's autopilot dies at the second hover: the trial aborts the mission, every
+    follower comes home and lands, none is left in the air; headless does the same."""
+    mission = _mission([{"kind": "vehicle_crash", "vehicle": 0, "at_hover": 1}])
+    sitl_log, hl_log = tmp_path / "sitl.mcap", tmp_path / "headless.mcap"
+    result = _sitl(mission, sitl_log)
+    assert not result.completed and result.aborted
+    assert result.landed == {0: False, 1: True, 2: True, 3: True}, result.summary()
+    log = FlightLog.create(hl_log, mission=mission, seed=0, speed=0.0, source="sim")
+    try:
+        hl = run_headless(mission, follower_policy="expert", seed=0, log=log)
+    finally:
+        log.close()
+    assert not hl.completed
+    for path in (sitl_log, hl_log):
+        data = read_log(path)
+        assert not data.truncated
+        assert [(k, kind) for _, k, kind in fault_event_sequence(data)] == [
+            (0, "fault_start"), (0, "vehicle_lost"), (0, "crashed")]
+        events = _events(path)
+        abort = next(e for e in events if e["kind"] == "abort")
+        assert "master" in abort["message"]
+        for k in (1, 2, 3):
+            assert data.vehicle(k, "truth").messages[-1]["on_ground"], (path.name, k)
+        score = score_log(path)
+        assert not score["complete"] and score["separation_violations"] == 0 and score["min_separation_m"] >= 1.5
+        assert score["faults"][0]["outcome"] == {"0": "crashed"}
