@@ -34,6 +34,8 @@ def test_shipped_family_policy_headers(algo: str, n: int) -> None:
     path = POLICIES / f"{algo}_{n}.pt"
     header, _actor = load_checkpoint(path)
     assert header["algorithm"] == algo
+    # Every shipped family policy sees the master predicted along the flight plan.
+    assert header["obs"] == "plan", header.get("obs")
     env = header["envelope"]
     assert env["n_followers"] == n and env["n_missions"] == 50
     family_slots = set(load_family(FAMILIES / f"spiral_{n}.yaml").spec.swarm.slots)
