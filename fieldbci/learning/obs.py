@@ -127,8 +127,8 @@ def obs_from_arrays(
         # The heading the plan predicts turns the slot and the master's command with it.
         yaw = np.asarray(prediction.yaw_rad, dtype=np.float64)
         tc, ts = np.cos(prediction.turned_rad), np.sin(prediction.turned_rad)
-        bc_cmd = np.stack([tc * bc_cmd[..., 0] - ts * bc_cmd[..., 1], ts * bc_cmd[..., 0] + tc * bc_cmd[..., 1],
-                           bc_cmd[..., 2] + 0.0 * tc], axis=-1)
+        cmd_n, cmd_e, cmd_d = np.broadcast_arrays(bc_cmd[..., 0], bc_cmd[..., 1], bc_cmd[..., 2], tc)[:3]
+        bc_cmd = np.stack([tc * cmd_n - ts * cmd_e, ts * cmd_n + tc * cmd_e, cmd_d], axis=-1)
         bc_vel = np.asarray(prediction.vel_ned_mps, dtype=np.float64)
     lead = np.broadcast_shapes(
         own_pos.shape[:-1], own_vel.shape[:-1], bc_pos.shape[:-1], bc_vel.shape[:-1], bc_cmd.shape[:-1],

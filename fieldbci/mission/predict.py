@@ -23,14 +23,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fieldbci.core.frames import wrap_pi
+from fieldbci.mission.guidance import Phase
 from fieldbci.mission.loader import Mission
 from fieldbci.mission.path import SpiralPath
-from fieldbci.mission.schema import HoverPoint
 
 # A prediction older than this is not trusted further (the master may have been stopped by
 # a hover that outlasted its nominal time, or lost); the point stays where it got to.
 MAX_PREDICT_S = 30.0
-CRUISE, HOVER = 0, 1  # fieldbci.mission.guidance.Phase values (guidance imports this module's users)
 
 
 @dataclass(frozen=True)
@@ -49,17 +48,18 @@ class FlightPlan:
     """What a follower knows of the master's plan: the path and its speed profile."""
 
     path: SpiralPath
-    hover_s_m: NDArray[np.float64]
-    hovers: tuple[HoverPoint, ...]
+    hover_s_m: NDArray[np.float64]  # arc length of each hover point
+    hover_dur_s: NDArray[np.float64]  # its nominal duration, and 0 for "past the last"
     cruise_speed_mps: float
     accel_mps2: float
 
     @classmethod
     def from_mission(cls, mission: Mission) -> FlightPlan:
         sp = mission.spiral
-        hover = np.array([sp.s_of_fraction(h.at) for h in mission.path.hover_points], dtype=np.float64)
-        return cls(sp, hover, tuple(mission.path.hover_points), float(mission.path.cruise_speed_mps),
-                   float(mission.path.accel_mps2))
+        points = mission.path.hover_points
+        hover = np.array([sp.s_of_fraction(h.at) for h in points], dtype=np.float64)
+        dur = np.array([h.hover_s for h in points] + [0.0], dtype=np.float64)
+        return cls(sp, hover, dur, float(mission.path.cruise_speed_mps), float(mission.path.accel_mps2))
 
     def stop_s_m(self, hover_index: NDArray[np.int64]) -> NDArray[np.float64]:
         """Arc length where the carrot stops next: hover point `hover_index`, or the path's end."""
@@ -71,8 +71,7 @@ class FlightPlan:
 
     def hover_s(self, hover_index: NDArray[np.int64]) -> NDArray[np.float64]:
         """Nominal duration (s) of hover point `hover_index` (0 past the last)."""
-        durations = np.array([h.hover_s for h in self.hovers] + [0.0])
-        return durations[np.clip(hover_index, 0, len(self.hovers))]
+        return self.hover_dur_s[np.clip(hover_index, 0, len(self.hover_s_m))]
 
     def carrot(self, s0_m: NDArray[np.float64], v0_mps: NDArray[np.float64], stop_m: NDArray[np.float64],
                t_s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -123,21 +122,23 @@ class FlightPlan:
         s0 = np.where(planned, s0, 0.0)
         v0 = np.clip(np.nan_to_num(v0), 0.0, self.cruise_speed_mps)
         # A hover that will have ended by now: cruise from rest towards the next stop for the rest.
-        hovering = ph == HOVER
+        hovering = ph == Phase.HOVER
         left_s = np.maximum(self.hover_s(hi) - np.asarray(hover_elapsed_s, dtype=np.float64), 0.0)
         departed = hovering & (age > left_s)
         hi_next = np.where(departed, hi + 1, hi)
         t_move = np.where(departed, age - left_s, age)
         v_start = np.where(hovering, 0.0, v0)
-        moving = planned & ((ph == CRUISE) | departed)
+        moving = planned & ((ph == Phase.CRUISE) | departed)
         s1, v1 = self.carrot(s0, v_start, self.stop_s_m(hi_next), t_move)
         s1 = np.where(moving, s1, s0)
         v1 = np.where(moving, v1, 0.0)
         # The master's offset from the plan as it was sent, carried along.
         p0, p1 = self.path.position_ned(s0), self.path.position_ned(s1)
-        turned = np.where(moving, wrap_pi(self.path.heading_rad(s1) - self.path.heading_rad(s0)), 0.0)
+        tangent1 = self.path.tangent_ned(s1)
+        heading1 = np.arctan2(tangent1[..., 1], tangent1[..., 0])
+        turned = np.where(moving, wrap_pi(heading1 - self.path.heading_rad(s0)), 0.0)
         plan_pos = pos - p0 + p1
-        plan_vel = self.path.tangent_ned(s1) * v1[..., None]
+        plan_vel = tangent1 * v1[..., None]
         straight_pos = pos + vel * age[..., None]
         use = planned[..., None]
         # Holding (a hover, or done): the master stays; its broadcast velocity is noise about zero.
