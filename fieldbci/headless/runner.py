@@ -156,10 +156,22 @@ class _Trial:
             raise _SimTimeUp
 
     def hold_until(self, targets: NDArray[np.float64], yaw: NDArray[np.float64] | None,
-                   done: Callable[[SwarmState], bool], timeout_s: float, what: str) -> bool:
-        """Command position setpoints (n, 3) each control step until `done` or the timeout."""
+                   done: Callable[[SwarmState], bool], timeout_s: float, what: str,
+                   broadcast: bool = False) -> bool:
+        """Command position setpoints (n, 3) each control step until `done` or the timeout;
+        with `broadcast` the master is on the radio meanwhile (the hold before the cruise)."""
         t_end = self.swarm.t_ns + s_to_ns(timeout_s)
+        bcast_period_ns = period_ns(self.mission.radio.broadcast_hz)
+        next_bcast_ns = self.swarm.t_ns
         while True:
+            if broadcast:
+                # As SITL's master, whose broadcast loop starts once it has assembled: the
+                # followers hold their slots with the master's state (at rest, no plan point yet)
+                # fresh when the cruise begins, instead of starting it blind.
+                self.channel.deliver(self.swarm.t_ns)
+                if self.swarm.t_ns >= next_bcast_ns:
+                    self.broadcast(self.state, np.zeros(3), self.swarm.t_ns, None, phase=int(Phase.CRUISE))
+                    next_bcast_ns += bcast_period_ns
             for k in range(self.n):
                 if k in self.faults.out:  # flying its own failsafe
                     continue
@@ -221,7 +233,7 @@ class _Trial:
             # The mission's own settle rule, and nobody still moving.
             return bool(err.max() <= tol and np.linalg.norm(s.vel_ned_mps, axis=1).max() < 0.5)
 
-        self.hold_until(slots0, yaws, settled, m.path.settle_timeout_s + 30.0, "assembly")
+        self.hold_until(slots0, yaws, settled, m.path.settle_timeout_s + 30.0, "assembly", broadcast=True)
 
         finished = self.cruise()
 
@@ -349,13 +361,13 @@ class _Trial:
         return None
 
     def broadcast(self, s: SwarmState, vel_cmd: NDArray[np.float64], t_ns: int,
-                  guidance: MasterGuidance | None = None) -> None:
+                  guidance: MasterGuidance | None = None, phase: int | None = None) -> None:
         # The master broadcasts what it believes of itself (its estimate), as in SITL.
         path_s_m, path_speed_mps, hover_index, hover_elapsed_s = plan_fields(guidance)
         msg = MasterBroadcast(
             t_sent_ns=t_ns, pos_ned_m=_t3(self.nav.position(s.pos_ned_m[0:1])[0]),
             vel_ned_mps=_t3(self.nav.velocity(s.vel_ned_mps[0:1])[0]),
-            yaw_rad=float(s.rpy_rad[0, 2]), vel_cmd_ned_mps=_t3(vel_cmd), phase=int(self.phase),
+            yaw_rad=float(s.rpy_rad[0, 2]), vel_cmd_ned_mps=_t3(vel_cmd), phase=int(self.phase if phase is None else phase),
             path_s_m=path_s_m, path_speed_mps=path_speed_mps, hover_index=hover_index,
             hover_elapsed_s=hover_elapsed_s,
         )

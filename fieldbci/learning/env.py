@@ -58,6 +58,10 @@ F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
 
 
+FAR_START_VERTICAL = 0.3
+"""Vertical share of a recovery start's direction: far off in height would start near the ground."""
+
+
 @dataclass(frozen=True)
 class EnvConfig:
     """Configuration of `FormationEnv`. All randomisation is drawn from `seed`."""
@@ -74,6 +78,13 @@ class EnvConfig:
     """Std of each follower's initial displacement from its slot (m, per axis)."""
     start_vel_std_mps: float = 0.5
     """Std of each follower's initial velocity (m/s, per axis); the master starts at rest."""
+    far_start_fraction: float = 0.0
+    """Fraction of followers that start far from their slot instead (recovery starts): in a
+    random direction (vertical part scaled by `FAR_START_VERTICAL`), at a distance uniform in
+    [0, `far_start_max_m`]. Without them an episode almost never shows a follower tens of metres
+    off its slot with a stale broadcast, which is where a field trial loses one."""
+    far_start_max_m: float = 25.0
+    """Largest distance of a recovery start from its slot (m)."""
     gust_std_max_mps: float = 0.5
     """Per episode, gust std ~ U(0, this) is added to the mission's `gust_std_mps`."""
     gust_tau_s: float = 2.0
@@ -113,6 +124,8 @@ class EnvConfig:
             raise ValueError("EnvConfig: n_envs and horizon_steps must be >= 1")
         if not 0.0 <= self.extra_loss_prob <= 1.0:
             raise ValueError("EnvConfig: extra_loss_prob must be in [0, 1]")
+        if not 0.0 <= self.far_start_fraction <= 1.0 or not self.far_start_max_m >= 0.0:
+            raise ValueError("EnvConfig: far_start_fraction must be in [0, 1] and far_start_max_m >= 0")
         if self.obs not in OBS_KINDS:
             raise ValueError(f"EnvConfig: obs must be one of {', '.join(OBS_KINDS)}, got {self.obs!r}")
 
@@ -232,7 +245,15 @@ class FormationEnv:
         self.m_yaw[mask] = yaw0
         self.m_yaw_rate[mask] = 0.0
         slots = slot_positions_ned(pos0, yaw0, self.offsets_frd_m)  # (k, N, 3)
-        self.f_pos[mask] = slots + rng.normal(0.0, c.start_offslot_std_m, size=(k, n, 3))
+        f_pos = slots + rng.normal(0.0, c.start_offslot_std_m, size=(k, n, 3))
+        if c.far_start_fraction > 0.0:  # drawn only when asked: older configs keep their streams
+            far = rng.random((k, n)) < c.far_start_fraction
+            away = rng.normal(size=(k, n, 3))
+            away[..., 2] *= FAR_START_VERTICAL
+            away *= rng.uniform(0.0, c.far_start_max_m, size=(k, n, 1)) / np.maximum(
+                np.linalg.norm(away, axis=-1, keepdims=True), 1e-9)
+            f_pos = np.where(far[..., None], slots + away, f_pos)
+        self.f_pos[mask] = f_pos
         self.f_vel[mask] = rng.normal(0.0, c.start_vel_std_mps, size=(k, n, 3))
         self.acc[mask] = 0.0
         self._err_cache = None

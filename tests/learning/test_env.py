@@ -141,3 +141,23 @@ def test_partial_auto_reset_leaves_other_envs_alone(tiny: Mission) -> None:
     np.testing.assert_array_equal(r.master_cmd[1:], r_ref.master_cmd[1:])
     np.testing.assert_array_equal(r.final_obs[1:], r_ref.obs[1:])
     assert np.all(r.obs[0, :, HAS] == 0.0) and np.all(env.last_action[0] == 0.0)
+
+
+
+def test_recovery_starts_put_that_fraction_far_off_their_slot(spiral5: Mission) -> None:
+    near = FormationEnv(spiral5, EnvConfig(n_envs=200, horizon_steps=40, seed=3))
+    near.reset()
+    far_cfg = EnvConfig(n_envs=200, horizon_steps=40, seed=3, far_start_fraction=0.5, far_start_max_m=20.0)
+    far = FormationEnv(spiral5, far_cfg)
+    far.reset()
+    e_near, e_far = near._slot_errors(), far._slot_errors()
+    # 1 m per axis near the slot: practically never 6 m off; half the followers uniform in 0-20 m
+    # (about 70 % of those beyond 6 m once the near-slot jitter is added).
+    assert float((e_near > 6.0).mean()) < 0.01
+    assert 0.28 < float((e_far > 6.0).mean()) < 0.42
+    assert float(e_far.max()) < 20.0 + 5.0
+    again = FormationEnv(spiral5, far_cfg)
+    again.reset()
+    np.testing.assert_array_equal(again._slot_errors(), e_far)
+    with pytest.raises(ValueError, match="far_start_fraction"):
+        EnvConfig(far_start_fraction=1.5)
