@@ -50,6 +50,7 @@ class FollowerController:
             bind(fleet.mission)
         self.offset_frd_m = fleet.offsets_frd_m[k - 1]
         self.prev_action: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self.cruise_start_ns: int | None = None  # set at the policy's first step
         self.latency_s: list[float] = []
         self.cycles = float(compute_cycles(fleet.mission.compute.sample_bits,
                                            fleet.mission.compute.workload_cycles_per_bit))
@@ -101,6 +102,7 @@ class FollowerController:
             last_broadcast=b,
             broadcast_age_s=age,
             prev_action_ned_mps=self.prev_action,
+            cruise_start_ns=self.cruise_start_ns,
         )
 
     def _act(self, view: FollowerView) -> tuple[np.ndarray, float, float]:
@@ -154,6 +156,7 @@ class FollowerController:
     async def _fly_policy(self, ticker: Ticker, t: int) -> None:
         """The policy each control step from step `t` until the master's cruise is done."""
         fleet, link = self.fleet, self.link
+        self.cruise_start_ns = t  # the go, as every view tells the policy
         while not fleet.cruise_done.is_set():
             check_link(fleet, link, offboard=True)
             view = self._view(t)

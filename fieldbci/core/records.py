@@ -69,3 +69,6 @@ class FollowerView:
     last_broadcast: MasterBroadcast | None  # newest delivered, None before the first
     broadcast_age_s: float  # t_ns - last_broadcast.t_sent_ns in s; inf when none
     prev_action_ned_mps: tuple[float, float, float]
+    # The control step at which this follower saw the cruise start (its policy's first step):
+    # the mission's "go". None where unknown (a policy tested on views alone).
+    cruise_start_ns: int | None = None

@@ -129,6 +129,7 @@ class _Trial:
             raise FieldbciError("faults: the headless runner flies scripted faults with workers=1 only")
         self.faults = HeadlessFaults(self, seed)  # the mission's `faults:` (headless/faults.py)
         self.phase = -1  # guidance phase during cruise; -1 outside it
+        self.cruise_start_ns: int | None = None  # the followers' go (FollowerView.cruise_start_ns)
         self._steps = 0
 
     # --- stepping ------------------------------------------------------------------------
@@ -274,6 +275,7 @@ class _Trial:
         bcast_period_ns = period_ns(m.radio.broadcast_hz)
         next_bcast_ns = self.swarm.t_ns
         t0_ns = self.swarm.t_ns
+        self.cruise_start_ns = t0_ns
         hold_pos = self.state.pos_ned_m[1:].copy()
         prev_action = np.zeros((self.nf, 3))
         settled_logged = -1
@@ -402,6 +404,7 @@ class _Trial:
                 t_ns=s.t_ns, follower_index=i, pos_ned_m=_t3(gps[i]), vel_ned_mps=_t3(vel[i]),
                 yaw_rad=float(s.rpy_rad[i + 1, 2]), slot_offset_frd_m=_t3(self.offsets[i]),
                 last_broadcast=latest, broadcast_age_s=age, prev_action_ned_mps=_t3(prev_action[i]),
+                cruise_start_ns=self.cruise_start_ns,
             ))
             yaws.append(None if latest is None else latest.yaw_rad)
         act = np.asarray(self.policy.act(views), dtype=np.float64)

@@ -61,6 +61,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from fieldbci.core.records import FollowerView
+from fieldbci.core.units import ns_to_s
+from fieldbci.mission.guidance import Phase
 from fieldbci.mission.predict import FlightPlan, PlanPrediction
 
 OBS_VERSION = 1
@@ -227,10 +229,11 @@ def build_obs(
     has_broadcast: ArrayLike, age_s: ArrayLike, slot_offset_frd_m: ArrayLike, *,
     plan: FlightPlan | None = None, bc_path_s_m: ArrayLike | None = None,
     bc_path_speed_mps: ArrayLike | None = None, bc_hover_index: ArrayLike | None = None,
-    bc_hover_elapsed_s: ArrayLike | None = None,
+    bc_hover_elapsed_s: ArrayLike | None = None, predict_age_s: ArrayLike | None = None,
 ) -> NDArray[np.float32]:
     """Observations of layout `kind` from the same inputs (the raw layout ignores command and
-    phase; the plan layout also needs `plan` and the broadcast's plan fields)."""
+    phase; the plan layout also needs `plan` and the broadcast's plan fields, and predicts over
+    `predict_age_s` where given, else over the message's age)."""
     if kind == "raw":
         return raw_obs_from_arrays(
             own_pos_ned_m, own_vel_ned_mps, bc_pos_ned_m, bc_vel_ned_mps, bc_yaw_rad, has_broadcast,
@@ -243,7 +246,8 @@ def build_obs(
                 or bc_hover_elapsed_s is None):
             raise ValueError(f"the {kind} observation needs the mission's flight plan and the broadcast's plan fields")
         prediction = plan.predict(bc_pos_ned_m, bc_vel_ned_mps, bc_yaw_rad, bc_path_s_m, bc_path_speed_mps,
-                                  bc_hover_index, bc_phase, age_s, bc_hover_elapsed_s)
+                                  bc_hover_index, bc_phase, age_s if predict_age_s is None else predict_age_s,
+                                  bc_hover_elapsed_s)
     return obs_from_arrays(
         own_pos_ned_m, own_vel_ned_mps, bc_pos_ned_m, bc_vel_ned_mps, bc_yaw_rad, bc_cmd_ned_mps,
         bc_phase, has_broadcast, age_s, slot_offset_frd_m, prediction,
@@ -268,6 +272,7 @@ def obs_from_views(views: Sequence[FollowerView], kind: str = DEFAULT_OBS_KIND,
     bc_hover_t = np.zeros(n)
     has = np.zeros(n, dtype=bool)
     age = np.full(n, AGE_CLIP_S)
+    predict_age = np.full(n, AGE_CLIP_S)
     offset = np.zeros((n, 3))
     for i, v in enumerate(views):
         own_pos[i] = v.pos_ned_m
@@ -284,6 +289,16 @@ def obs_from_views(views: Sequence[FollowerView], kind: str = DEFAULT_OBS_KIND,
             bc_s[i], bc_speed[i], bc_hover[i] = b.path_s_m, b.path_speed_mps, b.hover_index
             bc_hover_t[i] = b.hover_elapsed_s
             age[i] = v.broadcast_age_s if math.isfinite(v.broadcast_age_s) else AGE_CLIP_S
+            predict_age[i] = age[i]
+            if (kind in PLAN_KINDS and not math.isfinite(b.path_s_m) and v.cruise_start_ns is not None
+                    and v.t_ns >= v.cruise_start_ns):
+                # The newest broadcast is from the hold before the cruise (no plan point), but the
+                # follower knows the cruise has started: the master left its hold then, from rest at
+                # the plan's start. Without this, a follower whose link drops at the go predicts a
+                # master still holding and falls back into the slot behind it.
+                bc_s[i], bc_speed[i], bc_hover[i], bc_hover_t[i] = 0.0, 0.0, 0, 0.0
+                bc_phase[i] = int(Phase.CRUISE)
+                predict_age[i] = ns_to_s(v.t_ns - v.cruise_start_ns)
     return build_obs(kind, own_pos, own_vel, bc_pos, bc_vel, bc_yaw, bc_cmd, bc_phase, has, age, offset,
                      plan=plan, bc_path_s_m=bc_s, bc_path_speed_mps=bc_speed, bc_hover_index=bc_hover,
-                     bc_hover_elapsed_s=bc_hover_t)
+                     bc_hover_elapsed_s=bc_hover_t, predict_age_s=predict_age)

@@ -3,6 +3,7 @@ policy runtime build the same features from the same broadcast; a plan policy ne
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -103,3 +104,37 @@ def test_a_plan_policy_needs_its_mission(tiny: Mission, tmp_path: Path) -> None:
     want = res.actor(torch.from_numpy(obs_from_views([_view(bc, 0.5, (-3.0, 0.0, -20.0))], "plan",
                                                      FlightPlan.from_mission(tiny))))
     np.testing.assert_allclose(got, want.detach().double().numpy(), rtol=1e-5, atol=1e-6)
+
+
+def test_after_the_go_a_hold_broadcast_predicts_the_master_leaving_from_rest(spiral5: Mission) -> None:
+    plan = FlightPlan.from_mission(spiral5)
+    sp = spiral5.spiral
+    p_start = sp.position_ned(np.array([0.0]))[0]
+    yaw0 = float(sp.heading_rad(np.array([0.0]))[0])
+    # The master's last broadcast from its hold before the cruise: at rest, no plan point.
+    hold = MasterBroadcast(0, tuple(p_start), (0.0, 0.0, 0.0), yaw0, (0.0, 0.0, 0.0), int(Phase.CRUISE))
+    go_ns, t_ns = 500_000_000, 3_500_000_000  # the cruise started 0.5 s after it; 3 s of cruise since
+    age = t_ns / 1e9
+    own = (float(p_start[0]), float(p_start[1]), float(p_start[2]))
+
+    def view(go: int | None) -> FollowerView:
+        return FollowerView(t_ns=t_ns, follower_index=0, pos_ned_m=own, vel_ned_mps=(0.0, 0.0, 0.0), yaw_rad=0.0,
+                            slot_offset_frd_m=(0.0, 0.0, 0.0), last_broadcast=hold, broadcast_age_s=age,
+                            prev_action_ned_mps=(0.0, 0.0, 0.0), cruise_start_ns=go)
+
+    o_go, o_blind = (obs_from_views([view(g)], "plan", plan)[0] for g in (go_ns, None))
+    # 3 s of the guidance's 1.5 m/s^2 ramp from rest along the plan: 6.75 m, at 4.5 m/s.
+    s1, v1 = plan.carrot(np.array([0.0]), np.array([0.0]), plan.stop_s_m(np.array([0])), np.array([3.0]))
+    want = sp.position_ned(s1)[0] - p_start
+    assert 6.0 < float(s1[0]) < 7.0 and 4.0 < float(v1[0]) < 5.0
+    np.testing.assert_allclose(o_go[0:3], want, atol=1e-3)
+    assert float(np.linalg.norm(o_go[3:6])) == pytest.approx(float(v1[0]), abs=1e-3)
+    assert o_go[IDX["age_s"]] == pytest.approx(min(age, 5.0))  # the age is still the message's
+    # Without the go the hold is all it knows: the master still there, at rest.
+    assert float(np.linalg.norm(o_blind[0:3])) < 1e-6 and float(np.linalg.norm(o_blind[3:6])) < 1e-6
+    # A broadcast with a plan point is predicted from it, go or not.
+    cruising = MasterBroadcast(0, tuple(p_start), (0.0, 0.0, 0.0), yaw0, (0.0, 0.0, 0.0), int(Phase.CRUISE),
+                               path_s_m=0.0, path_speed_mps=0.0, hover_index=0)
+    a = obs_from_views([dataclasses.replace(view(go_ns), last_broadcast=cruising)], "plan", plan)[0]
+    b = obs_from_views([dataclasses.replace(view(None), last_broadcast=cruising)], "plan", plan)[0]
+    np.testing.assert_array_equal(a, b)
