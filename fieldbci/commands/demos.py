@@ -27,7 +27,7 @@ def register(subparsers: Any) -> None:
                    help="extra independent broadcast loss probability, on top of the mission's radio.extra_loss (docs/radio.md)")
     p.add_argument("--noise", type=float, default=0.0,
                    help="std (m/s) of DART noise on the executed action, Gauss-Markov with a 1 s correlation time; labels stay clean")
-    p.add_argument("--obs", choices=("engineered", "raw", "plan"), default="engineered", help="observation layout to record")
+    p.add_argument("--obs", choices=("engineered", "raw", "plan", "plan_cmd"), default="engineered", help="observation layout to record")
     p.add_argument("--far-start", type=float, default=0.0, metavar="FRACTION",
                    help="fraction of followers that start an episode far off their slot (recovery starts; default 0)")
     p.add_argument("--far-start-max-m", type=float, default=EnvConfig.far_start_max_m, metavar="M",

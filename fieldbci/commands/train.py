@@ -34,8 +34,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--horizon", type=int, default=EnvConfig.horizon_steps, help="control steps per episode")
     p.add_argument("--extra-loss", type=float, default=0.0,
                    help="extra independent broadcast loss probability, on top of the mission's radio.extra_loss (docs/radio.md)")
-    p.add_argument("--obs", choices=("engineered", "raw", "plan"), default="engineered",
-                   help="observation layout, stored in the checkpoint (raw: the broadcast as delivered, no dead-reckoning, command or phase; plan: the master predicted along the mission's flight plan)")
+    p.add_argument("--obs", choices=("engineered", "raw", "plan", "plan_cmd"), default="engineered",
+                   help="observation layout, stored in the checkpoint (raw: the broadcast as delivered, no dead-reckoning, command or phase; plan: the master predicted along the mission's flight plan; plan_cmd: its command and phase predicted too)")
     p.add_argument("--far-start", type=float, default=0.0, metavar="FRACTION",
                    help="fraction of followers that start an episode far off their slot (recovery starts; default 0)")
     p.add_argument("--far-start-max-m", type=float, default=EnvConfig.far_start_max_m, metavar="M",

@@ -50,6 +50,10 @@ policy must carry what it needs between messages itself.
   6-8 the broadcast command turned by the heading change the plan predicts, 14-15 and 19-21
   the predicted heading. A broadcast without a plan point (before the cruise) falls back to the
   straight line. The policy needs the mission's plan at run time (`LearnedPolicy.bind_mission`).
+* `plan_cmd` (the same names and order): as `plan`, and the master's command (6-8) and phase
+  (22-24) are predicted too: the broadcast command plus the change of the plan's velocity since
+  the message, and the phase the plan puts the master in now. Under `plan` a follower whose link
+  drops as the master leaves a hover keeps seeing "hover, 0 m/s" while its slot runs away.
 """
 
 from __future__ import annotations
@@ -86,8 +90,8 @@ RAW_LAYOUT: tuple[str, ...] = (
     "age_s", "has_broadcast", "yaw_cos", "yaw_sin",
     "slot_f_m", "slot_r_m", "slot_d_m",
 )
-OBS_KINDS: tuple[str, ...] = ("engineered", "raw", "plan")
-PLAN_KINDS: tuple[str, ...] = ("plan",)  # layouts that need the mission's flight plan
+OBS_KINDS: tuple[str, ...] = ("engineered", "raw", "plan", "plan_cmd")
+PLAN_KINDS: tuple[str, ...] = ("plan", "plan_cmd")  # layouts that need the mission's flight plan
 DEFAULT_OBS_KIND = "engineered"
 
 POS_CLIP_M = 20.0
@@ -107,13 +111,15 @@ def obs_from_arrays(
     age_s: ArrayLike,
     slot_offset_frd_m: ArrayLike,
     prediction: PlanPrediction | None = None,
+    predict_command: bool = False,
 ) -> NDArray[np.float32]:
     """Observations (..., OBS_DIM) float32 from arrays that broadcast against each other.
 
     Vectors are (..., 3), scalars (...): e.g. (E, N, 3) and (E, N) in the env, (N, 3) and
     (N,) in the runtime. `slot_offset_frd_m` may be (N, 3). Where `has_broadcast` is False
     the broadcast fields are ignored (may hold anything finite). With `prediction` (the
-    `plan` layout) the master's state now is that prediction instead of a straight line.
+    `plan` layouts) the master's state now is that prediction instead of a straight line;
+    `predict_command` (`plan_cmd`) also predicts its command and phase.
     """
     own_pos = np.asarray(own_pos_ned_m, dtype=np.float64)
     own_vel = np.asarray(own_vel_ned_mps, dtype=np.float64)
@@ -132,6 +138,12 @@ def obs_from_arrays(
         cmd_n, cmd_e, cmd_d = np.broadcast_arrays(bc_cmd[..., 0], bc_cmd[..., 1], bc_cmd[..., 2], tc)[:3]
         bc_cmd = np.stack([tc * cmd_n - ts * cmd_e, ts * cmd_n + tc * cmd_e, cmd_d], axis=-1)
         bc_vel = np.asarray(prediction.vel_ned_mps, dtype=np.float64)
+        if predict_command:
+            # plan_cmd: the command the master flies now, not the one it sent (a message from a
+            # hover says 0 m/s long after the master has ramped up to cruise speed).
+            assert prediction.vel_change_ned_mps is not None and prediction.phase is not None
+            bc_cmd = bc_cmd + prediction.vel_change_ned_mps
+            phase = np.asarray(prediction.phase, dtype=np.int64)
     lead = np.broadcast_shapes(
         own_pos.shape[:-1], own_vel.shape[:-1], bc_pos.shape[:-1], bc_vel.shape[:-1], bc_cmd.shape[:-1],
         offset.shape[:-1], has.shape, yaw.shape, age_a.shape, phase.shape,
@@ -174,7 +186,7 @@ def obs_from_arrays(
 
 def obs_layout(kind: str) -> tuple[str, ...]:
     """The feature names of observation layout `kind` (`OBS_KINDS`)."""
-    if kind in ("engineered", "plan"):
+    if kind in ("engineered", *PLAN_KINDS):
         return OBS_LAYOUT
     if kind == "raw":
         return RAW_LAYOUT
@@ -250,7 +262,7 @@ def build_obs(
                                   bc_hover_elapsed_s)
     return obs_from_arrays(
         own_pos_ned_m, own_vel_ned_mps, bc_pos_ned_m, bc_vel_ned_mps, bc_yaw_rad, bc_cmd_ned_mps,
-        bc_phase, has_broadcast, age_s, slot_offset_frd_m, prediction,
+        bc_phase, has_broadcast, age_s, slot_offset_frd_m, prediction, predict_command=kind == "plan_cmd",
     )
 
 

@@ -41,6 +41,10 @@ class PlanPrediction:
     yaw_rad: NDArray[np.float64]
     vel_ned_mps: NDArray[np.float64]
     turned_rad: NDArray[np.float64]
+    # How much the plan's velocity changed since the message (the carrot's speed then and now,
+    # along the path now), and the phase the plan puts the master in now.
+    vel_change_ned_mps: NDArray[np.float64] | None = None
+    phase: NDArray[np.int64] | None = None
 
 
 @dataclass(frozen=True)
@@ -145,4 +149,8 @@ class FlightPlan:
         held = (planned & ~moving)[..., None]
         out_pos = np.where(use, np.where(held, pos, plan_pos), straight_pos)
         out_vel = np.where(use, np.where(held, vel, plan_vel), vel)
-        return PlanPrediction(out_pos, wrap_pi(yaw + turned), out_vel, turned)
+        change = np.where(moving[..., None], tangent1 * (v1 - v_start)[..., None], 0.0)
+        # Moving until the carrot stops at the next hover point (the last one ends the path).
+        arrived = moving & (v1 <= 1e-9) & (s1 >= self.stop_s_m(hi_next) - 1e-6)
+        phase_now = np.where(moving, np.where(arrived, int(Phase.HOVER), int(Phase.CRUISE)), ph)
+        return PlanPrediction(out_pos, wrap_pi(yaw + turned), out_vel, turned, change, phase_now)

@@ -61,8 +61,9 @@ def test_plan_slot_error_follows_the_turn(spiral5: Mission) -> None:
         obs_from_views([_view(bc, age, tuple(own))], "plan")
 
 
-def test_env_and_runtime_build_the_same_plan_observation(spiral5: Mission) -> None:
-    env = FormationEnv(spiral5, EnvConfig(n_envs=2, horizon_steps=60, seed=4, obs="plan"))
+@pytest.mark.parametrize("kind", ["plan", "plan_cmd"])
+def test_env_and_runtime_build_the_same_plan_observation(spiral5: Mission, kind: str) -> None:
+    env = FormationEnv(spiral5, EnvConfig(n_envs=2, horizon_steps=60, seed=4, obs=kind))
     env.reset()
     for _ in range(40):
         r = env.step(env.expert_action)
@@ -84,7 +85,7 @@ def test_env_and_runtime_build_the_same_plan_observation(spiral5: Mission) -> No
             vel = env.f_vel[e, i] + env.nav.vel_err_mps[e, 1 + i]
             views.append(FollowerView(0, i, tuple(gps), tuple(vel), 0.0, tuple(env.offsets_frd_m[i]), bc, age,
                                       (0.0, 0.0, 0.0)))
-        np.testing.assert_allclose(obs_from_views(views, "plan", plan), r.obs[e], atol=2e-4)
+        np.testing.assert_allclose(obs_from_views(views, kind, plan), r.obs[e], atol=2e-4)
 
 
 def test_a_plan_policy_needs_its_mission(tiny: Mission, tmp_path: Path) -> None:
@@ -138,3 +139,32 @@ def test_after_the_go_a_hold_broadcast_predicts_the_master_leaving_from_rest(spi
     a = obs_from_views([dataclasses.replace(view(go_ns), last_broadcast=cruising)], "plan", plan)[0]
     b = obs_from_views([dataclasses.replace(view(None), last_broadcast=cruising)], "plan", plan)[0]
     np.testing.assert_array_equal(a, b)
+
+
+def test_plan_cmd_predicts_the_command_and_phase_after_a_hover_ends(spiral5: Mission) -> None:
+    plan = FlightPlan.from_mission(spiral5)
+    sp = spiral5.spiral
+    h_s = float(plan.stop_s_m(np.array([0]))[0])  # hover point 0
+    p_h = sp.position_ned(np.array([h_s]))[0]
+    yaw_h = float(sp.heading_rad(np.array([h_s]))[0])
+    hover_s = float(plan.hover_s(np.array([0]))[0])
+    # Sent 1 s before the hover's nominal end, read 4 s later: 3 s of the ramp out of it.
+    bc = MasterBroadcast(0, tuple(p_h), (0.0, 0.0, 0.0), yaw_h, (0.0, 0.0, 0.0), int(Phase.HOVER),
+                         path_s_m=h_s, path_speed_mps=0.0, hover_index=0, hover_elapsed_s=hover_s - 1.0)
+    view = _view(bc, 4.0, tuple(p_h))
+    o_plan = obs_from_views([view], "plan", plan)[0]
+    o_cmd = obs_from_views([view], "plan_cmd", plan)[0]
+    s1, v1 = plan.carrot(np.array([h_s]), np.array([0.0]), plan.stop_s_m(np.array([1])), np.array([3.0]))
+    want = sp.tangent_ned(s1)[0] * v1[0]
+    assert 4.0 < float(v1[0]) < 5.0
+    # Both predict where the master is and how fast it goes ...
+    np.testing.assert_allclose(o_plan[0:6], o_cmd[0:6], atol=1e-6)
+    np.testing.assert_allclose(o_cmd[3:6], want, atol=1e-3)
+    # ... but only plan_cmd says it now flies that (plan: the hover's 0 m/s and "hover").
+    cmd = slice(IDX["master_cmd_n_mps"], IDX["master_cmd_d_mps"] + 1)
+    np.testing.assert_allclose(o_cmd[cmd], want, atol=1e-3)
+    assert float(np.linalg.norm(o_plan[cmd])) < 1e-6
+    assert (o_plan[IDX["phase_hover"]], o_cmd[IDX["phase_hover"]], o_cmd[IDX["phase_cruise"]]) == (1.0, 0.0, 1.0)
+    # A fresh message: the two layouts are one.
+    fresh = _view(dataclasses.replace(bc, hover_elapsed_s=1.0), 0.05, tuple(p_h))
+    np.testing.assert_array_equal(obs_from_views([fresh], "plan", plan), obs_from_views([fresh], "plan_cmd", plan))
