@@ -28,6 +28,8 @@ def register(subparsers: Any) -> None:
     p.add_argument("--noise", type=float, default=0.0,
                    help="std (m/s) of DART noise on the executed action, Gauss-Markov with a 1 s correlation time; labels stay clean")
     p.add_argument("--obs", choices=("engineered", "raw", "plan", "plan_cmd"), default="engineered", help="observation layout to record")
+    p.add_argument("--expert", choices=("truth", "telemetry"), default="truth",
+                   help="what the demonstrating expert flies by: the world's truth (default) or the vehicles' own position estimates, as expert-telemetry")
     p.add_argument("--far-start", type=float, default=0.0, metavar="FRACTION",
                    help="fraction of followers that start an episode far off their slot (recovery starts; default 0)")
     p.add_argument("--far-start-max-m", type=float, default=EnvConfig.far_start_max_m, metavar="M",
@@ -51,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
         raise FieldbciError(f"--far-start-max-m must be >= 0, got {args.far_start_max_m}")
     t0 = time.perf_counter()
     cfg = EnvConfig(horizon_steps=args.horizon, extra_loss_prob=args.extra_loss, obs=args.obs,
-                    far_start_fraction=args.far_start, far_start_max_m=args.far_start_max_m)
+                    far_start_fraction=args.far_start, far_start_max_m=args.far_start_max_m,
+                    expert_source=args.expert)
     demos = record_set_demos(missions, args.episodes, env_config=cfg, seed=args.seed, noise_std_mps=args.noise)
     path = demos.save(args.out)
     over = "" if len(missions) == 1 else f" over {len(missions)} missions"

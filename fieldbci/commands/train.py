@@ -36,6 +36,8 @@ def register(subparsers: Any) -> None:
                    help="extra independent broadcast loss probability, on top of the mission's radio.extra_loss (docs/radio.md)")
     p.add_argument("--obs", choices=("engineered", "raw", "plan", "plan_cmd"), default="engineered",
                    help="observation layout, stored in the checkpoint (raw: the broadcast as delivered, no dead-reckoning, command or phase; plan: the master predicted along the mission's flight plan; plan_cmd: its command and phase predicted too)")
+    p.add_argument("--expert", choices=("truth", "telemetry"), default="truth",
+                   help="what the demonstrating expert flies by: the world's truth (default) or the vehicles' own position estimates, as expert-telemetry")
     p.add_argument("--far-start", type=float, default=0.0, metavar="FRACTION",
                    help="fraction of followers that start an episode far off their slot (recovery starts; default 0)")
     p.add_argument("--far-start-max-m", type=float, default=EnvConfig.far_start_max_m, metavar="M",
@@ -77,7 +79,8 @@ def run(args: argparse.Namespace) -> int:
     opts = TrainOptions(
         algo=args.algo, total_env_steps=args.steps, seed=args.seed,
         env=EnvConfig(n_envs=args.envs, horizon_steps=args.horizon, extra_loss_prob=args.extra_loss, obs=args.obs,
-                    far_start_fraction=args.far_start, far_start_max_m=args.far_start_max_m),
+                    far_start_fraction=args.far_start, far_start_max_m=args.far_start_max_m,
+                    expert_source=args.expert),
         demo_episodes=args.demo_episodes, demo_noise_mps=args.demo_noise, algo_config=algo_config, eval_every_iters=args.eval_every,
         threads=args.threads,
     )

@@ -58,6 +58,7 @@ F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
 
 
+EXPERT_SOURCES: tuple[str, ...] = ("truth", "telemetry")
 FAR_START_VERTICAL = 0.3
 """Vertical share of a recovery start's direction: far off in height would start near the ground."""
 
@@ -85,6 +86,12 @@ class EnvConfig:
     off its slot with a stale broadcast, which is where a field trial loses one."""
     far_start_max_m: float = 25.0
     """Largest distance of a recovery start from its slot (m)."""
+    expert_source: str = "truth"
+    """What the demonstrating expert flies by: `truth` (the world's positions) or `telemetry`
+    (the master's and the follower's own position estimates, as `expert-telemetry` in the
+    runners). A follower never sees truth, so imitating a truth expert from noisy inputs learns
+    its gain shrunk by the noise (the regression-dilution of BC); the telemetry expert's labels
+    carry the same estimation errors as the observation."""
     gust_std_max_mps: float = 0.5
     """Per episode, gust std ~ U(0, this) is added to the mission's `gust_std_mps`."""
     gust_tau_s: float = 2.0
@@ -124,6 +131,8 @@ class EnvConfig:
             raise ValueError("EnvConfig: n_envs and horizon_steps must be >= 1")
         if not 0.0 <= self.extra_loss_prob <= 1.0:
             raise ValueError("EnvConfig: extra_loss_prob must be in [0, 1]")
+        if self.expert_source not in EXPERT_SOURCES:
+            raise ValueError(f"EnvConfig: expert_source must be one of {', '.join(EXPERT_SOURCES)}, got {self.expert_source!r}")
         if not 0.0 <= self.far_start_fraction <= 1.0 or not self.far_start_max_m >= 0.0:
             raise ValueError("EnvConfig: far_start_fraction must be in [0, 1] and far_start_max_m >= 0")
         if self.obs not in OBS_KINDS:
@@ -437,8 +446,11 @@ class FormationEnv:
             self.offsets_frd_m, plan=self.plan, bc_path_s_m=b["path_s"], bc_path_speed_mps=b["path_v"],
             bc_hover_index=b["hover"], bc_hover_elapsed_s=b["hover_t"],
         )
+        m_pos, f_pos = self.m_pos, self.f_pos
+        if self.config.expert_source == "telemetry":
+            m_pos, f_pos = self.m_pos + nav.pos_err_m[:, 0], gps
         expert = expert_follower_velocity(
-            self.m_pos, self.m_yaw, self.m_yaw_rate, self.m_cmd, self.f_pos, self.offsets_frd_m,
+            m_pos, self.m_yaw, self.m_yaw_rate, self.m_cmd, f_pos, self.offsets_frd_m,
             self.config.max_speed_mps,
         ).astype(np.float32)
         if mask.all():
