@@ -6,6 +6,7 @@ import pytest
 from fieldbci.learning.env import EnvConfig, FormationEnv
 from fieldbci.learning.obs import OBS_DIM, OBS_LAYOUT
 from fieldbci.mission import Mission
+from fieldbci.mission.formation import expert_follower_velocity
 
 AGE = OBS_LAYOUT.index("age_s")
 HAS = OBS_LAYOUT.index("has_broadcast")
@@ -161,3 +162,22 @@ def test_recovery_starts_put_that_fraction_far_off_their_slot(spiral5: Mission) 
     np.testing.assert_array_equal(again._slot_errors(), e_far)
     with pytest.raises(ValueError, match="far_start_fraction"):
         EnvConfig(far_start_fraction=1.5)
+
+
+def test_telemetry_expert_flies_by_the_estimates(spiral5: Mission) -> None:
+    truth = FormationEnv(spiral5, EnvConfig(n_envs=8, horizon_steps=40, seed=5))
+    tele = FormationEnv(spiral5, EnvConfig(n_envs=8, horizon_steps=40, seed=5, expert_source="telemetry"))
+    truth.reset(), tele.reset()
+    for _ in range(20):
+        a = truth.expert_action
+        truth.step(a), tele.step(a)  # the same world: only the labels differ
+    np.testing.assert_array_equal(truth.f_pos, tele.f_pos)
+    nav = tele.nav
+    want = expert_follower_velocity(tele.m_pos + nav.pos_err_m[:, 0], tele.m_yaw, tele.m_yaw_rate, tele.m_cmd,
+                                    tele.f_pos + nav.pos_err_m[:, 1:], tele.offsets_frd_m, tele.config.max_speed_mps)
+    np.testing.assert_allclose(tele.expert_action, want, atol=1e-5)
+    # The labels differ by the law's gain times the relative estimation error (0.3 m GPS noise).
+    diff = np.linalg.norm(tele.expert_action - truth.expert_action, axis=-1)
+    assert 0.1 < float(np.median(diff)) < 1.5
+    with pytest.raises(ValueError, match="expert_source"):
+        EnvConfig(expert_source="oracle")
