@@ -38,6 +38,8 @@ def register(subparsers: Any) -> None:
                    help="observation layout, stored in the checkpoint (raw: the broadcast as delivered, no dead-reckoning, command or phase; plan: the master predicted along the mission's flight plan; plan_cmd: its command and phase predicted too)")
     p.add_argument("--expert", choices=("truth", "telemetry"), default="truth",
                    help="what the demonstrating expert flies by: the world's truth (default) or the vehicles' own position estimates, as expert-telemetry")
+    p.add_argument("--blackout-rate", type=float, default=0.0, metavar="HZ",
+                   help="per link, the rate (1/s) of training blackouts: the follower hears nothing for 1 to 6 s (default 0)")
     p.add_argument("--far-start", type=float, default=0.0, metavar="FRACTION",
                    help="fraction of followers that start an episode far off their slot (recovery starts; default 0)")
     p.add_argument("--far-start-max-m", type=float, default=EnvConfig.far_start_max_m, metavar="M",
@@ -69,6 +71,8 @@ def run(args: argparse.Namespace) -> int:
             raise FieldbciError(f"{name} must be >= 1, got {val}")
     if not 0.0 <= args.extra_loss <= 1.0:
         raise FieldbciError(f"--extra-loss must be in [0, 1], got {args.extra_loss}")
+    if not args.blackout_rate >= 0.0:
+        raise FieldbciError(f"--blackout-rate must be >= 0, got {args.blackout_rate}")
     if not 0.0 <= args.far_start <= 1.0:
         raise FieldbciError(f"--far-start must be in [0, 1], got {args.far_start}")
     if not args.far_start_max_m >= 0.0:
@@ -80,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
         algo=args.algo, total_env_steps=args.steps, seed=args.seed,
         env=EnvConfig(n_envs=args.envs, horizon_steps=args.horizon, extra_loss_prob=args.extra_loss, obs=args.obs,
                     far_start_fraction=args.far_start, far_start_max_m=args.far_start_max_m,
-                    expert_source=args.expert),
+                    expert_source=args.expert, blackout_rate_hz=args.blackout_rate),
         demo_episodes=args.demo_episodes, demo_noise_mps=args.demo_noise, algo_config=algo_config, eval_every_iters=args.eval_every,
         threads=args.threads,
     )

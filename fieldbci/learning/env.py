@@ -86,6 +86,13 @@ class EnvConfig:
     off its slot with a stale broadcast, which is where a field trial loses one."""
     far_start_max_m: float = 25.0
     """Largest distance of a recovery start from its slot (m)."""
+    blackout_rate_hz: float = 0.0
+    """Per link, the rate at which a blackout starts (1/s): the follower then hears nothing for
+    a time uniform in [1, `blackout_max_s`] s, on top of the mission's radio. A field link drops
+    for seconds now and then; the missions' burst model rarely gives a training episode one long
+    enough, so a policy never learns to fly on its prediction through it."""
+    blackout_max_s: float = 6.0
+    """Longest blackout (s)."""
     expert_source: str = "truth"
     """What the demonstrating expert flies by: `truth` (the world's positions) or `telemetry`
     (the master's and the follower's own position estimates, as `expert-telemetry` in the
@@ -133,6 +140,8 @@ class EnvConfig:
             raise ValueError("EnvConfig: extra_loss_prob must be in [0, 1]")
         if self.expert_source not in EXPERT_SOURCES:
             raise ValueError(f"EnvConfig: expert_source must be one of {', '.join(EXPERT_SOURCES)}, got {self.expert_source!r}")
+        if not self.blackout_rate_hz >= 0.0 or not self.blackout_max_s >= 1.0:
+            raise ValueError("EnvConfig: blackout_rate_hz must be >= 0 and blackout_max_s >= 1")
         if not 0.0 <= self.far_start_fraction <= 1.0 or not self.far_start_max_m >= 0.0:
             raise ValueError("EnvConfig: far_start_fraction must be in [0, 1] and far_start_max_m >= 0")
         if self.obs not in OBS_KINDS:
@@ -222,6 +231,7 @@ class FormationEnv:
         self.last_action = np.zeros((e, n, 3), dtype=np.float32)
         self._obs = np.zeros((e, n, self.obs_dim), dtype=np.float32)
         self._expert = np.zeros((e, n, 3), dtype=np.float32)
+        self.blackout_left_s = np.zeros((e, n))  # per link: how long it stays deaf (blackout_rate_hz)
         self.obs_age_s = np.full((e, n), np.inf)
         self._err_cache: F64 | None = None
 
@@ -269,6 +279,7 @@ class FormationEnv:
         self.gust_std[mask] = self.gust_std_base + rng.uniform(0.0, c.gust_std_max_mps, size=k)
         self.gust[mask] = rng.normal(size=(k, n + 1, 3)) * self.gust_std[mask][:, None, None]
         self.channel.clear(mask[:, None])
+        self.blackout_left_s[mask] = 0.0
         self.nav.reset(np.repeat(mask[:, None], n + 1, axis=1))
         self.last_action[mask] = 0.0
         self._guide(mask, self.dt_s)
@@ -298,6 +309,8 @@ class FormationEnv:
         self.hist_pos = (self.hist_pos + 1) % self.hist_len
         self.cmd_hist[:, self.hist_pos] = self.m_cmd
         self.correct_hist[:, self.hist_pos] = self._correct_action()
+        if self.config.blackout_rate_hz > 0.0:  # drawn only when asked: older configs keep their streams
+            self._blackouts()
         self._broadcast(every)
         self.last_action = a.astype(np.float32)
         self._observe(every)
@@ -408,6 +421,13 @@ class FormationEnv:
         """(E, 1) each env's clock in integer ns, the channel's time."""
         return np.round(self.t_s * NS_PER_S).astype(np.int64)[:, None]
 
+    def _blackouts(self) -> None:
+        """Count the running blackouts down and start new ones (`blackout_rate_hz`)."""
+        c, left = self.config, self.blackout_left_s
+        np.maximum(left - self.dt_s, 0.0, out=left)
+        start = (left <= 0.0) & (self.rng.random(left.shape) < c.blackout_rate_hz * self.dt_s)
+        left[start] = self.rng.uniform(1.0, c.blackout_max_s, size=int(start.sum()))
+
     def _broadcast(self, mask: NDArray[np.bool_]) -> None:
         """Where a broadcast is due, send the master's state to every follower through the radio."""
         ch = self.channel
@@ -422,7 +442,10 @@ class FormationEnv:
             return np.repeat(x[due], n, axis=0)  # (k N, ...): the due links in C order
 
         # The master broadcasts what it believes of itself: its own estimate.
-        ch.send(self._t_ns(), dist.ravel(), where=due[:, None], payload={
+        deaf = None
+        if self.config.blackout_rate_hz > 0.0:
+            deaf = (self.blackout_left_s[due] > 0.0).ravel()
+        ch.send(self._t_ns(), dist.ravel(), where=due[:, None], blackout=deaf, payload={
             "pos": per_link(self.m_pos + self.nav.pos_err_m[:, 0]),
             "vel": per_link(self.m_vel + self.nav.vel_err_mps[:, 0]),
             "yaw": per_link(self.m_yaw), "cmd": per_link(self.m_cmd), "phase": per_link(self.m_phase),
