@@ -181,3 +181,21 @@ def test_telemetry_expert_flies_by_the_estimates(spiral5: Mission) -> None:
     assert 0.1 < float(np.median(diff)) < 1.5
     with pytest.raises(ValueError, match="expert_source"):
         EnvConfig(expert_source="oracle")
+
+
+def test_training_blackouts_make_long_silences_common(spiral5: Mission) -> None:
+    def stale_fraction(rate_hz: float) -> float:
+        env = FormationEnv(spiral5, EnvConfig(n_envs=8, horizon_steps=400, seed=2, blackout_rate_hz=rate_hz))
+        env.reset()
+        ages = []
+        for _ in range(300):
+            env.step(env.expert_action)
+            ages.append(env.obs_age_s.copy())
+        return float((np.array(ages) > 2.0).mean())
+
+    # 1-6 s blackouts starting at 0.1 Hz per link: about a quarter of the time deaf, 2 s
+    # into a blackout for roughly 10 % of the steps; without them a 2 s silence is rare.
+    assert stale_fraction(0.0) < 0.02
+    assert 0.05 < stale_fraction(0.1) < 0.2
+    with pytest.raises(ValueError, match="blackout"):
+        EnvConfig(blackout_rate_hz=-1.0)

@@ -39,7 +39,7 @@ def test_train_bad_input_is_a_clear_error(tmp_path: Path) -> None:
     r = _fieldbci("train", str(MISSIONS / "tiny.yaml"), "--algo", "bc", "--config", '{"nope": 1}', "--out", str(tmp_path / "x.pt"),
                   "--demo-episodes", "1", "--horizon", "10")
     assert r.returncode == 2 and "nope: unknown key" in r.stderr and "Traceback" not in r.stderr
-    for flag, val in (("--far-start", "1.5"), ("--far-start-max-m", "-1")):
+    for flag, val in (("--far-start", "1.5"), ("--far-start-max-m", "-1"), ("--blackout-rate", "-0.5")):
         for cmd in ("train", "demos"):
             extra = ("--algo", "bc") if cmd == "train" else ()
             r = _fieldbci(cmd, str(MISSIONS / "tiny.yaml"), *extra, flag, val, "--out", str(tmp_path / "x.out"))
