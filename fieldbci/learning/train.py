@@ -77,8 +77,10 @@ def evaluate(actor: nn.Module, mission: Mission | list[Mission], env_cfg: EnvCon
              n_envs: int) -> dict[str, float]:
     """Deterministic rollout of one horizon in fresh envs seeded apart from training (over a
     mission set: sub-batches on missions drawn from it with the evaluation seed). Recovery
-    starts are a training device, not the task: evaluation starts every follower near its slot."""
-    cfg = EnvConfig(**{**asdict(env_cfg), "n_envs": n_envs, "seed": seed + EVAL_SEED_OFFSET, "far_start_fraction": 0.0})
+    starts and blackouts are training devices, not the task: evaluation starts every follower
+    near its slot, on the missions' own radio (with the training's extra loss)."""
+    cfg = EnvConfig(**{**asdict(env_cfg), "n_envs": n_envs, "seed": seed + EVAL_SEED_OFFSET, "far_start_fraction": 0.0,
+                       "blackout_rate_hz": 0.0})
     env = _make_env(mission, cfg)
     return evaluate_actor(actor, env, cfg.horizon_steps)  # type: ignore[arg-type]
 
