@@ -24,7 +24,6 @@ from enum import IntEnum
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from fieldbci.core.frames import wrap_pi
 from fieldbci.dynamics import airframe as af
 
 RATE_LOOP_HZ = 200
@@ -76,6 +75,13 @@ class ControllerGains:
     kp_rate_per_s: float = 14.0
     kp_rate_yaw_per_s: float = 6.0
 
+
+_TWO_PI = 2.0 * np.pi
+# np.interp's compiled core: the wrapper's argument checks cost more than interpolating 4n values.
+try:
+    from numpy._core.multiarray import interp as _interp
+except ImportError:  # numpy 1.x
+    from numpy.core.multiarray import interp as _interp  # type: ignore[no-redef]
 
 # Plain ints for the hot path: comparing numpy arrays with IntEnum members goes through
 # the enum machinery on every call.
@@ -138,6 +144,15 @@ class FlightController:
         self._rate_lim = np.array([self.limits.max_tilt_rate_radps, self.limits.max_tilt_rate_radps,
                                    self.limits.max_yaw_rate_radps])
         self._k_rate = af.INERTIA_KGM2 * np.array([g.kp_rate_per_s, g.kp_rate_per_s, g.kp_rate_yaw_per_s])
+        # Constants of the hot path, computed once (the same values the formulas give).
+        lim = self.limits
+        self._neg_rate_lim = -self._rate_lim
+        self._min_thrust = lim.min_thrust_n
+        self._max_thrust = lim.max_thrust_n
+        self._min_collective = 4.0 * lim.min_thrust_n
+        self._max_collective = 4.0 * lim.max_thrust_n
+        self._yaw_cap_per_headroom = 2.0 * af.YAW_TORQUE_PER_THRUST_M
+        self._tan_max_tilt = np.tan(lim.max_tilt_rad)
 
     # --- commands (called at control rate; cheap, per vehicle) ---------------------------
     def mode(self, k: int) -> Mode:
@@ -289,8 +304,11 @@ class FlightController:
         if any_land:
             unset = land_mode & np.isnan(self.pos_sp[:, 0])
             self.pos_sp[unset, :2] = pos_ned_m[unset, :2]
-        vel_des = np.where(pos_mode[:, None], self.vel_ff + self._pos_to_vel(self.pos_sp - pos_ned_m),
-                           self.vel_sp)
+        if pos_mode.any():
+            vel_des = np.where(pos_mode[:, None], self.vel_ff + self._pos_to_vel(self.pos_sp - pos_ned_m),
+                               self.vel_sp)
+        else:  # no vehicle in POSITION (cruise): the same values without the position law's dozen calls
+            vel_des = self.vel_sp.copy()
         if any_land:
             agl = self.ground_down_m - pos_ned_m[:, 2]
             v_land = np.where(agl > lim.land_slow_alt_m, lim.max_descent_mps, lim.land_speed_mps)
@@ -314,7 +332,7 @@ class FlightController:
         # most tan(max_tilt) of the vertical part (which always points up: g - a_z > 0).
         up = af.G_MPS2 - acc[:, 2]
         axy = np.hypot(acc[:, 0], acc[:, 1])
-        scale = np.minimum(1.0, up * np.tan(lim.max_tilt_rad) / np.maximum(axy, 1e-9))
+        scale = np.minimum(1.0, up * self._tan_max_tilt / np.maximum(axy, 1e-9))
         ax, ay = acc[:, 0] * scale, acc[:, 1] * scale
         # Integrate only in the air (friction and the gear would wind it up on the ground)
         # and while the horizontal command is not tilt-limited (conditional anti-windup: a
@@ -349,12 +367,17 @@ class FlightController:
         self._any_ground_mode = bool(self._idle.any() or self._off.any())
 
     def _inner(self, rpy_rad: NDArray[np.float64], rates_frd_radps: NDArray[np.float64]) -> NDArray[np.float64]:
-        lim = self.limits
+        # 200 Hz for every vehicle: each line is one numpy call on (n, k) arrays, whose Python
+        # overhead is most of the cost at swarm sizes; constants are precomputed in __init__,
+        # and every arithmetic step is the same operation in the same order as written out
+        # below (the results are bit for bit those of the plain formulas).
         # Attitude -> Euler-rate demands (P, limited), then through the Euler kinematics to
         # body rates: p = phi' - psi' s th, q = th' c ph + psi' s ph c th, r = -th' s ph + psi' c ph c th.
         e = self.att_sp - rpy_rad
-        e[:, 2] = wrap_pi(e[:, 2])
-        d = np.minimum(np.maximum(e * self._k_att, -self._rate_lim), self._rate_lim)
+        e[:, 2] = (e[:, 2] + np.pi) % _TWO_PI - np.pi  # wrap_pi
+        d = e * self._k_att
+        np.maximum(d, self._neg_rate_lim, out=d)
+        np.minimum(d, self._rate_lim, out=d)
         s = np.sin(rpy_rad[:, :2])
         c = np.cos(rpy_rad[:, :2])
         sr, sp, cr, cp = s[:, 0], s[:, 1], c[:, 0], c[:, 1]
@@ -364,24 +387,29 @@ class FlightController:
         rates_sp[:, 1] = d1 * cr + d2 * sr * cp
         rates_sp[:, 2] = d2 * cr * cp - d1 * sr
         # Rates -> torques (P with the inertia folded into the gain).
-        tau = (rates_sp - rates_frd_radps) * self._k_rate
+        rates_sp -= rates_frd_radps
+        rates_sp *= self._k_rate
+        tau = rates_sp
         # Collective: the vertical specific force, tilt-compensated (capped at 60 degrees).
-        collective = np.minimum(np.maximum(af.MASS_KG * self.up_accel / np.maximum(cr * cp, 0.5),
-                                           4.0 * lim.min_thrust_n), 4.0 * lim.max_thrust_n)
+        wrench = np.empty((self.n, 4))
+        collective = wrench[:, 0]
+        np.divide(af.MASS_KG * self.up_accel, np.maximum(cr * cp, 0.5), out=collective)
+        np.maximum(collective, self._min_collective, out=collective)
+        np.minimum(collective, self._max_collective, out=collective)
         # Yaw has the least priority: cap it to half of what the collective leaves.
         t_avg = 0.25 * collective
-        headroom = np.maximum(np.minimum(t_avg - lim.min_thrust_n, lim.max_thrust_n - t_avg), 0.0)
-        yaw_cap = (2.0 * af.YAW_TORQUE_PER_THRUST_M) * headroom
-        wrench = np.empty((self.n, 4))
-        wrench[:, 0] = collective
+        headroom = np.maximum(np.minimum(t_avg - self._min_thrust, self._max_thrust - t_avg), 0.0)
+        yaw_cap = self._yaw_cap_per_headroom * headroom
         wrench[:, 1:3] = tau[:, :2]
-        wrench[:, 3] = np.minimum(np.maximum(tau[:, 2], -yaw_cap), yaw_cap)
+        yaw = wrench[:, 3]
+        np.maximum(tau[:, 2], -yaw_cap, out=yaw)
+        np.minimum(yaw, yaw_cap, out=yaw)
         thrust = wrench @ UNMIX.T
-        np.maximum(thrust, lim.min_thrust_n, out=thrust)
-        np.minimum(thrust, lim.max_thrust_n, out=thrust)
-        cmd = np.interp(thrust, af.STATIC_THRUST_N, af.THROTTLE_TABLE)
+        np.maximum(thrust, self._min_thrust, out=thrust)
+        np.minimum(thrust, self._max_thrust, out=thrust)
+        cmd: NDArray[np.float64] = _interp(thrust, af.STATIC_THRUST_N, af.THROTTLE_TABLE, None, None)
         if self._any_ground_mode:
-            cmd[self._idle] = lim.idle_throttle
+            cmd[self._idle] = self.limits.idle_throttle
             cmd[self._off] = 0.0
         self.motor_cmd = cmd
         return cmd

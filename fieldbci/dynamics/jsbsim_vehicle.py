@@ -44,12 +44,16 @@ STATE_PROPS: tuple[str, ...] = (
     "velocities/p-rad_sec",
     "velocities/q-rad_sec",
     "velocities/r-rad_sec",
+    "gear/wow",
+    # The flight controller needs everything above at its 200 Hz; the IMU's specific force
+    # only when someone asks for the state (the shim's telemetry, the truth log): last, so
+    # the swarm reads these three less often.
     "sensor/imu/accelX_mps2",
     "sensor/imu/accelY_mps2",
     "sensor/imu/accelZ_mps2",
-    "gear/wow",
 )
 N_STATE = len(STATE_PROPS)
+N_CONTROL_STATE = N_STATE - 3  # the controller's part: the first 13
 
 
 class QuietLogger(jsbsim.FGLogger):  # type: ignore[misc]
@@ -121,7 +125,7 @@ class JSBSimVehicle:
                 raise RuntimeError(f"JSBSim {MODEL} has no property {path}")
             return n
 
-        self._state_nodes = [node(p) for p in STATE_PROPS]
+        self.state_nodes = [node(p) for p in STATE_PROPS]  # read in this order (the swarm binds their getters)
         self._cmd_nodes = [node(p) for p in MOTOR_CMD_PROPS]
         self._power_nodes = [node(f"propulsion/engine[{i}]/power-hp") for i in range(4)]
         self._gust_nodes = [node(f"atmosphere/gust-{a}-fps") for a in ("north", "east", "down")]
@@ -153,7 +157,7 @@ class JSBSimVehicle:
 
     def read_raw(self) -> list[float]:
         """The STATE_PROPS values, in JSBSim's units (deg, m, fps, rad, rad/s, m/s^2, bool)."""
-        return [n.get_double_value() for n in self._state_nodes]
+        return [n.get_double_value() for n in self.state_nodes]
 
     def propulsion_power_w(self) -> float:
         return float(sum(n.get_double_value() for n in self._power_nodes)) * HP_W

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 from fieldbci.core.rates import PHYSICS_DT_NS, PHYSICS_HZ
 from fieldbci.core.units import ns_to_s
 from fieldbci.dynamics.controller import RATE_LOOP_HZ, FlightController
-from fieldbci.dynamics.jsbsim_vehicle import N_STATE
+from fieldbci.dynamics.jsbsim_vehicle import N_CONTROL_STATE, N_STATE
 from fieldbci.dynamics.state import SwarmState
 from fieldbci.dynamics.swarm import JSBSimSwarm, geodetic_linearisation, raw_to_si
 from fieldbci.mission.loader import Mission, parse_mission
@@ -184,7 +184,7 @@ class ParallelJSBSimSwarm:
         r = self._raw
         return SwarmState(
             t_ns=self.t_ns, pos_ned_m=pos, vel_ned_mps=vel, rpy_rad=rpy, rates_frd_radps=rates.copy(),
-            accel_frd_mps2=r[:, 12:15].copy(), motor_cmd=self.controller.motor_cmd.copy(),
+            accel_frd_mps2=r[:, N_CONTROL_STATE:].copy(), motor_cmd=self.controller.motor_cmd.copy(),
             propulsion_power_w=self._power.copy(), on_ground=wow, geodetic=r[:, 0:3].copy(),
         )
 

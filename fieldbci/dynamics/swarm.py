@@ -19,7 +19,7 @@ from fieldbci.core.units import FT_TO_M, ns_to_s
 from fieldbci.dynamics.airframe import throttle_for_thrust, thrust_for_throttle
 from fieldbci.dynamics.controller import RATE_LOOP_HZ, FlightController
 from fieldbci.dynamics.gusts import GaussMarkovGusts
-from fieldbci.dynamics.jsbsim_vehicle import N_STATE, JSBSimVehicle
+from fieldbci.dynamics.jsbsim_vehicle import N_CONTROL_STATE, N_STATE, JSBSimVehicle
 from fieldbci.dynamics.state import SwarmState
 from fieldbci.mission.loader import Mission
 from fieldbci.mission.slots import ground_offsets_ned_m as default_ground_offsets
@@ -44,13 +44,13 @@ def geodetic_linearisation(home: Geodetic) -> tuple[NDArray[np.float64], NDArray
 def raw_to_si(raw: NDArray[np.float64], geo0: NDArray[np.float64], geo_scale: NDArray[np.float64]
               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
                          NDArray[np.bool_]]:
-    """The (n, 16) STATE_PROPS matrix -> pos NED m, vel NED m/s, rpy rad (yaw in [-pi, pi)),
-    body rates rad/s, weight on wheels."""
+    """The (n, 16) STATE_PROPS matrix (or its first N_CONTROL_STATE columns) -> pos NED m,
+    vel NED m/s, rpy rad (yaw in [-pi, pi)), body rates rad/s, weight on wheels."""
     pos = (raw[:, 0:3] - geo0) * geo_scale
     vel = raw[:, 3:6] * FT_TO_M
     rpy = raw[:, 6:9].copy()
     rpy[:, 2] = wrap_pi(rpy[:, 2])
-    return pos, vel, rpy, raw[:, 9:12], raw[:, 15] > 0.5
+    return pos, vel, rpy, raw[:, 9:12], raw[:, 12] > 0.5
 
 
 class JSBSimSwarm:
@@ -96,6 +96,13 @@ class JSBSimSwarm:
         self._scaled = False
         self._geo0, self._geo_scale = geodetic_linearisation(home)
         self._raw = np.empty((self.n_vehicles, N_STATE))
+        # The hot path's bound methods, looked up once: every vehicle's state getters in
+        # STATE_PROPS order (one flat list: one comprehension per read instead of one per
+        # vehicle), its motor-command setters and its FDM's run.
+        self._getters = [node.get_double_value for v in self.vehicles for node in v.state_nodes[:N_CONTROL_STATE]]
+        self._accel_getters = [node.get_double_value for v in self.vehicles for node in v.state_nodes[N_CONTROL_STATE:]]
+        self._accel_read = False
+        self._runs = [v.fdm.run for v in self.vehicles]
         self._read()
         self._stale = False
 
@@ -106,8 +113,16 @@ class JSBSimSwarm:
             v.set_gust_ned(float(g[k, 0]), float(g[k, 1]), float(g[k, 2]))
 
     def _read(self) -> None:
-        self._raw = np.array([v.read_raw() for v in self.vehicles])
+        """The controller's part of the state, now (the IMU's columns on demand: `_read_accel`)."""
+        self._raw[:, :N_CONTROL_STATE] = np.array([get() for get in self._getters]).reshape(
+            self.n_vehicles, N_CONTROL_STATE)
+        self._accel_read = False
         self._pos, self._vel, self._rpy, self._rates, self._wow = raw_to_si(self._raw, self._geo0, self._geo_scale)
+
+    def _read_accel(self) -> None:
+        self._raw[:, N_CONTROL_STATE:] = np.array([get() for get in self._accel_getters]).reshape(
+            self.n_vehicles, N_STATE - N_CONTROL_STATE)
+        self._accel_read = True
 
     # --- API ---------------------------------------------------------------------------
     def set_extra_wind(self, extra_ned_mps: NDArray[np.float64]) -> None:
@@ -138,7 +153,9 @@ class JSBSimSwarm:
         """Advance `n_steps` physics frames of 2.5 ms: controller, gusts, JSBSim, read back."""
         ctrl = self.controller
         vehicles = self.vehicles
+        runs = self._runs
         every = self.control_every
+        gusty = self._gusty
         for _ in range(n_steps):
             if self._frame % every == 0:
                 # The controller runs at RATE_LOOP_HZ; the state is read only when it does
@@ -150,11 +167,11 @@ class JSBSimSwarm:
                 cmd = (self._faulted_cmd(raw_cmd) if self._scaled else raw_cmd).tolist()
                 for v, c in zip(vehicles, cmd, strict=True):
                     v.set_motor_cmd(c[0], c[1], c[2], c[3])
-            if self._gusty:
+            if gusty:
                 self.gusts.step(self.dt_s)
                 self._write_gusts()
-            for v in vehicles:
-                v.run()
+            for run in runs:
+                run()
             self._stale = True
             self._frame += 1
             self.t_ns += self.dt_ns
@@ -163,6 +180,8 @@ class JSBSimSwarm:
         if self._stale:
             self._read()
             self._stale = False
+        if not self._accel_read:  # nothing ran since `_read`: the IMU's values are of the same instant
+            self._read_accel()
         r = self._raw
         return SwarmState(
             t_ns=self.t_ns,
@@ -170,7 +189,7 @@ class JSBSimSwarm:
             vel_ned_mps=self._vel.copy(),
             rpy_rad=self._rpy.copy(),
             rates_frd_radps=self._rates.copy(),
-            accel_frd_mps2=r[:, 12:15].copy(),
+            accel_frd_mps2=r[:, N_CONTROL_STATE:].copy(),
             motor_cmd=self.controller.motor_cmd.copy(),
             propulsion_power_w=np.array([v.propulsion_power_w() for v in self.vehicles]),
             on_ground=self._wow.copy(),
