@@ -4,7 +4,8 @@ For each asked speed a whole mission is flown through the real stack (shim vehic
 over UDP, controllers, radio, MCAP log). The clock is kept when the sim/wall ratio over the
 trial is within `--tolerance` of the asked speed. CPU: the vehicles' loop thread in its child
 process (the shim's own `time.thread_time` account) and the trial process (controllers,
-MAVSDK's threads, the radio, the log writer), each as a share of one core over the trial. Policy latency: each follower's `act()` call.
+MAVSDK's threads, the radio, the log writer), each as a share of one core over the trial, and per sim second split into parts (`cpu_s_per_sim_s`: physics, event loop, log writer,
+MAVSDK's threads): on a busy machine compare those, not the speeds. Policy latency: each follower's `act()` call.
 Figures taken while other jobs share the machine are noisy: say so when reporting them.
 """
 
@@ -45,6 +46,23 @@ async def _fly_once(mission: Any, policy: str, speed: float, base_port: int, log
     # the controllers' (event loop, MAVSDK's threads, the radio, the log writer).
     rest_cpu = result.cpu_s
     score = result.score or {}
+    parts = result.cpu_parts_s
+    sim = result.sim_s if result.sim_s > 0 else float("nan")
+    loop, writer = parts.get("event_loop", 0.0), parts.get("flight_log_writer", 0.0)
+    physics = parts.get("vehicles_physics", 0.0)
+    # CPU seconds per sim second: the figure that compares runs on a busy machine (wall-time
+    # speeds there depend on the other jobs). The controllers' remainder is MAVSDK's own
+    # threads (C++: UDP, parsing, its callbacks into Python), the setpoint threads and the
+    # vehicles' reader thread.
+    per_sim = {
+        "vehicles": shim_cpu / sim,
+        "vehicles_physics": physics / sim,
+        "vehicles_mavlink_and_loop": (shim_cpu - physics) / sim,
+        "controllers": rest_cpu / sim,
+        "controllers_event_loop": loop / sim,
+        "controllers_flight_log_writer": writer / sim,
+        "controllers_mavsdk_and_other_threads": (rest_cpu - loop - writer) / sim,
+    }
     return {
         "speed_asked": speed,
         "speed_actual": result.realtime_factor,
@@ -57,6 +75,7 @@ async def _fly_once(mission: Any, policy: str, speed: float, base_port: int, log
         "cpu_controllers_process_s": rest_cpu,
         "controllers_cpu_share_of_one_core": rest_cpu / result.wall_s if result.wall_s > 0 else None,
         "vehicles_cpu_share_of_one_core": shim_cpu / result.wall_s if result.wall_s > 0 else None,
+        "cpu_s_per_sim_s": per_sim,
         "policy_latency_ms": result.latency_summary_ms(),
         "normalized_reward": score.get("normalized_reward"),
         "normalized_reward_master_cmd": score.get("normalized_reward_master_cmd"),
@@ -113,6 +132,12 @@ def run(args: argparse.Namespace) -> int:
                       f"CPU vehicles {r['vehicles_cpu_share_of_one_core']:.0%} / controllers "
                       f"{r['controllers_cpu_share_of_one_core']:.0%} of a core  "
                       f"reward {r['normalized_reward']}  completed {r['completed']}", flush=True)
+                c = r["cpu_s_per_sim_s"]
+                print(f"    CPU s per sim s: vehicles {c['vehicles']:.3f} (physics {c['vehicles_physics']:.3f}, "
+                      f"MAVLink and loop {c['vehicles_mavlink_and_loop']:.3f}), controllers {c['controllers']:.3f} "
+                      f"(event loop {c['controllers_event_loop']:.3f}, log writer "
+                      f"{c['controllers_flight_log_writer']:.3f}, MAVSDK and other threads "
+                      f"{c['controllers_mavsdk_and_other_threads']:.3f})", flush=True)
             if args.stop_on_miss and not r["keeps_clock"]:
                 break
     kept = [r for r in runs if r["keeps_clock"] and r["completed"]]

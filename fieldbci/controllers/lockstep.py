@@ -282,9 +282,19 @@ class Lockstep:
 
     def _regrant(self) -> None:
         g = (self._bound_ns(), self._setpoints())
-        if g != self._sent:
-            self._sent = g
-            self._grant(*g)
+        if g == self._sent:
+            return
+        if g[0] == BUSY and self._sent is not None and self._held_by(self._sent[0]):
+            # The world holds already (it never steps a tick that starts at or after its
+            # grant): telling it so would cost a message and a wake-up of its loop for
+            # nothing, once per controller per step. The setpoint counts go with the next grant.
+            return
+        self._sent = g
+        self._grant(*g)
+
+    def _held_by(self, granted_ns: int) -> bool:
+        """Whether a world last granted `granted_ns` is held now whatever it is told next."""
+        return granted_ns == BUSY or self._world_ns >= granted_ns
 
     async def _watch_stale(self) -> None:
         """Mark a vehicle stale once the world is ahead of its telemetry and its telemetry has

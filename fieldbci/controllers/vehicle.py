@@ -28,7 +28,7 @@ from mavsdk import logging as mavsdk_logging
 from mavsdk.asyncio import System as AsyncSystem
 from mavsdk.asyncio.plugins.action import ActionAsync
 from mavsdk.plugins.offboard import Offboard, PositionNedYaw, VelocityNedYaw
-from mavsdk.plugins.telemetry import Telemetry
+from mavsdk.plugins.telemetry import Telemetry, TelemetryError
 
 from fieldbci.controllers.clock import wall_s
 from fieldbci.core.frames import Geodetic, geodetic_to_ned
@@ -217,6 +217,29 @@ class VehicleLink:
             return await found
         finally:
             sdk.cancel_first_autopilot(handle)  # releases the handle; stops the wait if cancelled
+
+    async def request_telemetry_rates(self, timeout_s: float) -> None:
+        """Ask the vehicle for the telemetry these controllers read, at the rates they read it.
+
+        The vehicle streams PX4's defaults to any ground station; the field-trial controllers
+        read neither ATTITUDE_QUATERNION (10 Hz: off) nor GLOBAL_POSITION_INT (20 Hz: 1 Hz,
+        which keeps MAVSDK's global position alive for an operator), so at --speed 10 those
+        would be 2,700 messages a wall second for nine vehicles to build, send and parse for
+        nothing. Requested with SET_MESSAGE_INTERVAL through MAVSDK's own `set_rate_*`, as
+        any client would (MAVSDK's -1 means off; for the position it sends "default" instead).
+        """
+        tel = self.telemetry
+        assert tel is not None, "connect() first"
+        loop = asyncio.get_running_loop()
+        for what, fn, rate_hz in (("attitude quaternion rate", tel.set_rate_attitude_quaternion, -1.0),
+                                  ("global position rate", tel.set_rate_position, 1.0)):
+            try:
+                async with asyncio.timeout(timeout_s):
+                    await loop.run_in_executor(self._setpoints, fn, rate_hz)
+            except TimeoutError:
+                raise TimeoutError(f"vehicle {self.k}: {what} not answered within {timeout_s:g} s") from None
+            except TelemetryError as exc:  # a vehicle that refuses streams as before: slower, not wrong
+                log.warning("vehicle %d: %s refused (%s): it streams its defaults", self.k, what, exc)
 
     def on_mode_change(self, callback: Callable[[int, int], None]) -> None:
         """`callback(k, flight_mode)` on every flight-mode change the telemetry reports."""

@@ -19,6 +19,7 @@ from typing import Any, TypeVar
 
 import torch
 from torch import nn
+from torch.nn import functional as F  # noqa: N812 - torch's own alias
 
 NORM_CLIP = 10.0
 # Previous actions (m/s) enter the belief scaled to about unit size.
@@ -101,6 +102,18 @@ def _mlp(sizes: Sequence[int], act: type[nn.Module] = nn.Tanh) -> nn.Sequential:
         if i < len(sizes) - 2:
             layers.append(act())
     return nn.Sequential(*layers)
+
+
+def _run_sequential(seq: nn.Sequential, x: torch.Tensor) -> torch.Tensor:
+    """`seq(x)` with Linear and Tanh layers called as the functions their forward calls."""
+    for layer in seq:
+        if isinstance(layer, nn.Linear):
+            x = F.linear(x, layer.weight, layer.bias)
+        elif isinstance(layer, nn.Tanh):
+            x = torch.tanh(x)
+        else:
+            x = layer(x)
+    return x
 
 
 def _small_last_layer(seq: nn.Sequential) -> None:
@@ -190,6 +203,23 @@ class BeliefActor(nn.Module):
         out, _ = self.gru(self._inputs(enc, prev_action)[None], h[None])
         b = out[0]
         return self._mean(b, enc), b
+
+    def step_inference(
+        self, obs: torch.Tensor, prev_action: torch.Tensor, h: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """`step` for the runtime (call it under torch.inference_mode): the same kernels on the same tensors in the
+        same order, so bit for bit the same result, without nn.Module's call machinery and
+        nn.GRU's per-call checks (at one follower per call, as a SITL follower acts, those
+        cost as much as the arithmetic)."""
+        norm = self.obs_norm
+        z = ((obs - norm.mean) / torch.sqrt(norm.var + 1e-4)).clamp(-norm.clip, norm.clip)
+        enc = _run_sequential(self.encoder, z)
+        gru = self.gru
+        weights: list[torch.Tensor] = gru._flat_weights  # type: ignore[assignment]  # all set (bias=True)
+        out, _ = torch.gru(self._inputs(enc, prev_action)[None], h[None], weights, gru.bias,
+                           gru.num_layers, float(gru.dropout), gru.training, gru.bidirectional, gru.batch_first)
+        b = out[0]
+        return _run_sequential(self.head, torch.cat([b, enc], dim=-1) if self.obs_skip else b), b
 
     def unroll(
         self, obs: torch.Tensor, prev_action: torch.Tensor, h0: torch.Tensor

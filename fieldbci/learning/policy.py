@@ -84,8 +84,10 @@ class LearnedPolicy:
         with torch.inference_mode():
             if self.recurrent:
                 prev = torch.tensor([v.prev_action_ned_mps for v in views], dtype=torch.float32)
-                mean, self._h = self.actor.step(obs, prev, self._h)
-                self.last_belief_norm = self._h.norm(dim=-1).double().numpy()
+                step = getattr(self.actor, "step_inference", self.actor.step)  # same numbers, less overhead
+                mean, self._h = step(obs, prev, self._h)
+                # What Tensor.norm(dim=-1) computes, without its Python dispatch.
+                self.last_belief_norm = torch.linalg.vector_norm(self._h, 2, -1).double().numpy()
             else:
                 mean = self.actor(obs)
             if not self.deterministic:

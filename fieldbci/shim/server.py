@@ -461,7 +461,12 @@ class SitlServer:
         self.stats.sim_s += dt_s
         # The tick's datagrams leave before the hook reports the tick: a lockstep client that
         # learns of sim time t can count on the vehicles' telemetry of t being on its way.
-        self._flush()
+        # Except in lockstep before the granted time: nobody waits for this tick, the next
+        # one follows at once, and both ticks' frames go in one datagram per vehicle (in
+        # order; the loop flushes before it waits for anything, so nothing is held back).
+        grant = self._grant_ns
+        if grant is None or int(st.t_ns) >= grant or self.lockstep_link is not None:
+            self._flush()
         if self.lockstep_link is not None:
             self.lockstep_link.tick(int(st.t_ns))
         if self._hooks.on_step is not None:

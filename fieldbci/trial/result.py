@@ -59,6 +59,10 @@ class TrialResult:
     vehicles_died: str = ""  # "vehicle process died: signal 9 (SIGKILL)" when it did
     # Lockstep: announced setpoint changes the world gave up waiting for (lost datagrams).
     late_setpoints: int = 0
+    # CPU seconds of parts of the above over the trial: "event_loop" (this process's loop
+    # thread: controllers, policies, lockstep, radio), "flight_log_writer" (its thread),
+    # "vehicles_physics" (JSBSim and the flight controller inside `vehicles_cpu_s`).
+    cpu_parts_s: dict[str, float] = field(default_factory=dict)
 
     @property
     def realtime_factor(self) -> float:

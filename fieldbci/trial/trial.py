@@ -214,7 +214,7 @@ class Trial:
         try:
             async with asyncio.TaskGroup() as tg:
                 for link in self._links:
-                    tg.create_task(link.connect(self.timeouts.connect_s))
+                    tg.create_task(self._connect(link))
         except* (ConnectionError, TimeoutError) as group:
             raise FieldbciError("cannot connect to the vehicles",
                                 details=[str(e) for e in group.exceptions]) from None
@@ -225,6 +225,12 @@ class Trial:
         self.fleet = Fleet(m, self._links, clock, flight_log, radio, self.timeouts, truth=self.truth)
         for link in self._links:
             link.on_mode_change(self._on_mode_change)
+
+    async def _connect(self, link: VehicleLink) -> None:
+        """Connect, then ask for the controllers' telemetry set (before the lockstep world
+        starts: every run streams on the same grid of sim time)."""
+        await link.connect(self.timeouts.connect_s)
+        await link.request_telemetry_rates(self.timeouts.command_s)
 
     async def _close(self) -> None:
         if self._closed:
@@ -315,6 +321,7 @@ class Trial:
         fleet = self.fleet
         assert fleet is not None and self._abort is not None, "use `async with Trial(...) as trial`"
         self._t_wall0, self._cpu0 = wall_s(), time.process_time()
+        loop_cpu0 = time.thread_time()
         t_sim0 = self.truth.now_ns()
         aborted = False
         lock = self.lockstep
@@ -362,6 +369,7 @@ class Trial:
         sim_s = ns_to_s(self.truth.now_ns() - t_sim0)
         wall = wall_s() - self._t_wall0
         cpu = time.process_time() - self._cpu0
+        loop_cpu = time.thread_time() - loop_cpu0
         # Links first: MAVSDK keeps sending heartbeats and would log every refused datagram.
         self._close_links()
         if self._vehicles is not None:
@@ -383,6 +391,11 @@ class Trial:
             clock_slips=self._vehicles.clock_slips if self._vehicles is not None else 0,
             missed_ticks=fleet.missed_ticks, vehicles_died=self._vehicles_dead,
             late_setpoints=self._vehicles.late_setpoints if self._vehicles is not None else 0,
+            cpu_parts_s={
+                "event_loop": loop_cpu,
+                "flight_log_writer": self._flight_log.writer_cpu_s if self._flight_log is not None else 0.0,
+                "vehicles_physics": self._vehicles.physics_cpu_s if self._vehicles is not None else 0.0,
+            },
         )
 
     def _end_reason(self, fleet: Fleet, landed: dict[int, bool]) -> str:

@@ -43,6 +43,8 @@ class Vehicles(Protocol):
     @property
     def cpu_s(self) -> float: ...
     @property
+    def physics_cpu_s(self) -> float: ...
+    @property
     def clock_slips(self) -> int: ...
     @property
     def late_setpoints(self) -> int: ...
@@ -79,6 +81,11 @@ class SitlVehicles:
     def cpu_s(self) -> float:
         """CPU time of the vehicles' thread (physics, MAVLink), known once stopped."""
         return float(self.server.stats.cpu_s)
+
+    @property
+    def physics_cpu_s(self) -> float:
+        """The part of `cpu_s` inside the swarm's step (JSBSim and its flight controller)."""
+        return float(self.server.stats.physics_s)
 
     @property
     def clock_slips(self) -> int:
@@ -241,6 +248,10 @@ class SitlVehiclesProcess:
     @property
     def cpu_s(self) -> float:
         return float(self._summary.get("cpu_s", 0.0))
+
+    @property
+    def physics_cpu_s(self) -> float:
+        return float(self._summary.get("physics_s", 0.0))
 
     @property
     def clock_slips(self) -> int:
