@@ -461,12 +461,10 @@ class SitlServer:
         self.stats.sim_s += dt_s
         # The tick's datagrams leave before the hook reports the tick: a lockstep client that
         # learns of sim time t can count on the vehicles' telemetry of t being on its way.
-        # Except in lockstep before the granted time: nobody waits for this tick, the next
-        # one follows at once, and both ticks' frames go in one datagram per vehicle (in
-        # order; the loop flushes before it waits for anything, so nothing is held back).
-        grant = self._grant_ns
-        if grant is None or int(st.t_ns) >= grant or self.lockstep_link is not None:
-            self._flush()
+        # (Also before the granted time: the ground stations then parse this tick while the
+        # next one is computed; one datagram for both ticks saves sendto calls but puts all
+        # of that parsing after the world's turn, on the lockstep's critical path.)
+        self._flush()
         if self.lockstep_link is not None:
             self.lockstep_link.tick(int(st.t_ns))
         if self._hooks.on_step is not None:
