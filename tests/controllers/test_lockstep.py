@@ -68,7 +68,48 @@ def test_world_runs_to_the_smallest_bound_and_waiters_wake_in_join_order() -> No
         _world(lock, 100 * MS)
         await asyncio.wait_for(a, 5.0)
         assert woke[-1] == ("a", 100 * MS)
-        await grants.until(BUSY)  # nobody left to bound it: the world holds
+        # Nobody is left to bound it: the world holds where it is, at its grant (no hold is
+        # sent to a world that holds already: see the next test).
+        await lock.stop()
+
+    asyncio.run(main())
+
+
+def test_a_hold_goes_out_only_to_a_world_that_could_still_run() -> None:
+    """A participant turning busy holds the world; a world at its grant holds already, so
+    it is not told (that message went out once per controller per step), one below its
+    grant is told at once."""
+
+    async def main() -> None:
+        grants = Grants()
+        lock = Lockstep(1, 5.0, grants, lambda: [0])
+        lock.start()
+        _world(lock, 0, (0,))
+        sent_when_woken: list[int] = []
+
+        async def part() -> None:
+            await lock.wait_until(50 * MS)
+            sent_when_woken.append(len(grants.values))  # busy now, the world at 50 ms
+            await lock.wait_until(100 * MS)
+
+        p = asyncio.create_task(part())
+        lock.join(p)
+        await grants.until(50 * MS)
+        _world(lock, 50 * MS, (0,))
+        await grants.until(100 * MS)
+        assert grants.values[sent_when_woken[0] - 1] == 50 * MS  # no hold went out at 50 ms
+        assert grants.values[-2:] == [50 * MS, 100 * MS]
+        _world(lock, 75 * MS, (0,))  # on its way to 100 ms: a new busy participant must stop it
+        go = asyncio.Event()
+        q = asyncio.create_task(go.wait())
+        lock.join(q)
+        assert grants.values[-1] == BUSY
+        go.set()
+        await asyncio.wait_for(q, 5.0)
+        await grants.until(100 * MS)  # q left: p's bound again
+        _world(lock, 100 * MS, (0,))
+        await asyncio.wait_for(p, 5.0)
+        assert grants.values[-1] == 100 * MS  # p left too; the world at 100 ms holds by itself
         await lock.stop()
 
     asyncio.run(main())
