@@ -180,6 +180,7 @@ class VehicleLink:
         # them in `shim.offboard.setpoint_key`): a lockstep world waits until it has them all.
         self.setpoint_changes = 0
         self._setpoint_key: tuple[object, ...] | None = None
+        self._offboard_pending = 0  # calls on the worker thread not finished yet
 
     async def connect(self, timeout_s: float) -> None:
         """Open the connection and wait for the vehicle's autopilot heartbeat."""
@@ -230,12 +231,11 @@ class VehicleLink:
         """
         tel = self.telemetry
         assert tel is not None, "connect() first"
-        loop = asyncio.get_running_loop()
         for what, fn, rate_hz in (("attitude quaternion rate", tel.set_rate_attitude_quaternion, -1.0),
                                   ("global position rate", tel.set_rate_position, 1.0)):
             try:
                 async with asyncio.timeout(timeout_s):
-                    await loop.run_in_executor(self._setpoints, fn, rate_hz)
+                    await self._offboard_call(fn, rate_hz)
             except TimeoutError:
                 raise TimeoutError(f"vehicle {self.k}: {what} not answered within {timeout_s:g} s") from None
             except TelemetryError as exc:  # a vehicle that refuses streams as before: slower, not wrong
@@ -334,41 +334,55 @@ class VehicleLink:
 
     # Commands: thin wrappers so controllers speak SI units and radians.
 
-    # Setpoints: MAVSDK's C++ set_velocity_ned takes about a millisecond (measured: 0.9 ms,
-    # set_position_ned 0.13 ms); at 20 Hz x speed x vehicles that would stall the event loop
-    # if called on it, and the asyncio wrapper's shared thread pool is sized for occasional
-    # requests. Each vehicle sends its setpoints (and starts offboard) from its own single
-    # worker thread, in order, through MAVSDK's synchronous Offboard plugin.
+    # Setpoints: MAVSDK 4.1's synchronous set_velocity_ned / set_position_ned only store the
+    # setpoint and send one datagram (measured: 2-3 us of CPU, median wall 3 us), so they are
+    # called on the event loop: handing each to a worker thread cost two thread hand-overs
+    # and a loop wake-up per setpoint (about 40 us of CPU, and more of latency on the
+    # lockstep's critical path). Offboard start waits for its ACK and runs on this vehicle's
+    # own worker thread; a setpoint asked for while one of those runs follows it there, so
+    # the vehicle gets them in order.
 
     async def _offboard_call(self, fn: Callable[..., Any], *args: Any) -> Any:
-        return await asyncio.get_running_loop().run_in_executor(self._setpoints, fn, *args)
+        self._offboard_pending += 1
+        try:
+            return await asyncio.get_running_loop().run_in_executor(self._setpoints, fn, *args)
+        finally:
+            self._offboard_pending -= 1
 
     def _send_setpoint(self, key: tuple[object, ...], send: Callable[[Any], Any], setpoint: Any) -> None:
-        """On the setpoint thread: hand the setpoint to MAVSDK, then count it if it changed.
+        """Hand the setpoint to MAVSDK, then count it if it changed.
 
-        Counted here, once it is sent, never when it is asked for: a caller cancelled while its
-        setpoint still waited for this thread (the trial's abort cancels every controller) sent
-        nothing, and a change announced but never sent would make a lockstep world wait
-        LATE_SETPOINT_WALL_S for it at every grant (the shim counts what it receives).
+        Counted once it is sent, never when it is asked for: a change announced but never
+        sent (a caller cancelled while its setpoint waited for the worker thread) would make
+        a lockstep world wait LATE_SETPOINT_WALL_S for it at every grant (the shim counts
+        what it receives).
         """
         send(setpoint)
         if key != self._setpoint_key:
             self._setpoint_key = key
             self.setpoint_changes += 1
 
+    async def _setpoint(self, key: tuple[object, ...], send: Callable[[Any], Any], setpoint: Any) -> None:
+        if self._offboard_pending:
+            await self._offboard_call(self._send_setpoint, key, send, setpoint)
+            return
+        self._send_setpoint(key, send, setpoint)
+        # Yield once, as an awaited send does: the other controllers woken at this sim time
+        # then run to their first await before this one goes on (what they read of each
+        # other, such as the master's cruise flags, stays the same at every speed).
+        await asyncio.sleep(0)
+
     async def set_velocity_ned(self, vel_ned_mps: tuple[float, float, float], yaw_rad: float) -> None:
         assert self.offboard is not None
         n, e, d = vel_ned_mps
         key = ("v", *(float(np.float32(x)) for x in vel_ned_mps))
-        await self._offboard_call(self._send_setpoint, key, self.offboard.set_velocity_ned,
-                                  VelocityNedYaw(n, e, d, math.degrees(yaw_rad)))
+        await self._setpoint(key, self.offboard.set_velocity_ned, VelocityNedYaw(n, e, d, math.degrees(yaw_rad)))
 
     async def set_position_ned(self, pos_ned_m: tuple[float, float, float], yaw_rad: float) -> None:
         assert self.offboard is not None
         n, e, d = pos_ned_m
         key = ("p", *(float(np.float32(x)) for x in pos_ned_m))
-        await self._offboard_call(self._send_setpoint, key, self.offboard.set_position_ned,
-                                  PositionNedYaw(n, e, d, math.degrees(yaw_rad)))
+        await self._setpoint(key, self.offboard.set_position_ned, PositionNedYaw(n, e, d, math.degrees(yaw_rad)))
 
     async def start_offboard(self) -> None:
         """Offboard start (after a first setpoint, as PX4 requires); raises MAVSDK's OffboardError."""

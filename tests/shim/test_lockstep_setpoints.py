@@ -42,10 +42,12 @@ def test_a_setpoint_cancelled_before_it_was_sent_is_not_announced() -> None:
             try:
                 await link.set_position_ned((0.0, 0.0, -5.0), 0.0)
                 assert link.setpoint_changes == 1
-                # The vehicle's setpoint thread is busy (as when the machine is loaded): the next
-                # setpoint waits for it, and its caller is cancelled meanwhile (a trial's abort).
+                # The vehicle's worker thread is busy (an offboard start waiting for its ACK on a
+                # loaded machine): the next setpoint follows it there, in order, and its caller
+                # is cancelled meanwhile (a trial's abort).
                 gate = threading.Event()
-                busy = asyncio.get_running_loop().run_in_executor(link._setpoints, gate.wait)
+                busy = asyncio.create_task(link._offboard_call(gate.wait))
+                await _let_ready_tasks_run()  # `busy` holds the worker thread now
                 cancelled = asyncio.create_task(link.set_velocity_ned((1.0, 0.0, 0.0), 0.0))
                 await _let_ready_tasks_run()
                 assert not cancelled.done()  # waiting for the setpoint thread
