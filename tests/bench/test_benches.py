@@ -107,3 +107,10 @@ def test_trial_bench(capsys: pytest.CaptureFixture[str]) -> None:
     assert run["keeps_clock"] == (abs(run["speed_actual"] / 5.0 - 1.0) <= 0.05)
     assert run["normalized_reward"] > 0.8 and isinstance(run["separation_violations"], int)
     assert fig["fastest_speed_keeping_clock"] == (5.0 if run["keeps_clock"] else None)
+    # CPU seconds per sim second by part (the figure that compares runs on a busy machine).
+    c = run["cpu_s_per_sim_s"]
+    assert c["vehicles"] == pytest.approx(run["cpu_vehicles_thread_s"] / run["sim_s"])
+    assert c["controllers"] == pytest.approx(run["cpu_controllers_process_s"] / run["sim_s"])
+    assert 0.0 < c["vehicles_physics"] < c["vehicles"]
+    assert c["vehicles_physics"] + c["vehicles_mavlink_and_loop"] == pytest.approx(c["vehicles"])
+    assert 0.0 < c["controllers_event_loop"] < c["controllers"] and c["controllers_flight_log_writer"] > 0.0
