@@ -461,6 +461,9 @@ class SitlServer:
         self.stats.sim_s += dt_s
         # The tick's datagrams leave before the hook reports the tick: a lockstep client that
         # learns of sim time t can count on the vehicles' telemetry of t being on its way.
+        # (Also before the granted time: the ground stations then parse this tick while the
+        # next one is computed; one datagram for both ticks saves sendto calls but puts all
+        # of that parsing after the world's turn, on the lockstep's critical path.)
         self._flush()
         if self.lockstep_link is not None:
             self.lockstep_link.tick(int(st.t_ns))
