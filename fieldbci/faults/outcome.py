@@ -35,6 +35,10 @@ class OutcomeWatch:
     def watch(self, k: int) -> None:
         self.watched.add(k)
 
+    def airborne(self, k: int) -> bool:
+        """Vehicle k was in the air since its fault started (so an outcome is due)."""
+        return bool(self._airborne[k])
+
     def sample(self, pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64], rpy_rad: NDArray[np.float64],
                on_ground: NDArray[np.bool_]) -> list[tuple[int, str, str]]:
         """One truth sample; returns the (vehicle, kind, message) outcomes decided by it."""

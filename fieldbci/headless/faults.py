@@ -10,8 +10,10 @@ shim's failsafes, this module makes the same decision on the same rule and write
 formation as the SITL controller does: `failsafe`); a vehicle taken out flies its failsafe
 (land) and is no longer commanded by the runner.
 
-Not modelled headless (refused with a clear error): `gcs_link_loss` (the runner has no
-MAVLink link to cut) and `battery_drop` (it has no battery model); fly those in SITL.
+`gcs_link_loss` and `battery_drop` fly on `headless.autopilot`: the cut link (the ground
+station reports the vehicle lost; PX4 holds after COM_OF_LOSS_T and returns after
+COM_DL_LOSS_T) and the battery thresholds (BAT_LOW_THR: RTL, BAT_CRIT_THR: land), with the
+shim's records, so the event sequence is SITL's.
 """
 
 from __future__ import annotations
@@ -20,23 +22,15 @@ from typing import Any
 
 import numpy as np
 
+from fieldbci.core.rates import CONTROL_DT_NS
 from fieldbci.core.units import ns_to_s
-from fieldbci.errors import FieldbciError
+from fieldbci.dynamics.controller import Mode
 from fieldbci.faults.fallback import SlotHoldFallback
 from fieldbci.faults.nav import GpsFaults, position_invalid
 from fieldbci.faults.outcome import OutcomeWatch
 from fieldbci.faults.schedule import FaultSchedule, FaultTransition
+from fieldbci.headless.autopilot import MAVSDK_NAME, ApMode, HeadlessAutopilot
 from fieldbci.mission.loader import Mission
-
-NOT_HEADLESS = ("gcs_link_loss", "battery_drop")
-
-
-def check_headless_faults(mission: Mission) -> None:
-    """FieldbciError (exit 2 in the CLI) naming the first fault the headless runner cannot fly."""
-    for i, f in enumerate(mission.spec.faults):
-        if f.kind in NOT_HEADLESS:
-            raise FieldbciError(f"{mission.source}: faults.{i}.kind: {f.kind} is not modelled by the headless "
-                                "runner (it has no MAVLink link and no battery); fly it in SITL (`fieldbci fly`)")
 
 
 class HeadlessFaults:
@@ -44,7 +38,6 @@ class HeadlessFaults:
 
     def __init__(self, trial: Any, seed: int) -> None:
         m: Mission = trial.mission
-        check_headless_faults(m)
         self.trial = trial
         self.schedule = FaultSchedule(m.spec.faults, m.n_vehicles)
         self.watch = OutcomeWatch(trial.swarm.ground_offsets_ned_m[:, 2])
@@ -54,6 +47,9 @@ class HeadlessFaults:
         self._position_failsafe: set[int] = set()
         timeout_s = m.swarm.link_timeout_s
         offsets = m.slot_offsets_frd_m()
+        self.ap = HeadlessAutopilot(trial.ctl, trial.swarm.ground_offsets_ned_m, m.geofence.max_alt_m,
+                                    lambda k, kind, msg, sev: trial.event(k, kind, msg, sev))
+        self.dead: set[int] = set()  # vehicle_crash: a dead autopilot has no failsafe either
         self.fallbacks = [] if timeout_s is None else [SlotHoldFallback(timeout_s, offsets[i]) for i in range(m.n_followers)]
 
     def __bool__(self) -> bool:
@@ -79,6 +75,13 @@ class HeadlessFaults:
         for lost in np.flatnonzero(self.trial.nav.gps_lost):
             self._position_check(int(lost))
         st = self.trial.state
+        ctl = self.trial.ctl
+        armed = np.array([ctl.mode(k) != Mode.DISARMED and k not in self.dead for k in range(len(st.on_ground))])
+        for k, mode in self.ap.step(t_ns, ns_to_s(CONTROL_DT_NS), st.pos_ned_m, st.on_ground, st.propulsion_power_w,
+                                    armed):
+            # The follower controller sees its vehicle leave offboard (unless its link is cut:
+            # then it already reported it lost) and takes it out of the formation.
+            self.take_out(k, "failsafe", f"vehicle left offboard: flight mode {MAVSDK_NAME[mode]}")
         for k, kind, message in self.watch.sample(st.pos_ned_m, st.vel_ned_mps, st.rpy_rad, st.on_ground):
             if kind == "crashed":  # a wreck leaves the formation, as `Fleet.fail` in SITL
                 self.out.discard(k)
@@ -100,9 +103,23 @@ class HeadlessFaults:
                 holds[i] = step.hold_pos_ned_m
         return holds
 
+    def flies_itself(self, k: int) -> bool:
+        """Vehicle k flies its own failsafe (hold, return, land) and the trial cannot command it: its
+        link is cut, or it returns or lands on its own. A hold with the link back can be landed."""
+        if not self.ap.own_failsafe(k):
+            return False
+        return self.ap.link_cut(k) or not self.ap.holding(k)
+
     def down(self, k: int) -> bool:
         """Vehicle k, out of the formation, is on the ground or a wreck: nothing left to land."""
-        return k in self.out and (bool(self.trial.state.on_ground[k]) or bool(self.trial.swarm.wrecked[k]))
+        return k in self.out and (bool(self.trial.state.on_ground[k]) or bool(self.trial.swarm.wrecked[k])) \
+            and not self.outcome_pending(k)
+
+    def outcome_pending(self, k: int) -> bool:
+        """A faulted vehicle that was in the air and whose touchdown or crash is not recorded yet
+        (SITL's trial waits for it the same way: `TrialFaults.after_landing`)."""
+        w = self.watch
+        return k in w.watched and k not in w.outcome and bool(w.airborne(k))
 
     def take_out(self, k: int, kind: str, message: str) -> None:
         """Vehicle k leaves the formation (as `Fleet.fail` records it in SITL)."""
@@ -123,6 +140,7 @@ class HeadlessFaults:
                          "(EKF2_NOAID_TOUT + COM_POS_FS_DELAY) -> AUTO_LAND", "warning")
         self.trial.event(k, "vehicle:mode", "OFFBOARD -> AUTO_LAND (failsafe position estimate invalid)")
         self.trial.ctl.land(k)
+        self.ap.force_mode(k, ApMode.AUTO_LAND)
         self.take_out(k, "failsafe", "vehicle left offboard: flight mode LAND")
 
     def _apply(self, tr: FaultTransition) -> None:
@@ -151,7 +169,17 @@ class HeadlessFaults:
                 self.gps.glitch(k, f.offset_ned_m if tr.start else None)
             elif f.kind == "motor_failure":
                 swarm.set_motor_thrust_fraction(k, f.motor, f.thrust_fraction if tr.start else 1.0)
+            elif f.kind == "gcs_link_loss":
+                if tr.start:
+                    self.ap.cut_link(k, self.trial.swarm.t_ns)
+                    # SITL: the controller's telemetry stops and it reports the vehicle lost.
+                    self.take_out(k, "vehicle_lost", "no telemetry: MAVLink link cut (gcs_link_loss)")
+                else:
+                    self.ap.restore_link(k)
+            elif f.kind == "battery_drop" and tr.start:
+                self.ap.drop_battery(k, f.remaining)
             elif f.kind == "vehicle_crash" and tr.start:
+                self.dead.add(k)
                 for motor in range(1, 5):
                     swarm.set_motor_thrust_fraction(k, motor, 0.0)
                 # SITL: the vehicle stops answering and its controller reports it lost.

@@ -234,9 +234,11 @@ class _Trial:
         self.hold_until(home, None, lambda s: bool(np.all(np.linalg.norm(s.pos_ned_m[:, :2] - home[:, :2], axis=1) < 0.5)),
                         TRANSIT_TIMEOUT_S, "return to launch")
         for k in range(self.n):
-            self.ctl.land(k)
+            if not self.faults.flies_itself(k):  # a vehicle on its own return or landing keeps at it
+                self.ctl.land(k)
         t_end = self.swarm.t_ns + s_to_ns(LAND_TIMEOUT_S)
-        while not all(self.ctl.mode(k) == Mode.IDLE or self.faults.down(k) for k in range(self.n)):
+        while not all((self.ctl.mode(k) == Mode.IDLE and not self.faults.outcome_pending(k)) or self.faults.down(k)
+                      for k in range(self.n)):
             if self.flog is not None:
                 for k in range(self.n):
                     self.flog.setpoint(self.swarm.t_ns, k, None, mode="land")

@@ -1,0 +1,33 @@
+# Issue 14's fault campaign: every fault kind on spiral_5 and spiral_8, 20 seeds each, with the
+# shipped plan-observation BCI policies (each flies only the swarm size it was trained for).
+# Each `faults` script is one kind, twice: in a hover (`at_hover`) and in the cruise (`at_s`,
+# sim seconds after takeoff: the cruise runs from ~20 s, hover 0 from ~35 s to ~45 s, hover 1
+# from ~60 s), on two different vehicles; vehicle_crash takes out a follower, then the master
+# (expected: every follower holds, returns and lands). swarm.link_timeout_s turns on the
+# followers' own reaction to a silent link (hold the estimated slot, rejoin).
+# Run from the repository root (headless, resumable):
+#   nice -n 10 fieldbci campaign run missions/campaigns/faults.yaml --out campaigns/faults --workers 1
+#   fieldbci campaign faults campaigns/faults          # the per-fault table (docs/results.md)
+name: faults
+runner: headless
+runs: 20
+seed: 14000
+timeout_s: 1800
+grid:
+  mission: [missions/spiral_5.yaml, missions/spiral_8.yaml]
+  policy: [missions/policies/bci_5.pt, missions/policies/bci_8.pt]
+  vary:
+    swarm.link_timeout_s: [2.0]
+    faults:
+      - - {kind: gps_loss, vehicle: 2, at_hover: 0, duration_s: 10.0}
+        - {kind: gps_loss, vehicle: 4, at_s: 52.0, duration_s: 10.0}
+      - - {kind: gps_glitch, vehicle: 1, at_hover: 1, duration_s: 3.0, offset_ned_m: [0.0, 2.0, 0.0]}
+        - {kind: gps_glitch, vehicle: 3, at_s: 50.0, duration_s: 3.0, offset_ned_m: [2.0, 0.0, 0.0]}
+      - - {kind: motor_failure, vehicle: 4, at_hover: 1, motor: 2, thrust_fraction: 0.0}
+        - {kind: motor_failure, vehicle: 5, at_s: 28.0, motor: 1, thrust_fraction: 0.3}
+      - - {kind: radio_blackout, vehicle: 1, at_hover: 0, duration_s: 5.0}
+        - {kind: radio_blackout, vehicle: 5, at_s: 50.0, duration_s: 5.0}
+      - - {kind: vehicle_crash, vehicle: 5, at_s: 50.0}
+        - {kind: vehicle_crash, vehicle: 0, at_hover: 2}
+      - - {kind: wind_gust, at_hover: 0, duration_s: 3.0, vector_ned_mps: [0.0, 6.0, 0.0]}
+        - {kind: wind_gust, at_s: 50.0, duration_s: 4.0, vector_ned_mps: [4.0, 0.0, 0.0]}
