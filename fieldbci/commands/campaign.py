@@ -48,6 +48,14 @@ def register(subparsers: Any) -> None:
     rep.add_argument("--out", dest="report_dir", metavar="REPORT_DIR", default=None,
                      help="where the report goes (default DIR/report)")
     rep.set_defaults(func=report_cmd)
+    f = sub.add_parser("faults", help="per fault kind and mission: runs, logs, lost followers, separation, failsafes",
+                       description="The fault campaign's table (missions with `faults:`): per fault kind and "
+                       "mission, runs flown, logs complete, followers lost (expected and not), every "
+                       "separation violation with its fault, and each fault's reaction within its limit.")
+    f.add_argument("out", metavar="DIR", help="a campaign's output directory")
+    f.add_argument("--md", metavar="FILE", default=None, help="also write the table (markdown) here")
+    f.add_argument("--json", metavar="FILE", default=None, help="also write the table as JSON here")
+    f.set_defaults(func=faults_cmd)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
 
 
@@ -90,3 +98,21 @@ def report_cmd(args: argparse.Namespace) -> int:
     for p in paths:
         print(p)
     return 0
+
+
+def faults_cmd(args: argparse.Namespace) -> int:
+    """Exit 0 when nothing was lost: every log complete, no unexpected loss, no violation."""
+    import json
+    from pathlib import Path
+
+    from fieldbci.campaign.faults import as_json, fault_table, markdown
+
+    groups = fault_table(args.out)
+    text = markdown(groups)
+    print(text, end="")
+    if args.md:
+        Path(args.md).write_text(text)
+    if args.json:
+        Path(args.json).write_text(json.dumps(as_json(groups), indent=1) + "\n")
+    clean = all(g.logs_complete == g.runs and not g.unexpected and not g.violations for g in groups)
+    return 0 if clean else 1

@@ -68,6 +68,9 @@ def _truth(data: FlightLogData) -> tuple[NDArray[np.int64], NDArray[np.float64],
     return t, pos, yaw, airborne
 
 
+truth_on_master_ticks = _truth  # public name, for tables that need `airborne` beside the scores
+
+
 def _energy(comp_j: float, comm_j: float, prop_j: float) -> dict[str, float | None]:
     """The energy figures of DESIGN "Metrics": `comp_comm` is the paper's (computation plus
     communication), `total` adds propulsion, by far the largest part."""

@@ -27,6 +27,10 @@ grid:
         - {kind: motor_failure, vehicle: 5, at_s: 28.0, motor: 1, thrust_fraction: 0.3}
       - - {kind: radio_blackout, vehicle: 1, at_hover: 0, duration_s: 5.0}
         - {kind: radio_blackout, vehicle: 5, at_s: 50.0, duration_s: 5.0}
+      - - {kind: gcs_link_loss, vehicle: 3, at_hover: 0, duration_s: 15.0}
+        - {kind: gcs_link_loss, vehicle: 5, at_s: 50.0}
+      - - {kind: battery_drop, vehicle: 2, at_hover: 1, remaining: 0.05}
+        - {kind: battery_drop, vehicle: 4, at_s: 50.0, remaining: 0.06}
       - - {kind: vehicle_crash, vehicle: 5, at_s: 50.0}
         - {kind: vehicle_crash, vehicle: 0, at_hover: 2}
       - - {kind: wind_gust, at_hover: 0, duration_s: 3.0, vector_ned_mps: [0.0, 6.0, 0.0]}
