@@ -68,9 +68,11 @@ class HeadlessFaults:
         """At each control period, before its physics: due transitions, PX4's reactions, outcomes."""
         if not self.schedule:
             return
-        for tr in self.schedule.due(t_ns):
-            for k, kind, message in tr.event_records():  # the fault first, then what it causes
+        due = self.schedule.due(t_ns)
+        for tr in due:  # the faults first (SITL's fault driver writes them all), then what they cause
+            for k, kind, message in tr.event_records():
                 self.trial.event(k, kind, message, "warning")
+        for tr in due:
             self._apply(tr)
         for lost in np.flatnonzero(self.trial.nav.gps_lost):
             self._position_check(int(lost))

@@ -65,19 +65,74 @@ def test_same_seed_same_faulted_run(tmp_path: Path) -> None:
     assert fs and fs[0] - a[0][0] == pytest.approx(6.0, abs=0.06)
 
 
-def test_faults_it_cannot_fly_are_a_clear_error(tmp_path: Path) -> None:
-    with pytest.raises(FieldbciError, match=r"faults\.0\.kind: battery_drop is not modelled by the headless"):
-        run_headless(_mission([{"kind": "battery_drop", "vehicle": 1, "at_s": 1.0, "remaining": 0.1}]))
+def test_faults_need_one_worker_and_bad_faults_exit_2(tmp_path: Path) -> None:
     with pytest.raises(FieldbciError, match="workers=1 only"):
         run_headless(_mission([{"kind": "gps_loss", "vehicle": 1, "at_s": 1.0}]), workers=2)
-    path = tmp_path / "link.yaml"
+    path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump({**yaml.safe_load((REPO / "missions" / "tiny.yaml").read_text()),
-                                    "faults": [{"kind": "gcs_link_loss", "vehicle": 2, "at_s": 1.0}]}))
+                                    "faults": [{"kind": "gcs_link_loss", "vehicle": 7, "at_s": 1.0}]}))
     proc = subprocess.run([sys.executable, "-m", "fieldbci", "sim", str(path)], capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 2
-    assert "faults.0.kind: gcs_link_loss is not modelled by the headless runner" in proc.stderr
+    assert "faults.0.vehicle: no vehicle 7" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def _events(data: Any, k: int) -> list[tuple[float, str, str]]:
+    ev = data.topic("/events")
+    return [(int(t) / 1e9, m["kind"], m["message"]) for t, m in zip(ev.t_ns, ev.messages, strict=True)
+            if m.get("vehicle") == k]
+
+
+def test_a_cut_link_holds_then_returns_home_and_lands(tmp_path: Path) -> None:
+    """Follower 3's MAVLink link is cut for 15 s at the first hover: reported lost at once, PX4
+    holds it after COM_OF_LOSS_T (1 s), returns it after COM_DL_LOSS_T (10 s) at RTL_RETURN_ALT
+    (30 m), and it lands on its own ground position; the trial waits for it."""
+    cut = {"kind": "gcs_link_loss", "vehicle": 3, "at_hover": 0, "duration_s": 15.0}
+    result, data = _fly(_mission([cut]), tmp_path / "link.mcap")
+    assert result.completed
+    ev = _events(data, 3)
+    t0 = next(t for t, kind, _ in ev if kind == "fault_start")
+    after = [(round(t - t0, 2), kind, msg.split(" -> ")[-1]) for t, kind, msg in ev
+             if t >= t0 and kind in ("vehicle_lost", "vehicle:failsafe", "vehicle:mode", "fault_end", "touchdown")]
+    assert [(dt, kind) for dt, kind, _ in after[:6]] == [
+        (0.0, "vehicle_lost"), (1.05, "vehicle:failsafe"), (1.05, "vehicle:mode"), (10.05, "vehicle:failsafe"),
+        (10.05, "vehicle:mode"), (15.0, "fault_end")]
+    assert after[1][2] == "AUTO_LOITER" and after[3][2] == "AUTO_RTL"
+    assert after[6][1:] == ("vehicle:failsafe", "ground station link regained")
+    assert after[7][1] == "touchdown" and after[7][0] > 15.0
+    truth = data.vehicle(3, "truth")
+    t = truth.t_ns / 1e9
+    pos = truth.vectors("pos_ned_m")
+    hold = (t > t0 + 3.0) & (t < t0 + 10.0)
+    assert float(np.ptp(pos[hold], axis=0).max()) < 0.5  # held where the offboard loss left it
+    assert float(-pos[:, 2].min()) == pytest.approx(30.0, abs=1.0)  # RTL_RETURN_ALT above home
+    ground = data.vehicle(3, "truth").messages[0]["pos_ned_m"]
+    assert float(np.hypot(pos[-1, 0] - ground[0], pos[-1, 1] - ground[1])) < 0.5  # home: where it armed
+
+
+def test_battery_thresholds_land_or_return(tmp_path: Path) -> None:
+    """Under BAT_CRIT_THR (7 %) a follower lands where it is at once; under BAT_LOW_THR (15 %) it
+    returns home (RTL) and lands there; the others fly on."""
+    script = [{"kind": "battery_drop", "vehicle": 1, "at_hover": 0, "remaining": 0.05},
+              {"kind": "battery_drop", "vehicle": 2, "at_hover": 0, "remaining": 0.12}]
+    result, data = _fly(_mission(script), tmp_path / "battery.mcap")
+    assert result.completed
+    for k, what, mode in ((1, "battery critical: 5.0% left", "AUTO_LAND"), (2, "battery low: 12.0% left", "AUTO_RTL")):
+        ev = _events(data, k)
+        t0 = next(t for t, kind, _ in ev if kind == "fault_start")
+        fs = next((t, msg) for t, kind, msg in ev if kind == "vehicle:failsafe")
+        assert fs == (t0, f"{what} -> {mode}")  # at once: the same control step
+        out = next((t, msg) for t, kind, msg in ev if kind == "failsafe")
+        assert out[0] == t0 and out[1].endswith("LAND" if k == 1 else "RETURN_TO_LAUNCH")
+        assert any(kind == "touchdown" for _, kind, _ in ev)
+    p1, p2 = data.vehicle(1, "truth").vectors("pos_ned_m"), data.vehicle(2, "truth").vectors("pos_ned_m")
+    g2 = data.vehicle(2, "truth").messages[0]["pos_ned_m"]
+    assert float(np.hypot(p2[-1, 0] - g2[0], p2[-1, 1] - g2[1])) < 0.5  # RTL: landed at home
+    t1 = data.vehicle(1, "truth").t_ns / 1e9
+    t_fault = next(t for t, kind, _ in _events(data, 1) if kind == "fault_start")
+    at_fault = p1[int(np.searchsorted(t1, t_fault))]
+    assert float(np.hypot(*(p1[-1, :2] - at_fault[:2]))) < 1.0  # critical: landed where it was
 
 
 def test_a_wind_gust_pushes_every_vehicle_and_the_controllers_recover(tmp_path: Path) -> None:

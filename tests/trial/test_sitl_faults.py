@@ -8,6 +8,7 @@ the headless runner must give the same event sequence.
 Script B: follower 3's battery drops below BAT_CRIT_THR (land at once), at the second hover
 follower 1 loses motor 2 (it falls: no PX4 reaction exists) and follower 2's autopilot dies.
 Script C: follower 3's MAVLink link is cut (hold, then NAV_DLL_ACT), follower 1's fix jumps.
+Scripts B and C headless give the same event sequence as in SITL.
 """
 
 from __future__ import annotations
@@ -168,14 +169,18 @@ def test_battery_drop_dead_motor_and_dead_autopilot_in_sitl(tmp_path: Path) -> N
     assert [f["outcome"] for f in score["faults"]] == [{"3": "touchdown"}, {"1": "crashed"}, {"2": "crashed"}]
     assert all(f["unexpected_failures"] == [] for f in score["faults"])
 
-    # Headless (no battery model: the battery fault is left out), the same records per vehicle.
-    hl = _mission(SCRIPT_B[1:])
+    # The same script headless (its battery is the shim's model, its thresholds PX4's): the same
+    # records per vehicle, at the same times after each fault (the falls and landings within 0.5 s).
     hl_log = tmp_path / "headless.mcap"
-    _headless(hl, hl_log)
+    _headless(mission, hl_log)
     hl_seq = fault_event_sequence(read_log(hl_log))
-    sitl_seq = [x for x in fault_event_sequence(read_log(log_path)) if x[1] in (1, 2)]
-    for k in (1, 2):
-        assert [kind for _, j, kind in sitl_seq if j == k] == [kind for _, j, kind in hl_seq if j == k], k
+    sitl_seq = fault_event_sequence(read_log(log_path))
+    for k in (1, 2, 3):
+        mine_s, mine_h = [x for x in sitl_seq if x[1] == k], [x for x in hl_seq if x[1] == k]
+        assert [kind for _, _, kind in mine_s] == [kind for _, _, kind in mine_h], (k, mine_s, mine_h)
+        for (ts, _, kind), (th, _, _) in zip(_relative(mine_s), _relative(mine_h), strict=True):
+            assert ts == pytest.approx(th, abs=2 * CONTROL_S if kind.startswith(("fault", "vehicle", "failsafe"))
+                                       else 0.5), (k, kind, ts, th)
 
 
 def test_gcs_link_loss_holds_then_returns_and_a_gps_glitch_moves_the_estimate(tmp_path: Path) -> None:
@@ -206,6 +211,23 @@ def test_gcs_link_loss_holds_then_returns_and_a_gps_glitch_moves_the_estimate(tm
     score = score_log(log_path)
     assert score["separation_violations"] == 0 and score["min_separation_m"] >= 1.5
     assert score["per_vehicle"][2]["faults"] == [] and score["per_vehicle"][2]["min_separation_m"] >= 1.5
+
+    # The same script headless: the same records, the link-loss failsafes at the same times
+    # after the cut (PX4's "link regained" waits for the next 1 Hz heartbeat in SITL; the
+    # return home flies the same navigator rules on different physics: within 2 s).
+    hl_log = tmp_path / "headless.mcap"
+    _headless(mission, hl_log)
+    sitl_seq, hl_seq = _relative(fault_event_sequence(read_log(log_path))), \
+        _relative(fault_event_sequence(read_log(hl_log)))
+    assert [(k, kind) for _, k, kind in sitl_seq] == [(k, kind) for _, k, kind in hl_seq] == [
+        (3, "fault_start"), (1, "fault_start"), (3, "vehicle_lost"), (3, "vehicle:failsafe"), (1, "fault_end"),
+        (3, "vehicle:failsafe"), (3, "fault_end"), (3, "vehicle:failsafe"), (1, "touchdown"), (3, "touchdown")]
+    for i, ((ts, k, kind), (th, _, _)) in enumerate(zip(sitl_seq, hl_seq, strict=True)):
+        if i == 7:  # "link regained": SITL's next ground-station heartbeat (wall clock) after the link is back
+            assert ts >= th == pytest.approx(15.0, abs=2 * CONTROL_S), (k, kind, ts, th)
+            continue
+        tol = {8: 5.0, 9: 2.0}.get(i, 2 * CONTROL_S)
+        assert ts == pytest.approx(th, abs=tol), (i, k, kind, ts, th)
 
     # The glitch: what follower 1's controller was told minus the truth, east axis.
     data = read_log(log_path)
