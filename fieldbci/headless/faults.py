@@ -96,6 +96,8 @@ class HeadlessFaults:
         (the SITL follower controller's rule, `faults.fallback`), logging each change."""
         holds: dict[int, Any] = {}
         for i, fb in enumerate(self.fallbacks):
+            if i + 1 in self.out:  # out of the formation: its controller stopped (as SITL's does)
+                continue
             b = latest[i]
             age = float("inf") if b is None else ns_to_s(t_ns - b.t_sent_ns)
             step = fb.step(age, b)
