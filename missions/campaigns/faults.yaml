@@ -3,7 +3,9 @@
 # Each `faults` script is one kind, twice: in a hover (`at_hover`) and in the cruise (`at_s`,
 # sim seconds after takeoff: the cruise runs from ~20 s, hover 0 from ~35 s to ~45 s, hover 1
 # from ~60 s), on two different vehicles; vehicle_crash takes out a follower, then the master
-# (expected: every follower holds, returns and lands). swarm.link_timeout_s turns on the
+# (expected: every follower holds, returns and lands). gps_loss also hits the `up` follower
+# (1, above the master and `down`) in the last hover: it lands in place there and through the
+# return (the case session 5 saw at 0.66 m). swarm.link_timeout_s turns on the
 # followers' own reaction to a silent link (hold the estimated slot, rejoin).
 # Run from the repository root (headless, resumable):
 #   nice -n 10 fieldbci campaign run missions/campaigns/faults.yaml --out campaigns/faults --workers 1
@@ -21,6 +23,7 @@ grid:
     faults:
       - - {kind: gps_loss, vehicle: 2, at_hover: 0, duration_s: 10.0}
         - {kind: gps_loss, vehicle: 4, at_s: 52.0, duration_s: 10.0}
+        - {kind: gps_loss, vehicle: 1, at_hover: 3}
       - - {kind: gps_glitch, vehicle: 1, at_hover: 1, duration_s: 3.0, offset_ned_m: [0.0, 2.0, 0.0]}
         - {kind: gps_glitch, vehicle: 3, at_s: 50.0, duration_s: 3.0, offset_ned_m: [2.0, 0.0, 0.0]}
       - - {kind: motor_failure, vehicle: 4, at_hover: 1, motor: 2, thrust_fraction: 0.0}
