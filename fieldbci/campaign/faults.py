@@ -221,6 +221,16 @@ def _run(g: Group, row: dict[str, Any]) -> None:
             g.unexpected.append(f"seed {seed}: follower {k} ({why})")
 
 
+def _plan_cells(out_dir: str | os.PathLike[str]) -> tuple[set[str], int] | None:
+    """(cell ids, runs per cell) of the directory's current plan, None without a plan.json: a row
+    outside it is a run of a cell since edited out, or beyond the runs it was last run with."""
+    p = Path(out_dir) / "plan.json"
+    if not p.is_file():
+        return None
+    raw = json.loads(p.read_text())
+    return {c["cell_id"] for c in raw.get("cells", [])}, int(raw.get("runs_per_cell", 0))
+
+
 def fault_table(out_dir: str | os.PathLike[str]) -> list[Group]:
     """Every (fault kind, mission) group of a campaign directory, in the campaign's order."""
     table = read_results(out_dir)
@@ -229,7 +239,10 @@ def fault_table(out_dir: str | os.PathLike[str]) -> list[Group]:
     if "vary.faults" not in table.column_names:
         raise FieldbciError(f"{out_dir}: not a fault campaign (its grid does not vary `faults`)")
     groups: dict[tuple[str, str], Group] = {}
-    rows = sorted(table.to_pylist(), key=lambda r: (str(r["mission"]), str(r.get("vary.faults")), int(r["seed"])))
+    plan = _plan_cells(out_dir)
+    rows = [r for r in table.to_pylist()
+            if plan is None or (r["cell_id"] in plan[0] and int(r["run_index"]) < plan[1])]
+    rows.sort(key=lambda r: (str(r["mission"]), str(r.get("vary.faults")), int(r["seed"])))
     for row in rows:
         kind, script = _faults_of(row)
         key = (kind, str(row["mission"]))

@@ -4,9 +4,10 @@ Judged from ground truth the same way by the headless runner and the SITL trial,
 the control rate (20 Hz): a vehicle that was in the air (more than AIRBORNE_M above its
 ground) after its fault started crashed if it comes within AIRBORNE_M of the ground faster
 than CRASH_SPEED_MPS (at 20 Hz a falling vehicle can cross the last metre between two
-samples: at that height and speed nothing can stop it), or lies on the ground tilted more
-than CRASH_TILT_RAD; it touched down if it reaches the ground slower and level. Reported
-once per vehicle.
+samples: at that height and speed nothing can stop it; so does one that came down faster
+than that at its last sample above AIRBORNE_M, as a wreck may already lie still at the next),
+or lies on the ground tilted more than CRASH_TILT_RAD; it touched down if it reaches the
+ground slower and level. Reported once per vehicle.
 """
 
 from __future__ import annotations
@@ -31,6 +32,10 @@ class OutcomeWatch:
         self.watched: set[int] = set()
         self.outcome: dict[int, str] = {}
         self._airborne = np.zeros(len(self.ground_down_m), dtype=bool)
+        # Down speed at the last sample above AIRBORNE_M: a wreck can reach the ground between two
+        # samples and lie still at the next (JSBSim's hold-down stops it at once), so the impact
+        # speed is the larger of the two.
+        self._last_vd = np.zeros(len(self.ground_down_m))
 
     def watch(self, k: int) -> None:
         self.watched.add(k)
@@ -49,12 +54,14 @@ class OutcomeWatch:
             tilt = max(abs(float(rpy_rad[k][0])), abs(float(rpy_rad[k][1])))
             if alt > AIRBORNE_M:
                 self._airborne[k] = True
+                self._last_vd[k] = vd
                 continue
             if not self._airborne[k]:
                 continue
-            if vd > CRASH_SPEED_MPS:
+            impact = max(vd, float(self._last_vd[k]))
+            if impact > CRASH_SPEED_MPS:
                 self.outcome[k] = "crashed"
-                out.append((k, "crashed", f"hit the ground at {vd:.1f} m/s"))
+                out.append((k, "crashed", f"hit the ground at {impact:.1f} m/s"))
             elif bool(on_ground[k]) and tilt > CRASH_TILT_RAD:
                 self.outcome[k] = "crashed"
                 out.append((k, "crashed", f"on the ground tilted {math.degrees(tilt):.0f} deg"))
