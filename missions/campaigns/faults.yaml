@@ -1,8 +1,9 @@
 # Issue 14's fault campaign: every fault kind on spiral_5 and spiral_8, 20 seeds each, with the
 # shipped plan-observation BCI policies (each flies only the swarm size it was trained for).
-# Each `faults` script is one kind, twice: in a hover (`at_hover`) and in the cruise (`at_s`,
-# sim seconds after takeoff: the cruise runs from ~20 s, hover 0 from ~35 s to ~45 s, hover 1
-# from ~60 s), on two different vehicles; vehicle_crash takes out a follower, then the master
+# Each `faults` script is one kind, twice: in a hover (`at_hover`) and at a time (`at_s`, sim
+# seconds after takeoff; on spiral_5 the cruise starts at ~20 s, hover 0 is ~35-45 s, hover 1
+# from ~60 s, so at_s 28/50/52 fall in the cruise; spiral_8 assembles longer: cruise from ~27 s,
+# hover 0 ~41-52 s, so there at_s 50 falls at the end of hover 0), on two different vehicles; vehicle_crash takes out a follower, then the master
 # (expected: every follower holds, returns and lands). gps_loss also hits the `up` follower
 # (1, above the master and `down`) in the last hover: it lands in place there and through the
 # return (the case session 5 saw at 0.66 m). swarm.link_timeout_s turns on the
