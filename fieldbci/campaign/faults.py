@@ -107,6 +107,7 @@ class Group:
     unexpected: list[str] = field(default_factory=list)  # "seed N: follower K (why)"
     violations: list[Violation] = field(default_factory=list)
     reactions: dict[str, list[bool]] = field(default_factory=lambda: defaultdict(list))
+    late_seeds: dict[str, list[int]] = field(default_factory=lambda: defaultdict(list))  # per reaction
     outcomes: dict[str, int] = field(default_factory=lambda: defaultdict(int))
     failed_runs: list[str] = field(default_factory=list)
 
@@ -124,7 +125,7 @@ def _row_json(row: dict[str, Any], key: str) -> Any:
     return json.loads(v) if isinstance(v, str) and v else None
 
 
-def _check_reactions(g: Group, mission: Mission, fault_rows: list[dict[str, Any]]) -> None:
+def _check_reactions(g: Group, mission: Mission, fault_rows: list[dict[str, Any]], seed: int) -> None:
     for i, f in enumerate(mission.spec.faults):
         rep = fault_rows[i] if i < len(fault_rows) else None
         for r in expected(f, mission.swarm.link_timeout_s):
@@ -135,6 +136,8 @@ def _check_reactions(g: Group, mission: Mission, fault_rows: list[dict[str, Any]
                 ok = any(e["kind"] == r.kind and e["message"].startswith(r.prefix) and e["after_s"] <= r.limit_s
                          and (not ks or e["vehicle"] in ks) for e in rep.get("followed", []))
             g.reactions[key].append(ok)
+            if not ok:
+                g.late_seeds[key].append(seed)
         if rep is not None:
             for k, outcome in (rep.get("outcome") or {}).items():
                 g.outcomes[f"{f.kind} v{k} {outcome}"] += 1
@@ -201,7 +204,7 @@ def _run(g: Group, row: dict[str, Any]) -> None:
         g.flown += 1
     fault_rows: list[dict[str, Any]] = scores.get("faults") or []
     per_vehicle: list[dict[str, Any]] = scores.get("per_vehicle") or []
-    _check_reactions(g, mission, fault_rows)
+    _check_reactions(g, mission, fault_rows, seed)
     hit = {k for f in mission.spec.faults if f.kind != "wind_gust" for k in f.vehicles(mission.n_vehicles)}
     master_hit = 0 in hit
     left = {int(r["vehicle"]) for r in per_vehicle if r.get("failed") and int(r["vehicle"]) > 0}
@@ -282,8 +285,8 @@ def markdown(groups: list[Group]) -> str:
     late = [(g, k, v.count(False)) for g in groups for k, v in g.reactions.items() if not all(v)]
     if late:
         lines += ["", "Reactions missing or late:"]
-        lines += [f"- {g.kind} on {_mission_name(g.mission)}: {k}: {n} of {len(g.reactions[k])} runs"
-                  for g, k, n in late]
+        lines += [f"- {g.kind} on {_mission_name(g.mission)}: {k}: {n} of {len(g.reactions[k])} runs "
+                  f"(seeds {', '.join(map(str, g.late_seeds[k]))})" for g, k, n in late]
     return "\n".join(lines) + "\n"
 
 
@@ -292,6 +295,7 @@ def as_json(groups: list[Group]) -> list[dict[str, Any]]:
         "kind": g.kind, "mission": g.mission, "runs": g.runs, "flown": g.flown, "logs_complete": g.logs_complete,
         "followers_lost": g.lost, "expected_lost": g.expected_lost, "unexpected_lost": g.unexpected,
         "separation_violations": [v.__dict__ for v in g.violations],
-        "reactions": {k: {"ok": sum(v), "runs": len(v)} for k, v in g.reactions.items()},
+        "reactions": {k: {"ok": sum(v), "runs": len(v), "missing_or_late_seeds": g.late_seeds.get(k, [])}
+                      for k, v in g.reactions.items()},
         "outcomes": dict(g.outcomes), "runs_without_log": g.failed_runs, "script": json.loads(g.script),
     } for g in groups]
