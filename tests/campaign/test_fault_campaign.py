@@ -72,9 +72,9 @@ def test_the_shipped_fault_campaign_covers_every_kind_on_both_swarm_sizes(monkey
         assert sorted(k for ks in kinds for k in ks) == sorted(FAULT_KINDS)
         for c in cells:
             faults = c.mission.spec.faults
-            # Each kind in a hover and in the cruise, on two different vehicles (wind: everyone).
+            # Each kind in a hover and at a time, each fault on another vehicle (wind: everyone).
             assert {f.at_hover is None for f in faults} == {True, False}, faults
             if faults[0].kind != "wind_gust":
-                assert len({f.vehicle for f in faults}) == 2, faults  # type: ignore[union-attr]
+                assert len({f.vehicle for f in faults}) == len(faults) >= 2, faults  # type: ignore[union-attr]
         crash = next(c for c in cells if c.mission.spec.faults[0].kind == "vehicle_crash")
         assert 0 in {f.vehicle for f in crash.mission.spec.faults}  # type: ignore[union-attr]
