@@ -1,0 +1,101 @@
+"""Pinned headless figures: a refactor that changes any flight by one bit shows up here.
+
+Issue 15 asked that a refactor keep "the shipped policies' scores ... the same figures as
+before, seed for seed". Figures moved in the 4th decimal once without a test noticing: the
+headless runner's guidance clock became t / 1e9 instead of t * 1e-9, and one bit of the clock
+decided `elapsed >= hover duration` one 50 ms control step later (hover 0 of spiral_5 seed 0
+ended at 45.15 s instead of 45.1 s; every figure after it moved). These tests fly the first
+50 s of sim time of spiral_5.yaml (takeoff, assembly, 30 s of cruise through the end of the
+first hover point) with two shipped checkpoints, one per observation layout, score the MCAP
+log and compare every figure with the value measured on this tree, exactly (as the scorer
+rounds it).
+
+A failure here is not a bug by itself: it says the flight changed. If the change is intended
+(a new law, a fixed rate), re-measure (`pytest tests/headless/test_pinned_figures.py -s`
+prints each flight's figures) and update the values in the same commit, saying why they
+moved. JSBSim and torch are deterministic for a given build on a given machine; another CPU
+(another vector unit under torch's matmuls) could move the last digits, which this test
+would also report.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from fieldbci.controllers.policies import policy_algo, policy_sha256
+from fieldbci.headless.runner import run_headless
+from fieldbci.learning.policy import load_policy
+from fieldbci.mission import load_mission
+from fieldbci.scoring import score_log
+from fieldbci.telemetry import FlightLog
+
+ROOT = Path(__file__).resolve().parents[2]
+MAX_SIM_S = 50.0
+SEED = 0
+
+# Measured on this tree: `fieldbci eval missions/spiral_5.yaml --policy CKPT --runs 1 --seed 0
+# --max-sim-s 50 --json J` gives the same numbers.
+PINNED: dict[str, dict[str, Any]] = {
+    "bci_5.pt": {
+        "duration_s": 49.98, "flown.normalized_reward": 0.999662,
+        "flown.normalized_reward_master_cmd": 0.978342, "flown.mean_position_error_m": 0.680763,
+        "flown.mean_position_error_cruise_m": 0.716337, "energy_j.computation": 4.328275968,
+        "energy_j.communication": 0.131000339436, "energy_j.propulsion": 44279.206,
+        "min_separation_m": 1.8006, "min_separation_t_s": 27.34, "separation_violations": 0,
+        "link.transmissions": 1480, "link.delivered": 1090, "link.delay_s": 0.000738845,
+        "link.delay_max_s": 0.001292566, "phases_s.cruise_start": 20.45,
+        "phases_s.hovers": [[35.1, 45.15]],
+    },
+    "bci_spiral5.pt": {
+        "duration_s": 49.98, "flown.normalized_reward": 1.0,
+        "flown.normalized_reward_master_cmd": 0.996277, "flown.mean_position_error_m": 0.632644,
+        "flown.mean_position_error_cruise_m": 0.616773, "energy_j.computation": 4.328275968,
+        "energy_j.communication": 0.132122965091, "energy_j.propulsion": 44351.313,
+        "min_separation_m": 1.94398, "min_separation_t_s": 27.56, "separation_violations": 0,
+        "link.transmissions": 1480, "link.delivered": 1088, "link.delay_s": 0.000748143,
+        "link.delay_max_s": 0.001289307, "phases_s.cruise_start": 20.45,
+        "phases_s.hovers": [[35.1, 45.15]],
+    },
+}
+
+# Every figure of a truncated run's score that the flight decides (not the log path or hashes).
+KEYS = (
+    "duration_s", "flown.normalized_reward", "flown.normalized_reward_master_cmd",
+    "flown.mean_position_error_m", "flown.mean_position_error_cruise_m", "energy_j.computation",
+    "energy_j.communication", "energy_j.propulsion", "min_separation_m", "min_separation_t_s",
+    "separation_violations", "link.transmissions", "link.delivered", "link.delay_s", "link.delay_max_s",
+    "phases_s.cruise_start", "phases_s.hovers",
+)
+
+
+def _get(d: dict[str, Any], dotted: str) -> Any:
+    for part in dotted.split("."):
+        d = d[part]
+    return d
+
+
+def _fly(ckpt: str, tmp_path: Path) -> dict[str, Any]:
+    mission = load_mission(ROOT / "missions" / "spiral_5.yaml")
+    policy = load_policy(ROOT / "missions" / "policies" / ckpt)
+    log_path = tmp_path / "flight.mcap"
+    log = FlightLog.create(log_path, mission=mission, seed=SEED, speed=0.0, source="eval",
+                           policy_algo=policy_algo(policy), policy_sha256=policy_sha256(policy))
+    try:
+        result = run_headless(mission, follower_policy=policy, seed=SEED, log=log, max_sim_s=MAX_SIM_S)
+    finally:
+        log.close()
+    assert not result.completed and abs(result.sim_s - MAX_SIM_S) < 0.05, result.sim_s
+    scores = score_log(log_path)
+    return {k: _get(scores, k) for k in KEYS}
+
+
+@pytest.mark.parametrize("ckpt", sorted(PINNED))
+def test_headless_figures_unchanged(ckpt: str, tmp_path: Path) -> None:
+    got = _fly(ckpt, tmp_path)
+    print(f"{ckpt!r}: {got!r},")
+    changed = {k: (PINNED[ckpt][k], got[k]) for k in KEYS if got[k] != PINNED[ckpt][k]}
+    assert not changed, f"{ckpt}: figures moved (pinned, now): {changed}"
+
