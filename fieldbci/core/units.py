@@ -5,6 +5,10 @@ from __future__ import annotations
 FT_TO_M = 0.3048
 M_TO_FT = 1.0 / FT_TO_M
 NS_PER_S = 1_000_000_000
+# t_ns * S_PER_NS is not t_ns / NS_PER_S: 1e-9 is not exact in binary, so the product differs
+# from the (correctly rounded) quotient in the last bit for about 40 % of sim times. The
+# headless runner's clocks are products (issue 15: its figures, seed for seed).
+S_PER_NS = 1e-9
 G_MPS2 = 9.80665
 DEG_TO_RAD = 0.017453292519943295
 RAD_TO_DEG = 1.0 / DEG_TO_RAD

@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from fieldbci.core.rates import CONTROL_DT_NS, PHYSICS_DT_NS
 from fieldbci.core.records import FollowerView, MasterBroadcast
-from fieldbci.core.units import ns_to_s, period_ns, s_to_ns
+from fieldbci.core.units import S_PER_NS, ns_to_s, period_ns, s_to_ns
 from fieldbci.dynamics.controller import Mode
 from fieldbci.dynamics.parallel import ParallelJSBSimSwarm
 from fieldbci.dynamics.sensors import NavErrorModel
@@ -283,7 +283,9 @@ class _Trial:
             errs = self.fixes.slot_errors_m(myaw, self.offsets)
             live = [i for i in range(self.nf) if i + 1 not in self.faults.out]  # as SITL: live followers only
             is_settled = bool(errs[live].max() <= tol) if live else True
-            out = guidance.step(ns_to_s(t_ns - t0_ns), dt_s, m_est[None], np.array([is_settled]))
+            # The guidance clock as a product, not ns_to_s: the quotient moves every headless
+            # flight in the 4th decimal (core.units.S_PER_NS).
+            out = guidance.step((t_ns - t0_ns) * S_PER_NS, dt_s, m_est[None], np.array([is_settled]))
             vel_cmd, yaw_cmd = out.vel_cmd_ned_mps[0], float(out.yaw_cmd_rad[0])
             self.metrics.track(mpos, out.ref_pos_ned_m[0])
             hi = int(out.hover_index[0])
@@ -333,7 +335,7 @@ class _Trial:
                     else:
                         self.flog.setpoint(t_ns, k, actions[i], yaw_rad=yaws[i], mode="velocity")
                     latest = self.channel.latest[i]
-                    age = None if latest is None else ns_to_s(t_ns - latest.t_sent_ns)
+                    age = None if latest is None else (t_ns - latest.t_sent_ns) * S_PER_NS
                     self.flog.policy(t_ns, k, actions[i], obs_age_s=age,
                                      belief_norm=self._belief_norm(i), compute_cycles=self.cycles)
             prev_action = actions
@@ -385,7 +387,7 @@ class _Trial:
         yaws: list[float | None] = []
         for i in range(nf):
             latest = self.channel.latest[i]
-            age = math.inf if latest is None else ns_to_s(s.t_ns - latest.t_sent_ns)
+            age = math.inf if latest is None else (s.t_ns - latest.t_sent_ns) * S_PER_NS
             views.append(FollowerView(
                 t_ns=s.t_ns, follower_index=i, pos_ned_m=_t3(gps[i]), vel_ned_mps=_t3(vel[i]),
                 yaw_rad=float(s.rpy_rad[i + 1, 2]), slot_offset_frd_m=_t3(self.offsets[i]),

@@ -41,23 +41,23 @@ SEED = 0
 PINNED: dict[str, dict[str, Any]] = {
     "bci_5.pt": {
         "duration_s": 49.98, "flown.normalized_reward": 0.999662,
-        "flown.normalized_reward_master_cmd": 0.978342, "flown.mean_position_error_m": 0.680763,
-        "flown.mean_position_error_cruise_m": 0.716337, "energy_j.computation": 4.328275968,
-        "energy_j.communication": 0.131000339436, "energy_j.propulsion": 44279.206,
+        "flown.normalized_reward_master_cmd": 0.978342, "flown.mean_position_error_m": 0.680729,
+        "flown.mean_position_error_cruise_m": 0.716284, "energy_j.computation": 4.328275968,
+        "energy_j.communication": 0.131000418018, "energy_j.propulsion": 44279.249,
         "min_separation_m": 1.8006, "min_separation_t_s": 27.34, "separation_violations": 0,
-        "link.transmissions": 1480, "link.delivered": 1090, "link.delay_s": 0.000738845,
+        "link.transmissions": 1480, "link.delivered": 1090, "link.delay_s": 0.000738846,
         "link.delay_max_s": 0.001292566, "phases_s.cruise_start": 20.45,
         "phases_s.hovers": [[35.1, 45.15]],
     },
     "bci_spiral5.pt": {
         "duration_s": 49.98, "flown.normalized_reward": 1.0,
-        "flown.normalized_reward_master_cmd": 0.996277, "flown.mean_position_error_m": 0.632644,
-        "flown.mean_position_error_cruise_m": 0.616773, "energy_j.computation": 4.328275968,
-        "energy_j.communication": 0.132122965091, "energy_j.propulsion": 44351.313,
+        "flown.normalized_reward_master_cmd": 0.996277, "flown.mean_position_error_m": 0.634089,
+        "flown.mean_position_error_cruise_m": 0.61894, "energy_j.computation": 4.328275968,
+        "energy_j.communication": 0.132130933476, "energy_j.propulsion": 44353.991,
         "min_separation_m": 1.94398, "min_separation_t_s": 27.56, "separation_violations": 0,
-        "link.transmissions": 1480, "link.delivered": 1088, "link.delay_s": 0.000748143,
+        "link.transmissions": 1480, "link.delivered": 1088, "link.delay_s": 0.000748216,
         "link.delay_max_s": 0.001289307, "phases_s.cruise_start": 20.45,
-        "phases_s.hovers": [[35.1, 45.15]],
+        "phases_s.hovers": [[35.1, 45.1]],
     },
 }
 
