@@ -40,24 +40,22 @@ SEED = 0
 # --max-sim-s 50 --json J` gives the same numbers.
 PINNED: dict[str, dict[str, Any]] = {
     "bci_5.pt": {
-        "duration_s": 49.98, "flown.normalized_reward": 0.999662,
-        "flown.normalized_reward_master_cmd": 0.978342, "flown.mean_position_error_m": 0.680729,
-        "flown.mean_position_error_cruise_m": 0.716284, "energy_j.computation": 4.328275968,
-        "energy_j.communication": 0.131000418018, "energy_j.propulsion": 44279.249,
-        "min_separation_m": 1.8006, "min_separation_t_s": 27.34, "separation_violations": 0,
-        "link.transmissions": 1480, "link.delivered": 1090, "link.delay_s": 0.000738846,
-        "link.delay_max_s": 0.001292566, "phases_s.cruise_start": 20.45,
-        "phases_s.hovers": [[35.1, 45.15]],
+        "duration_s": 49.98, "flown.normalized_reward": 1.0, "flown.normalized_reward_master_cmd": 0.980372,
+        "flown.mean_position_error_m": 0.665046, "flown.mean_position_error_cruise_m": 0.694367,
+        "energy_j.computation": 4.328275968, "energy_j.communication": 0.150289096298,
+        "energy_j.propulsion": 44277.548, "min_separation_m": 1.885231, "min_separation_t_s": 30.22,
+        "separation_violations": 0, "link.transmissions": 1675, "link.delivered": 1205,
+        "link.delay_s": 0.000742496, "link.delay_max_s": 0.001289177, "phases_s.cruise_start": 20.45,
+        "phases_s.hovers": [[35.1, 45.1]],
     },
     "bci_spiral5.pt": {
-        "duration_s": 49.98, "flown.normalized_reward": 1.0,
-        "flown.normalized_reward_master_cmd": 0.996277, "flown.mean_position_error_m": 0.634089,
-        "flown.mean_position_error_cruise_m": 0.61894, "energy_j.computation": 4.328275968,
-        "energy_j.communication": 0.132130933476, "energy_j.propulsion": 44353.991,
-        "min_separation_m": 1.94398, "min_separation_t_s": 27.56, "separation_violations": 0,
-        "link.transmissions": 1480, "link.delivered": 1088, "link.delay_s": 0.000748216,
-        "link.delay_max_s": 0.001289307, "phases_s.cruise_start": 20.45,
-        "phases_s.hovers": [[35.1, 45.1]],
+        "duration_s": 49.98, "flown.normalized_reward": 0.999662,
+        "flown.normalized_reward_master_cmd": 0.994585, "flown.mean_position_error_m": 0.646632,
+        "flown.mean_position_error_cruise_m": 0.639811, "energy_j.computation": 4.328275968,
+        "energy_j.communication": 0.151578001617, "energy_j.propulsion": 44352.019,
+        "min_separation_m": 2.050019, "min_separation_t_s": 27.52, "separation_violations": 0,
+        "link.transmissions": 1675, "link.delivered": 1199, "link.delay_s": 0.000750486,
+        "link.delay_max_s": 0.001289689, "phases_s.cruise_start": 20.45, "phases_s.hovers": [[35.1, 45.1]],
     },
 }
 
