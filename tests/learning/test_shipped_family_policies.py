@@ -75,13 +75,34 @@ def test_shipped_family_bci_flies_the_shipped_mission(n: int, tmp_path: Path) ->
 def test_shipped_bci_5_on_an_unseen_mission(tmp_path: Path) -> None:
     """Issue 11's bar on mission 000 of family seed 9001 (the first one, not a pick; training
     used family seed 0): no follower lost, no separation violation, slot error within 1.25x of
-    `expert-telemetry` on the same mission and run seed. Measured: 0.844 / 0.700 m = 1.21x."""
+    `expert-telemetry` on the same mission and run seed. Measured: 0.794 / 0.700 m = 1.13x (0.844 m
+    before the master broadcast during the hold before the cruise)."""
     from fieldbci.api import generate_missions
 
     mission = list(generate_missions(FAMILIES / "spiral_5.yaml", 1, 9001))[0]
     assert mission.name == "spiral_5-s9001-000"
     scores = {}
     for name, policy in (("bci", load_policy(POLICIES / "bci_5.pt")), ("tele", "expert-telemetry")):
+        log_path = tmp_path / f"{name}.mcap"
+        s = fly_headless(mission, policy, seed=9001, log_path=log_path)
+        assert s["completed"] and _lost(log_path) == 0 and s["separation_violations"] == 0, (name, s)
+        scores[name] = s["mean_position_error_cruise_m"]
+    print(scores)
+    assert scores["bci"] <= 1.25 * scores["tele"], scores
+
+
+def test_candidate_bci_8_plan_cmd_on_an_unseen_mission(tmp_path: Path) -> None:
+    """The session-6 8-follower candidate (`candidates/bci_8_plan_cmd.pt`: the plan_cmd
+    observation, recovery starts, telemetry-expert demonstrations; not shipped as bci_8.pt,
+    its baselines were not retrained) flies the real runner with its layout: mission 000 of
+    family seed 9001, run seed 9001, against the bar. Measured in the campaign: 0.678 / 0.620 m = 1.09x."""
+    from fieldbci.api import generate_missions
+
+    header, _ = load_checkpoint(POLICIES / "candidates" / "bci_8_plan_cmd.pt")
+    assert header["obs"] == "plan_cmd" and header["config"]["env"]["expert_source"] == "telemetry"
+    mission = list(generate_missions(FAMILIES / "spiral_8.yaml", 1, 9001))[0]
+    scores = {}
+    for name, policy in (("bci", load_policy(POLICIES / "candidates" / "bci_8_plan_cmd.pt")), ("tele", "expert-telemetry")):
         log_path = tmp_path / f"{name}.mcap"
         s = fly_headless(mission, policy, seed=9001, log_path=log_path)
         assert s["completed"] and _lost(log_path) == 0 and s["separation_violations"] == 0, (name, s)
