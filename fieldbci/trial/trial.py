@@ -33,10 +33,7 @@ from fieldbci.controllers.follower import FollowerController
 from fieldbci.controllers.lockstep import Lockstep
 from fieldbci.controllers.master import MasterController
 from fieldbci.controllers.policies import (
-    EXPERT,
-    EXPERT_TELEMETRY,
     ExpertPolicy,
-    FollowerPolicy,
     copy_for_follower,
     policy_algo,
     policy_sha256,
@@ -50,44 +47,16 @@ from fieldbci.shim.server import MAX_SPEED, MIN_SPEED
 from fieldbci.telemetry.live import live_stream
 from fieldbci.trial.failures import describe_exception, vehicle_failure_in
 from fieldbci.trial.faults import TrialFaults, landing, start_faults
+from fieldbci.trial.policy_resolve import PolicyLike, check_policy_fits, resolve_policy
 from fieldbci.trial.result import TrialProgress, TrialResult
 from fieldbci.trial.vehicles import SitlVehicles, SitlVehiclesProcess, Vehicles, describe_exit
 from fieldbci.trial.world import RadioWorld, TruthRecorder
 
 log = logging.getLogger(__name__)
 
-PolicyLike = str | os.PathLike[str] | FollowerPolicy | ExpertPolicy
+__all__ = ["PolicyLike", "Trial", "default_log_path", "resolve_policy"]
+
 LOCKSTEP_WARMUP_NS = 1_000_000_000  # sim time the world runs in lockstep before the controllers start
-
-
-def resolve_policy(policy: PolicyLike) -> FollowerPolicy | ExpertPolicy:
-    """"expert", "expert-telemetry", a checkpoint path, or a policy object."""
-    if isinstance(policy, ExpertPolicy):
-        return policy
-    if isinstance(policy, str | os.PathLike):
-        name = os.fspath(policy)
-        if name == "expert":
-            return EXPERT
-        if name == "expert-telemetry":
-            return EXPERT_TELEMETRY
-        from fieldbci.learning.policy import (
-            load_policy,  # learning is heavy (torch): load on demand
-        )
-
-        return load_policy(name)
-    if isinstance(policy, FollowerPolicy):
-        return policy
-    raise FieldbciError(f"policy: expected 'expert', a checkpoint path or a policy object, got {type(policy).__name__}")
-
-
-def _check_policy_fits(policy: object, mission: Mission, allow_other_mission: bool) -> None:
-    header = getattr(policy, "header", None)
-    if not isinstance(header, dict):
-        return
-    from fieldbci.learning.envelope import check_policy_for_mission
-    # The checkpoint's trained envelope decides (fieldbci.learning.envelope): accept, warn, refuse.
-    for warning in check_policy_for_mission(header, mission, allow_other_mission=allow_other_mission):
-        log.warning("policy: %s", warning)
 
 
 def default_log_path(mission: Mission, directory: str | os.PathLike[str] = "flightlogs") -> Path:
@@ -132,7 +101,7 @@ class Trial:
             raise FieldbciError(f"vehicles: 'process' or 'thread', got {vehicles!r}")
         self.vehicles_mode = vehicles
         self.policy = resolve_policy(policy)
-        _check_policy_fits(self.policy, self.mission, allow_other_mission)
+        check_policy_fits(self.policy, self.mission, allow_other_mission)
         if not isinstance(self.policy, ExpertPolicy):
             import torch
 
