@@ -353,17 +353,19 @@ class FormationEnv:
             return np.repeat(x[due], n, axis=0)  # (k N, ...): the due links in C order
 
         # The master broadcasts what it believes of itself: its own estimate.
-        deaf = None
-        if self.config.blackout_rate_hz > 0.0:
-            deaf = (self.blackout_left_s[due] > 0.0).ravel()
-        ch.send(self._t_ns(), dist.ravel(), where=due[:, None], blackout=deaf, payload={
+        payload = {
             "pos": per_link(self.m_pos + self.nav.pos_err_m[:, 0]),
             "vel": per_link(self.m_vel + self.nav.vel_err_mps[:, 0]),
             "yaw": per_link(self.m_yaw), "cmd": per_link(self.m_cmd), "phase": per_link(self.m_phase),
             "path_s": per_link(self.guidance.s_m), "path_v": per_link(self.guidance.speed_mps),
             "hover": per_link(self.guidance.hover_index),
             "hover_t": per_link(np.where(self.guidance.phase == Phase.HOVER, self.guidance.t_s - self.guidance.hover_t0_s, 0.0)),
-        })
+        }
+        if self.config.blackout_rate_hz > 0.0:
+            ch.send(self._t_ns(), dist.ravel(), where=due[:, None], payload=payload,
+                    blackout=(self.blackout_left_s[due] > 0.0).ravel())
+        else:
+            ch.send(self._t_ns(), dist.ravel(), where=due[:, None], payload=payload)
         self.next_broadcast_s[due] += self.broadcast_period_s
 
     def _observe(self, mask: NDArray[np.bool_]) -> None:
