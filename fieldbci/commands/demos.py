@@ -9,6 +9,7 @@ import argparse
 import time
 from typing import Any
 
+from fieldbci.commands.env_options import add_env_options, env_config
 from fieldbci.learning.env import EnvConfig
 from fieldbci.learning.mission_set import DEFAULT_FAMILY_MISSIONS
 
@@ -28,14 +29,7 @@ def register(subparsers: Any) -> None:
     p.add_argument("--noise", type=float, default=0.0,
                    help="std (m/s) of DART noise on the executed action, Gauss-Markov with a 1 s correlation time; labels stay clean")
     p.add_argument("--obs", choices=("engineered", "raw", "plan", "plan_cmd"), default="engineered", help="observation layout to record")
-    p.add_argument("--expert", choices=("truth", "telemetry"), default="truth",
-                   help="what the demonstrating expert flies by: the world's truth (default) or the vehicles' own position estimates, as expert-telemetry")
-    p.add_argument("--blackout-rate", type=float, default=0.0, metavar="HZ",
-                   help="per link, the rate (1/s) of training blackouts: the follower hears nothing for 1 to 6 s (default 0)")
-    p.add_argument("--far-start", type=float, default=0.0, metavar="FRACTION",
-                   help="fraction of followers that start an episode far off their slot (recovery starts; default 0)")
-    p.add_argument("--far-start-max-m", type=float, default=EnvConfig.far_start_max_m, metavar="M",
-                   help=f"largest distance of such a start from the slot (m, default {EnvConfig.far_start_max_m:g})")
+    add_env_options(p)
     p.add_argument("--out", required=True, help="output .npz path")
     p.set_defaults(func=run)
 
@@ -47,18 +41,8 @@ def run(args: argparse.Namespace) -> int:
     missions = load_training_missions(args.mission, n_family=args.family_missions, family_seed=args.family_seed)
     if args.horizon < 1:
         raise FieldbciError(f"--horizon must be >= 1, got {args.horizon}")
-    if not 0.0 <= args.extra_loss <= 1.0:
-        raise FieldbciError(f"--extra-loss must be in [0, 1], got {args.extra_loss}")
-    if not args.blackout_rate >= 0.0:
-        raise FieldbciError(f"--blackout-rate must be >= 0, got {args.blackout_rate}")
-    if not 0.0 <= args.far_start <= 1.0:
-        raise FieldbciError(f"--far-start must be in [0, 1], got {args.far_start}")
-    if not args.far_start_max_m >= 0.0:
-        raise FieldbciError(f"--far-start-max-m must be >= 0, got {args.far_start_max_m}")
     t0 = time.perf_counter()
-    cfg = EnvConfig(horizon_steps=args.horizon, extra_loss_prob=args.extra_loss, obs=args.obs,
-                    far_start_fraction=args.far_start, far_start_max_m=args.far_start_max_m,
-                    expert_source=args.expert, blackout_rate_hz=args.blackout_rate)
+    cfg = env_config(args, horizon_steps=args.horizon, obs=args.obs)
     demos = record_set_demos(missions, args.episodes, env_config=cfg, seed=args.seed, noise_std_mps=args.noise)
     path = demos.save(args.out)
     over = "" if len(missions) == 1 else f" over {len(missions)} missions"

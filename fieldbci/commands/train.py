@@ -8,6 +8,7 @@ import shlex
 import sys
 from typing import Any
 
+from fieldbci.commands.env_options import add_env_options, env_config
 from fieldbci.errors import FieldbciError
 from fieldbci.learning.env import EnvConfig
 
@@ -36,14 +37,7 @@ def register(subparsers: Any) -> None:
                    help="extra independent broadcast loss probability, on top of the mission's radio.extra_loss (docs/radio.md)")
     p.add_argument("--obs", choices=("engineered", "raw", "plan", "plan_cmd"), default="engineered",
                    help="observation layout, stored in the checkpoint (raw: the broadcast as delivered, no dead-reckoning, command or phase; plan: the master predicted along the mission's flight plan; plan_cmd: its command and phase predicted too)")
-    p.add_argument("--expert", choices=("truth", "telemetry"), default="truth",
-                   help="what the demonstrating expert flies by: the world's truth (default) or the vehicles' own position estimates, as expert-telemetry")
-    p.add_argument("--blackout-rate", type=float, default=0.0, metavar="HZ",
-                   help="per link, the rate (1/s) of training blackouts: the follower hears nothing for 1 to 6 s (default 0)")
-    p.add_argument("--far-start", type=float, default=0.0, metavar="FRACTION",
-                   help="fraction of followers that start an episode far off their slot (recovery starts; default 0)")
-    p.add_argument("--far-start-max-m", type=float, default=EnvConfig.far_start_max_m, metavar="M",
-                   help=f"largest distance of such a start from the slot (m, default {EnvConfig.far_start_max_m:g})")
+    add_env_options(p)
     p.add_argument("--config", metavar="JSON", default="{}", help='algorithm overrides, e.g. \'{"lr": 3e-4}\'')
     p.add_argument("--eval-every", type=int, default=5, help="evaluate every N iterations (0: only at the end)")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
@@ -69,22 +63,12 @@ def run(args: argparse.Namespace) -> int:
     for name, val in (("--envs", args.envs), ("--horizon", args.horizon), ("--demo-episodes", args.demo_episodes)):
         if val < 1:
             raise FieldbciError(f"{name} must be >= 1, got {val}")
-    if not 0.0 <= args.extra_loss <= 1.0:
-        raise FieldbciError(f"--extra-loss must be in [0, 1], got {args.extra_loss}")
-    if not args.blackout_rate >= 0.0:
-        raise FieldbciError(f"--blackout-rate must be >= 0, got {args.blackout_rate}")
-    if not 0.0 <= args.far_start <= 1.0:
-        raise FieldbciError(f"--far-start must be in [0, 1], got {args.far_start}")
-    if not args.far_start_max_m >= 0.0:
-        raise FieldbciError(f"--far-start-max-m must be >= 0, got {args.far_start_max_m}")
     demos = Demos.load(args.demos, mission=mission if len(missions) == 1 else None) if args.demos else None
     if demos is not None and demos.mission_sha256 != set_sha256(missions):
         raise FieldbciError(f"--demos {args.demos}: recorded on {demos.meta.get('mission_name', '?')}, not on {args.mission}")
     opts = TrainOptions(
         algo=args.algo, total_env_steps=args.steps, seed=args.seed,
-        env=EnvConfig(n_envs=args.envs, horizon_steps=args.horizon, extra_loss_prob=args.extra_loss, obs=args.obs,
-                    far_start_fraction=args.far_start, far_start_max_m=args.far_start_max_m,
-                    expert_source=args.expert, blackout_rate_hz=args.blackout_rate),
+        env=env_config(args, n_envs=args.envs, horizon_steps=args.horizon, obs=args.obs),
         demo_episodes=args.demo_episodes, demo_noise_mps=args.demo_noise, algo_config=algo_config, eval_every_iters=args.eval_every,
         threads=args.threads,
     )

@@ -141,7 +141,6 @@ def obs_from_arrays(
         if predict_command:
             # plan_cmd: the command the master flies now, not the one it sent (a message from a
             # hover says 0 m/s long after the master has ramped up to cruise speed).
-            assert prediction.vel_change_ned_mps is not None and prediction.phase is not None
             bc_cmd = bc_cmd + prediction.vel_change_ned_mps
             phase = np.asarray(prediction.phase, dtype=np.int64)
     lead = np.broadcast_shapes(

@@ -43,8 +43,8 @@ class PlanPrediction:
     turned_rad: NDArray[np.float64]
     # How much the plan's velocity changed since the message (the carrot's speed then and now,
     # along the path now), and the phase the plan puts the master in now.
-    vel_change_ned_mps: NDArray[np.float64] | None = None
-    phase: NDArray[np.int64] | None = None
+    vel_change_ned_mps: NDArray[np.float64]
+    phase: NDArray[np.int64]
 
 
 @dataclass(frozen=True)
@@ -133,7 +133,8 @@ class FlightPlan:
         t_move = np.where(departed, age - left_s, age)
         v_start = np.where(hovering, 0.0, v0)
         moving = planned & ((ph == Phase.CRUISE) | departed)
-        s1, v1 = self.carrot(s0, v_start, self.stop_s_m(hi_next), t_move)
+        stop = self.stop_s_m(hi_next)
+        s1, v1 = self.carrot(s0, v_start, stop, t_move)
         s1 = np.where(moving, s1, s0)
         v1 = np.where(moving, v1, 0.0)
         # The master's offset from the plan as it was sent, carried along.
@@ -151,6 +152,6 @@ class FlightPlan:
         out_vel = np.where(use, np.where(held, vel, plan_vel), vel)
         change = np.where(moving[..., None], tangent1 * (v1 - v_start)[..., None], 0.0)
         # Moving until the carrot stops at the next hover point (the last one ends the path).
-        arrived = moving & (v1 <= 1e-9) & (s1 >= self.stop_s_m(hi_next) - 1e-6)
+        arrived = moving & (v1 <= 1e-9) & (s1 >= stop - 1e-6)
         phase_now = np.where(moving, np.where(arrived, int(Phase.HOVER), int(Phase.CRUISE)), ph)
         return PlanPrediction(out_pos, wrap_pi(yaw + turned), out_vel, turned, change, phase_now)

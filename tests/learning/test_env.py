@@ -167,10 +167,12 @@ def test_recovery_starts_put_that_fraction_far_off_their_slot(spiral5: Mission) 
 def test_telemetry_expert_flies_by_the_estimates(spiral5: Mission) -> None:
     truth = FormationEnv(spiral5, EnvConfig(n_envs=8, horizon_steps=40, seed=5))
     tele = FormationEnv(spiral5, EnvConfig(n_envs=8, horizon_steps=40, seed=5, expert_source="telemetry"))
-    truth.reset(), tele.reset()
+    truth.reset()
+    tele.reset()
     for _ in range(20):
         a = truth.expert_action
-        truth.step(a), tele.step(a)  # the same world: only the labels differ
+        truth.step(a)  # the same world: only the labels differ
+        tele.step(a)
     np.testing.assert_array_equal(truth.f_pos, tele.f_pos)
     nav = tele.nav
     want = expert_follower_velocity(tele.m_pos + nav.pos_err_m[:, 0], tele.m_yaw, tele.m_yaw_rate, tele.m_cmd,

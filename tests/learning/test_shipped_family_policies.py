@@ -16,7 +16,7 @@ import pytest
 
 from fieldbci.learning.checkpoint import load_checkpoint
 from fieldbci.learning.policy import load_policy
-from fieldbci.mission import load_mission
+from fieldbci.mission import Mission, load_mission
 from fieldbci.mission.family import load_family
 from fieldbci.scoring.lost import followers_lost_in_flight
 from fieldbci.scoring.trial import score_data
@@ -72,6 +72,20 @@ def test_shipped_family_bci_flies_the_shipped_mission(n: int, tmp_path: Path) ->
     assert s["completion_time_s"] < 115.0, summary
 
 
+def _assert_the_bar(mission: Mission, ckpt: Path, tmp_path: Path) -> None:
+    """Issue 11's bar on one mission, run seed 9001: the checkpoint and `expert-telemetry` both
+    complete with no follower lost and no separation violation, the checkpoint's cruise slot
+    error within 1.25x of the law's."""
+    scores = {}
+    for name, policy in (("bci", load_policy(ckpt)), ("tele", "expert-telemetry")):
+        log_path = tmp_path / f"{name}.mcap"
+        s = fly_headless(mission, policy, seed=9001, log_path=log_path)
+        assert s["completed"] and _lost(log_path) == 0 and s["separation_violations"] == 0, (name, s)
+        scores[name] = s["mean_position_error_cruise_m"]
+    print(scores)
+    assert scores["bci"] <= 1.25 * scores["tele"], scores
+
+
 def test_shipped_bci_5_on_an_unseen_mission(tmp_path: Path) -> None:
     """Issue 11's bar on mission 000 of family seed 9001 (the first one, not a pick; training
     used family seed 0): no follower lost, no separation violation, slot error within 1.25x of
@@ -81,14 +95,7 @@ def test_shipped_bci_5_on_an_unseen_mission(tmp_path: Path) -> None:
 
     mission = list(generate_missions(FAMILIES / "spiral_5.yaml", 1, 9001))[0]
     assert mission.name == "spiral_5-s9001-000"
-    scores = {}
-    for name, policy in (("bci", load_policy(POLICIES / "bci_5.pt")), ("tele", "expert-telemetry")):
-        log_path = tmp_path / f"{name}.mcap"
-        s = fly_headless(mission, policy, seed=9001, log_path=log_path)
-        assert s["completed"] and _lost(log_path) == 0 and s["separation_violations"] == 0, (name, s)
-        scores[name] = s["mean_position_error_cruise_m"]
-    print(scores)
-    assert scores["bci"] <= 1.25 * scores["tele"], scores
+    _assert_the_bar(mission, POLICIES / "bci_5.pt", tmp_path)
 
 
 def test_candidate_bci_8_plan_cmd_on_an_unseen_mission(tmp_path: Path) -> None:
@@ -101,11 +108,4 @@ def test_candidate_bci_8_plan_cmd_on_an_unseen_mission(tmp_path: Path) -> None:
     header, _ = load_checkpoint(POLICIES / "candidates" / "bci_8_plan_cmd.pt")
     assert header["obs"] == "plan_cmd" and header["config"]["env"]["expert_source"] == "telemetry"
     mission = list(generate_missions(FAMILIES / "spiral_8.yaml", 1, 9001))[0]
-    scores = {}
-    for name, policy in (("bci", load_policy(POLICIES / "candidates" / "bci_8_plan_cmd.pt")), ("tele", "expert-telemetry")):
-        log_path = tmp_path / f"{name}.mcap"
-        s = fly_headless(mission, policy, seed=9001, log_path=log_path)
-        assert s["completed"] and _lost(log_path) == 0 and s["separation_violations"] == 0, (name, s)
-        scores[name] = s["mean_position_error_cruise_m"]
-    print(scores)
-    assert scores["bci"] <= 1.25 * scores["tele"], scores
+    _assert_the_bar(mission, POLICIES / "candidates" / "bci_8_plan_cmd.pt", tmp_path)
