@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import torch
 
 from fieldbci.controllers.policies import policy_algo, policy_sha256
 from fieldbci.headless.runner import run_headless
@@ -37,13 +38,13 @@ MAX_SIM_S = 50.0
 SEED = 0
 
 # Measured on this tree: `fieldbci eval missions/spiral_5.yaml --policy CKPT --runs 1 --seed 0
-# --max-sim-s 50 --json J` gives the same numbers.
+# --max-sim-s 50 --json J` gives the same numbers (it flies on one torch thread too).
 PINNED: dict[str, dict[str, Any]] = {
     "bci_5.pt": {
         "duration_s": 49.98, "flown.normalized_reward": 1.0, "flown.normalized_reward_master_cmd": 0.980372,
         "flown.mean_position_error_m": 0.665046, "flown.mean_position_error_cruise_m": 0.694367,
-        "energy_j.computation": 4.328275968, "energy_j.communication": 0.150289096298,
-        "energy_j.propulsion": 44277.548, "min_separation_m": 1.885231, "min_separation_t_s": 30.22,
+        "energy_j.computation": 4.328275968, "energy_j.communication": 0.150289096175,
+        "energy_j.propulsion": 44277.548, "min_separation_m": 1.88523, "min_separation_t_s": 30.22,
         "separation_violations": 0, "link.transmissions": 1675, "link.delivered": 1205,
         "link.delay_s": 0.000742496, "link.delay_max_s": 0.001289177, "phases_s.cruise_start": 20.45,
         "phases_s.hovers": [[35.1, 45.1]],
@@ -76,6 +77,17 @@ def _get(d: dict[str, Any], dotted: str) -> Any:
 
 
 def _fly(ckpt: str, tmp_path: Path) -> dict[str, Any]:
+    # One torch thread, as every runner flies a policy (campaign workers, the trial): the sums of
+    # a matmul change order with the thread count, and another test of this worker may have set it.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _fly_one_thread(ckpt, tmp_path)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _fly_one_thread(ckpt: str, tmp_path: Path) -> dict[str, Any]:
     mission = load_mission(ROOT / "missions" / "spiral_5.yaml")
     policy = load_policy(ROOT / "missions" / "policies" / ckpt)
     log_path = tmp_path / "flight.mcap"
