@@ -170,12 +170,16 @@ class BeliefActor(nn.Module):
 
     def __init__(
         self, obs_dim: int, act_dim: int = 3, belief_dim: int = 128, hidden: int = 128,
-        init_log_std: float = -0.5, obs_skip: bool = False,
+        init_log_std: float = -0.5, obs_skip: bool = False, prev_action_input: bool = True,
     ) -> None:
         super().__init__()
         self.obs_dim, self.act_dim = int(obs_dim), int(act_dim)
         self.belief_dim, self.hidden = int(belief_dim), int(hidden)
         self.obs_skip = bool(obs_skip)
+        # Off: the GRU's action input is held at zero, so the belief is built from the
+        # observations alone and cannot learn the copycat shortcut at all (the input stays
+        # in the network so that the layout of every checkpoint is the same).
+        self.prev_action_input = bool(prev_action_input)
         self.init_log_std = float(init_log_std)
         self.obs_norm = ObsNormalizer(self.obs_dim)
         self.encoder = nn.Sequential(nn.Linear(self.obs_dim, self.hidden), nn.Tanh())
@@ -190,6 +194,8 @@ class BeliefActor(nn.Module):
         return torch.zeros(batch, self.belief_dim, device=self.log_std.device)
 
     def _inputs(self, enc: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
+        if not self.prev_action_input:
+            return torch.cat([enc, torch.zeros_like(prev_action)], dim=-1)
         return torch.cat([enc, prev_action / ACTION_SCALE_MPS], dim=-1)
 
     def _mean(self, beliefs: torch.Tensor, enc: torch.Tensor) -> torch.Tensor:
@@ -239,5 +245,5 @@ class BeliefActor(nn.Module):
         return {
             "kind": "belief", "obs_dim": self.obs_dim, "act_dim": self.act_dim,
             "belief_dim": self.belief_dim, "hidden": self.hidden, "init_log_std": self.init_log_std,
-            "obs_skip": self.obs_skip,
+            "obs_skip": self.obs_skip, "prev_action_input": self.prev_action_input,
         }

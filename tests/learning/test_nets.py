@@ -68,6 +68,32 @@ def test_old_belief_spec_without_skip_still_builds() -> None:
     assert build_actor(spec).obs_skip is False
 
 
+def test_belief_without_prev_action_input_ignores_it() -> None:
+    """Off, the previous action cannot reach the belief (no copycat shortcut); on (the
+    default, and every checkpoint written before the switch), it moves it."""
+    torch.manual_seed(2)
+    t, b = 5, 3
+    obs = torch.randn(t, b, D)
+    prev_a, prev_b = torch.randn(t, b, 3), 4.0 * torch.randn(t, b, 3)
+    for use in (False, True):
+        a = BeliefActor(D, belief_dim=16, hidden=8, obs_skip=True, prev_action_input=use)
+        h0 = a.initial_state(b)
+        m_a, b_a = a.unroll(obs, prev_a, h0)
+        m_b, b_b = a.unroll(obs, prev_b, h0)
+        moved = (b_a - b_b).abs().max().item()
+        assert (moved > 1e-4) is use, (use, moved)
+        with torch.inference_mode():
+            m_step, _ = a.step_inference(obs[0], prev_b[0], h0)
+        torch.testing.assert_close(m_step, m_b[0])
+        c = build_actor(a.spec())
+        c.load_state_dict(a.state_dict())
+        assert c.prev_action_input is use
+        torch.testing.assert_close(c.unroll(obs, prev_a, h0)[0], m_a)
+    spec = BeliefActor(D, belief_dim=16, hidden=8).spec()
+    del spec["prev_action_input"]  # checkpoints written before the switch
+    assert build_actor(spec).prev_action_input is True
+
+
 def test_normalizer_matches_numpy_and_clips() -> None:
     rng = np.random.default_rng(0)
     xs = [rng.normal(3.0, 2.0, size=(n, 4)) for n in (10, 50, 7)]

@@ -74,6 +74,9 @@ class BciConfig(GailConfig):
     obs_skip: bool = False
     """The policy head also reads the encoded current observation beside the belief
     (`BeliefActor`'s `obs_skip`; the shipped family policies use it)."""
+    prev_action_input: bool = True
+    """The belief reads the previous action (`BeliefActor`'s `prev_action_input`); off, it is
+    built from the observations alone (no copycat shortcut to learn)."""
     k_steps: int = 5
     """Horizon k of the forward and backward observation predictors (eqs. 18-19)."""
     zeta_forward: float = 0.2
@@ -260,6 +263,7 @@ class BciTrainer(AdversarialTrainer):
         return BeliefActor(
             self.env.obs_dim, 3, belief_dim=cfg.belief_dim, hidden=cfg.hidden,
             init_log_std=cfg.init_log_std, obs_skip=cfg.obs_skip,
+            prev_action_input=cfg.prev_action_input,
         )
 
     def _initial_hidden(self, batch: int) -> torch.Tensor:
