@@ -30,6 +30,7 @@ from fieldbci.faults.nav import GpsFaults, position_invalid
 from fieldbci.faults.outcome import OutcomeWatch
 from fieldbci.faults.schedule import FaultSchedule, FaultTransition
 from fieldbci.headless.autopilot import MAVSDK_NAME, ApMode, HeadlessAutopilot
+from fieldbci.headless.keepclear import HeadlessKeepClear
 from fieldbci.mission.loader import Mission
 
 
@@ -51,6 +52,7 @@ class HeadlessFaults:
                                     lambda k, kind, msg, sev: trial.event(k, kind, msg, sev))
         self.dead: set[int] = set()  # vehicle_crash: a dead autopilot has no failsafe either
         self.fallbacks = [] if timeout_s is None else [SlotHoldFallback(timeout_s, offsets[i]) for i in range(m.n_followers)]
+        self.keep = HeadlessKeepClear(self)  # leaving on a fix loss, keep-clear zones (faults.keepclear)
 
     def __bool__(self) -> bool:
         return bool(self.schedule)
@@ -176,14 +178,17 @@ class HeadlessFaults:
             elif f.kind == "gcs_link_loss":
                 if tr.start:
                     self.ap.cut_link(k, self.trial.swarm.t_ns)
+                    self.keep.went_silent(k)
                     # SITL: the controller's telemetry stops and it reports the vehicle lost.
                     self.take_out(k, "vehicle_lost", "no telemetry: MAVLink link cut (gcs_link_loss)")
                 else:
                     self.ap.restore_link(k)
+                    self.keep.talks_again(k)
             elif f.kind == "battery_drop" and tr.start:
                 self.ap.drop_battery(k, f.remaining)
             elif f.kind == "vehicle_crash" and tr.start:
                 self.dead.add(k)
+                self.keep.went_silent(k)
                 for motor in range(1, 5):
                     swarm.set_motor_thrust_fraction(k, motor, 0.0)
                 # SITL: the vehicle stops answering and its controller reports it lost.

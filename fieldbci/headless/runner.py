@@ -297,7 +297,10 @@ class _Trial:
             m_est = self.nav.position(s.pos_ned_m[0:1])[0]
             self.fixes.sample(t_ns, s.pos_ned_m)
             errs = self.fixes.slot_errors_m(myaw, self.offsets)
-            live = [i for i in range(self.nf) if i + 1 not in self.faults.out]  # as SITL: live followers only
+            keep = self.faults.keep  # keep-clear zones of the vehicles out of the formation (faults.keepclear)
+            keep.update()
+            # As SITL: live followers only (a follower leaving on a fix loss no longer counts).
+            live = [i for i in range(self.nf) if i + 1 not in self.faults.out and not keep.departing(i)]
             is_settled = bool(errs[live].max() <= tol) if live else True
             # The guidance clock as a product, not ns_to_s: the quotient moves every headless
             # flight in the 4th decimal (core.units.S_PER_NS).
@@ -318,7 +321,9 @@ class _Trial:
                 return True
             self.phase = int(out.phase[0])
 
-            # Master: guidance command, then its broadcast (state now + the command it flies).
+            # Master: guidance command (kept clear of the zones), then its broadcast (state now +
+            # the command it flies).
+            vel_cmd = keep.velocity(0, m_est, vel_cmd)
             self.ctl.set_velocity(0, vel_cmd, yaw_cmd)
             if self.flog is not None:
                 self.flog.setpoint(t_ns, 0, vel_cmd, yaw_rad=yaw_cmd, mode="velocity",
@@ -332,10 +337,30 @@ class _Trial:
             # Followers.
             actions, yaws = self.follower_actions(s, vel_cmd, yaw_cmd, prev_action, hold_pos)
             holds = self.faults.link_fallback(t_ns, self.channel.latest) if self.kind == "learned" else {}
+            est = self.nav.position(s.pos_ned_m) if self.faults else None  # what each follower believes
+            for i in range(self.nf):
+                keep.check_fix(i)  # each follower's controller looks at its fix type
+            if keep.zones or any(keep.departing(i) for i in range(self.nf)):
+                actions = actions.copy()  # the commands flown (and the next step's prev_action) differ
             for i in range(self.nf):
                 k = i + 1
                 if k in self.faults.out:
                     continue
+                if est is not None and keep.departing(i):  # GPS fix lost: fly out before PX4 lands it
+                    latest = self.channel.latest[i]
+                    age = math.inf if latest is None else (t_ns - latest.t_sent_ns) * S_PER_NS
+                    v = actions[i] = keep.velocity(k, est[k], keep.escape(i, latest, age, est[k]))
+                    self.ctl.set_velocity(k, v, float(s.rpy_rad[k, 2]))
+                    if self.flog is not None:
+                        self.flog.setpoint(t_ns, k, v, yaw_rad=float(s.rpy_rad[k, 2]), mode="velocity")
+                    continue
+                if est is not None:
+                    if i in holds:
+                        holds[i] = keep.position(k, holds[i])
+                    elif self.kind == "hover":
+                        hold_pos[i] = keep.position(k, hold_pos[i])
+                    else:
+                        actions[i] = keep.velocity(k, est[k], actions[i])
                 if i in holds:  # no broadcast for swarm.link_timeout_s: hold the estimated slot
                     self.ctl.set_position(k, holds[i], yaw_rad=float(s.rpy_rad[k, 2]))
                     if self.flog is not None:

@@ -1,0 +1,210 @@
+"""Keeping the swarm clear of a vehicle that flies its own failsafe: one geometry for the headless
+runner and the SITL controllers.
+
+Two rules, both the ground station's (what a companion-computer swarm controller can do; PX4
+itself knows nothing of the formation):
+
+1. **Leave the formation on a GPS fix loss.** PX4 keeps dead-reckoning for EKF2_NOAID_TOUT
+   (5 s) before it declares the position invalid and, COM_POS_FS_DELAY (1 s) later, lands in
+   place. The follower's controller sees the fix type drop at once, so it uses those seconds to
+   fly its vehicle to an escape slot outside the formation (`escape_offsets_frd_m`), on its own
+   altitude, moving with the formation (the expert law on the newest broadcast): PX4's landing
+   then comes down clear of every slot and of the master. If the fix returns before the
+   failsafe, it rejoins.
+2. **A keep-clear zone around every vehicle taken out of the formation** (failsafe, lost link,
+   dead autopilot): a vertical cylinder of radius `zone_radius_m` (the mission's minimum
+   separation plus `ZONE_MARGIN_M`, for GPS noise and tracking error) about its last known
+   horizontal position. A vehicle known to be landing (flight mode LAND) only comes down, so
+   its zone is the column below it (from one radius above it down); any other
+   (holding, returning: it climbs to RTL_RETURN_ALT in place first; silent: nobody knows) keeps
+   the whole column. The zone ends once the vehicle is on the ground (its `touchdown` or
+   `crashed` record). Every commanded vehicle, the master included, gets its command pushed out
+   of every zone after its policy or guidance (`keep_clear_velocity`, `keep_clear_position`):
+   no inward speed inside the zone or faster than it can stop at its edge within
+   `LOOKAHEAD_S`, and an outward speed growing with the depth inside.
+
+Without a zone every function returns its input unchanged (the same object): a flight without
+faults is bit for bit the flight it was.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fieldbci.core.records import MasterBroadcast
+from fieldbci.mission.assembly import assembly_plan
+from fieldbci.mission.formation import expert_follower_velocity
+from fieldbci.mission.loader import Mission
+
+ZONE_MARGIN_M = 1.0  # added to min_separation_m: GPS noise (0.3 m) and a follower's tracking error
+ESCAPE_MARGIN_M = 1.5  # an escape slot's zone is this far clear of every other slot column
+ESCAPE_STEP_M = 0.5  # the escape slot's distance from the master is searched in these steps
+LOOKAHEAD_S = 1.0  # a vehicle outside a zone may close on its edge at most (gap / LOOKAHEAD_S)
+PUSH_GAIN_PER_S = 1.5  # outward speed per metre inside a zone
+MAX_PUSH_MPS = 3.0
+
+
+def zone_radius_m(min_separation_m: float) -> float:
+    return float(min_separation_m) + ZONE_MARGIN_M
+
+
+@dataclass(frozen=True)
+class Zone:
+    """The keep-clear column of vehicle `k`: `center_ne_m` its last known horizontal position;
+    `top_down_m` the NED down of the zone's top (None: the whole column)."""
+
+    k: int
+    center_ne_m: tuple[float, float]
+    top_down_m: float | None
+    radius_m: float
+
+    def describe(self) -> str:
+        where = f"NE ({self.center_ne_m[0]:.1f}, {self.center_ne_m[1]:.1f}) m"
+        part = "the column below it (landing)" if self.top_down_m is not None else "its whole column"
+        return f"vehicle {self.k} out of the formation at {where}: {part}, {self.radius_m:g} m radius"
+
+
+def make_zone(k: int, pos_ned_m: Sequence[float] | NDArray[np.float64], landing: bool, radius_m: float) -> Zone:
+    """The zone of vehicle k last known at `pos_ned_m`; `landing`: its last known mode is LAND."""
+    top = float(pos_ned_m[2]) - radius_m if landing else None
+    return Zone(int(k), (float(pos_ned_m[0]), float(pos_ned_m[1])), top, float(radius_m))
+
+
+def _applies(z: Zone, pos_ned_m: NDArray[np.float64]) -> bool:
+    return z.top_down_m is None or float(pos_ned_m[2]) >= z.top_down_m
+
+
+def _outward(z: Zone, pos_ned_m: NDArray[np.float64]) -> tuple[float, float, float]:
+    """(distance, unit n, unit e) from the zone's axis to the position (east when on the axis)."""
+    dn, de = float(pos_ned_m[0]) - z.center_ne_m[0], float(pos_ned_m[1]) - z.center_ne_m[1]
+    dist = math.hypot(dn, de)
+    if dist < 1e-6:
+        return 0.0, 0.0, 1.0
+    return dist, dn / dist, de / dist
+
+
+def keep_clear_velocity(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64],
+                        zones: Sequence[Zone]) -> tuple[NDArray[np.float64], list[int]]:
+    """The velocity command (3,) at the vehicle's estimated position, pushed out of `zones`;
+    returns it (the input itself when no zone acts) and the vehicles whose zones acted."""
+    if not zones:
+        return vel_ned_mps, []
+    p = np.asarray(pos_ned_m, dtype=np.float64)
+    out: NDArray[np.float64] | None = None
+    acted: list[int] = []
+    for z in zones:
+        if not _applies(z, p):
+            continue
+        v = np.array(vel_ned_mps, dtype=np.float64) if out is None else out
+        speed_xy = math.hypot(float(v[0]), float(v[1]))
+        dist, un, ue = _outward(z, p)
+        if dist >= z.radius_m + speed_xy * LOOKAHEAD_S:
+            continue  # cannot reach the zone within the lookahead
+        radial = float(v[0]) * un + float(v[1]) * ue  # > 0: moving away from the axis
+        if dist < z.radius_m:
+            want = min(PUSH_GAIN_PER_S * (z.radius_m - dist), MAX_PUSH_MPS)
+        else:
+            want = -(dist - z.radius_m) / LOOKAHEAD_S  # the fastest approach that stops at the edge
+        if radial >= want:
+            continue
+        v[0] += (want - radial) * un
+        v[1] += (want - radial) * ue
+        out = v
+        acted.append(z.k)
+    return (vel_ned_mps if out is None else out), acted
+
+
+def keep_clear_position(target_ned_m: NDArray[np.float64], zones: Sequence[Zone]
+                        ) -> tuple[NDArray[np.float64], list[int]]:
+    """A position setpoint (3,) moved out of `zones` (onto the nearest edge, radially)."""
+    if not zones:
+        return target_ned_m, []
+    t = np.array(target_ned_m, dtype=np.float64)
+    acted: list[int] = []
+    for z in zones:
+        if not _applies(z, t):
+            continue
+        dist, un, ue = _outward(z, t)
+        if dist >= z.radius_m:
+            continue
+        t[0] = z.center_ne_m[0] + un * z.radius_m
+        t[1] = z.center_ne_m[1] + ue * z.radius_m
+        acted.append(z.k)
+    return (target_ned_m if not acted else t), acted
+
+
+def escape_offsets_frd_m(offsets_frd_m: NDArray[np.float64], min_separation_m: float,
+                         side_frd_y: float = -1.0) -> NDArray[np.float64]:
+    """Each follower's escape slot (N, 3), FRD about the master: outward along its own horizontal
+    offset (to `side_frd_y`, +1 right or -1 left, when it has none: above or below the master),
+    as near as it can be
+    with its keep-clear zone `ESCAPE_MARGIN_M` clear of every other slot's column and of the
+    master's; on its own altitude (it flies level there: the others are on other layers or
+    beside its path)."""
+    off = np.asarray(offsets_frd_m, dtype=np.float64)
+    cols = np.vstack([np.zeros((1, 2)), off[:, :2]])  # the master's column, then every slot's
+    clear = zone_radius_m(min_separation_m) + ESCAPE_MARGIN_M
+    out = off.copy()
+    for i in range(len(off)):
+        h = off[i, :2]
+        r0 = float(np.hypot(h[0], h[1]))
+        u = h / r0 if r0 > 0.5 else np.array([0.0, 1.0 if side_frd_y > 0 else -1.0])
+        others = np.delete(cols, i + 1, axis=0)
+        r = r0
+        while float(np.hypot(*(others - r * u).T).min()) < clear:
+            r += ESCAPE_STEP_M
+        out[i, :2] = r * u
+    return out
+
+
+def mission_escape_offsets_frd_m(mission: Mission) -> NDArray[np.float64]:
+    """`escape_offsets_frd_m` of a mission, the followers without a horizontal offset escaping to
+    the spiral's outer side (the formation turns toward its centre, and comes home that way)."""
+    plan = assembly_plan(mission)
+    start, yaw = plan.slot_ned_m[0], plan.yaw0_rad
+    cn, ce = mission.spec.path.spiral.center_ned_m
+    centre_y = -math.sin(yaw) * (cn - float(start[0])) + math.cos(yaw) * (ce - float(start[1]))
+    return escape_offsets_frd_m(mission.slot_offsets_frd_m(), mission.swarm.min_separation_m,
+                                side_frd_y=-1.0 if centre_y > 0 else 1.0)
+
+
+class Departure:
+    """One follower's leaving on a GPS fix loss (rule 1): `step(fix_ok)` each control step returns
+    "leave_formation" or "rejoin_formation" when that changes, else None; `active` while out."""
+
+    def __init__(self, escape_offset_frd_m: NDArray[np.float64]) -> None:
+        self.escape_offset_frd_m = np.asarray(escape_offset_frd_m, dtype=np.float64).reshape(1, 3)
+        self.active = False
+
+    def step(self, fix_ok: bool) -> str | None:
+        if not fix_ok and not self.active:
+            self.active = True
+            return "leave_formation"
+        if fix_ok and self.active:
+            self.active = False
+            return "rejoin_formation"
+        return None
+
+    def message(self, event: str) -> str:
+        if event == "rejoin_formation":
+            return "GPS fix back before PX4's position failsafe: rejoining the formation"
+        e = self.escape_offset_frd_m[0]
+        return (f"GPS fix lost: leaving the formation for its escape slot FRD ({e[0]:.1f}, {e[1]:.1f}, {e[2]:.1f}) m "
+                "before PX4's position failsafe lands it (EKF2_NOAID_TOUT)")
+
+    def velocity(self, newest: MasterBroadcast | None, age_s: float, own_pos_ned_m: NDArray[np.float64]
+                 ) -> NDArray[np.float64]:
+        """The escape command (3,): the expert law toward the escape slot of the master as the newest
+        broadcast places it now (extrapolated by its age); zero without any broadcast."""
+        if newest is None:
+            return np.zeros(3)
+        m_pos = np.array(newest.pos_ned_m) + np.array(newest.vel_ned_mps) * min(float(age_s), 2.0)
+        return expert_follower_velocity(m_pos[None], np.array([newest.yaw_rad]), np.zeros(1),
+                                        np.array([newest.vel_cmd_ned_mps]),
+                                        np.asarray(own_pos_ned_m, dtype=np.float64).reshape(1, 1, 3),
+                                        self.escape_offset_frd_m)[0, 0]
