@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
+from mavsdk.plugins.telemetry import FlightMode
 from numpy.typing import NDArray
 
 from fieldbci.controllers.clock import SimClock, Ticker
@@ -23,6 +24,13 @@ from fieldbci.controllers.lockstep import Lockstep
 from fieldbci.controllers.vehicle import VehicleLink
 from fieldbci.core.records import MasterBroadcast
 from fieldbci.core.units import s_to_ns
+from fieldbci.faults.keepclear import (
+    Zone,
+    keep_clear_position,
+    keep_clear_velocity,
+    make_zone,
+    zone_radius_m,
+)
 from fieldbci.mission.formation import slot_errors_m
 from fieldbci.mission.loader import Mission
 
@@ -144,6 +152,12 @@ class Fleet:
         self.truth = truth
         self.offsets_frd_m = mission.slot_offsets_frd_m()
         self.failures: dict[int, Failure] = {}
+        # Followers flying out of the formation on a GPS fix loss (faults.keepclear), and vehicles
+        # out of it that are on the ground (their `touchdown` / `crashed` record): no zone left.
+        self.departed: set[int] = set()
+        self.down: set[int] = set()
+        self.zone_radius_m = zone_radius_m(mission.swarm.min_separation_m)
+        self._keep_clear_logged: set[tuple[int, int]] = set()
         self.master_cmd = MasterCommand()
         self.cruise_started = asyncio.Event()
         self.cruise_done = asyncio.Event()
@@ -174,7 +188,52 @@ class Fleet:
         return k not in self.failures
 
     def live_followers(self) -> list[int]:
-        return [k for k in range(1, self.n_vehicles) if self.alive(k)]
+        """Followers in the formation: alive and not leaving it."""
+        return [k for k in range(1, self.n_vehicles) if self.alive(k) and k not in self.departed]
+
+    def leave(self, k: int, event: str, message: str) -> None:
+        """Follower k leaves the formation on a fix loss (`leave_formation`) or rejoins it."""
+        if event == "leave_formation":
+            self.departed.add(k)
+        else:
+            self.departed.discard(k)
+        self.log.event(self.now_ns(), k, event, message, "warning" if event == "leave_formation" else "info")
+
+    def keep_clear_zones(self, k: int) -> list[Zone]:
+        """The keep-clear zones vehicle k must stay out of: one per vehicle out of the formation and
+        not yet on the ground, about its last telemetry (faults.keepclear)."""
+        zones = []
+        for j in sorted(self.failures):
+            if j == k or j in self.down or (pos := self.links[j].tel.pos_ned_m) is None:
+                continue
+            zones.append(make_zone(j, pos, self.links[j].tel.flight_mode == FlightMode.LAND, self.zone_radius_m))
+        return zones
+
+    def keep_clear_velocity(self, k: int, pos_ned_m: Any, vel: tuple[float, float, float]
+                            ) -> tuple[float, float, float]:
+        """Vehicle k's velocity command pushed out of the zones (unchanged without any)."""
+        zones = self.keep_clear_zones(k) if self.failures else []
+        if not zones:
+            return vel
+        out, acted = keep_clear_velocity(np.asarray(pos_ned_m, dtype=np.float64), np.asarray(vel), zones)
+        self._log_keep_clear(k, acted, zones)
+        return (float(out[0]), float(out[1]), float(out[2]))
+
+    def keep_clear_position(self, k: int, pos: tuple[float, float, float]) -> tuple[float, float, float]:
+        zones = self.keep_clear_zones(k) if self.failures else []
+        if not zones:
+            return pos
+        out, acted = keep_clear_position(np.asarray(pos, dtype=np.float64), zones)
+        self._log_keep_clear(k, acted, zones)
+        return (float(out[0]), float(out[1]), float(out[2]))
+
+    def _log_keep_clear(self, k: int, acted: list[int], zones: list[Zone]) -> None:
+        for zk in acted:
+            if (k, zk) not in self._keep_clear_logged:
+                self._keep_clear_logged.add((k, zk))
+                z = next(z for z in zones if z.k == zk)
+                self.log.event(self.now_ns(), k, "keep_clear",
+                               f"command pushed out of the keep-clear zone of {z.describe()}", "warning")
 
     def fail(self, k: int, kind: str, message: str) -> None:
         """Record that vehicle k is out of the formation; the others go on."""

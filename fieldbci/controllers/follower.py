@@ -25,12 +25,19 @@ from fieldbci.core.rates import CONTROL_DT_NS
 from fieldbci.core.records import FollowerView
 from fieldbci.core.units import ns_to_s
 from fieldbci.faults.fallback import SlotHoldFallback
+from fieldbci.faults.keepclear import Departure, mission_escape_offsets_frd_m
 from fieldbci.mission.assembly import AssemblyPlan
 from fieldbci.radio.compute import compute_cycles
 
 log = logging.getLogger(__name__)
 
 MAX_ACTION_MPS = 15.0
+FIX_3D = 3  # mavsdk FixType.FIX_3D: PX4's EKF is aided by GPS from a 3D fix up
+
+
+def fix_ok(fix_type: int) -> bool:
+    """A usable GPS fix (a vehicle that has not reported one yet counts as fine)."""
+    return fix_type < 0 or fix_type >= FIX_3D
 
 
 class FollowerController:
@@ -59,6 +66,8 @@ class FollowerController:
         timeout_s = fleet.mission.swarm.link_timeout_s
         self.fallback = (SlotHoldFallback(timeout_s, self.offset_frd_m)
                          if timeout_s is not None and not isinstance(policy, ExpertPolicy) else None)
+        # A GPS fix loss: fly to the escape slot before PX4's position failsafe lands it.
+        self.departure = Departure(mission_escape_offsets_frd_m(fleet.mission)[k - 1])
 
     async def run(self) -> None:
         fleet = self.fleet
@@ -148,6 +157,7 @@ class FollowerController:
         if step.hold_pos_ned_m is None:
             return False
         pos = (float(step.hold_pos_ned_m[0]), float(step.hold_pos_ned_m[1]), float(step.hold_pos_ned_m[2]))
+        pos = self.fleet.keep_clear_position(self.k, pos)
         await self.link.call("hold setpoint", self.link.set_position_ned(pos, view.yaw_rad), self.fleet.timeouts.command_s)
         self.fleet.log.setpoint(t, self.k, (0.0, 0.0, 0.0), yaw_rad=view.yaw_rad, pos_ned_m=pos, mode="position")
         self.fleet.log.telemetry(t, self.k, self.link.tel.as_fields())
@@ -159,6 +169,9 @@ class FollowerController:
         self.cruise_start_ns = t  # the go, as every view tells the policy
         while not fleet.cruise_done.is_set():
             check_link(fleet, link, offboard=True)
+            if await self._depart(t):
+                t = await ticker.tick()
+                continue
             view = self._view(t)
             if self.fallback is not None and await self._hold_without_link(view, t):
                 t = await ticker.tick()
@@ -168,6 +181,8 @@ class FollowerController:
             if speed > MAX_ACTION_MPS:
                 action = action * (MAX_ACTION_MPS / speed)
             vel = (float(action[0]), float(action[1]), float(action[2]))
+            assert view.pos_ned_m is not None
+            vel = fleet.keep_clear_velocity(self.k, view.pos_ned_m, vel)
             await link.call("velocity setpoint", link.set_velocity_ned(vel, yaw), fleet.timeouts.command_s)
             self.prev_action = vel
             age = view.broadcast_age_s if math.isfinite(view.broadcast_age_s) else None  # none yet
@@ -175,3 +190,23 @@ class FollowerController:
             fleet.log.policy(t, self.k, vel, obs_age_s=age, belief_norm=belief, compute_cycles=self.cycles)
             fleet.log.telemetry(t, self.k, link.tel.as_fields())
             t = await ticker.tick()
+
+    async def _depart(self, t: int) -> bool:
+        """Rule 1 of `faults.keepclear`: on a GPS fix loss, fly to the escape slot (the expert law on
+        the newest broadcast) until PX4's failsafe takes the vehicle; True when it did this step."""
+        fleet, link = self.fleet, self.link
+        ev = self.departure.step(fix_ok(link.tel.gps_fix_type))
+        if ev is not None:
+            fleet.leave(self.k, ev, self.departure.message(ev))
+        if not self.departure.active or link.tel.pos_ned_m is None:
+            return False
+        b = fleet.radio.newest(self.k - 1, t)
+        age = math.inf if b is None else ns_to_s(t - b.t_sent_ns)
+        v = self.departure.velocity(b, age, np.array(link.tel.pos_ned_m))
+        vel = fleet.keep_clear_velocity(self.k, link.tel.pos_ned_m, (float(v[0]), float(v[1]), float(v[2])))
+        yaw = link.tel.yaw_rad
+        await link.call("escape setpoint", link.set_velocity_ned(vel, yaw), fleet.timeouts.command_s)
+        self.prev_action = vel
+        fleet.log.setpoint(t, self.k, vel, yaw_rad=yaw, mode="velocity")
+        fleet.log.telemetry(t, self.k, link.tel.as_fields())
+        return True

@@ -123,6 +123,7 @@ class MasterController:
                 settled = self.settle.update(dt_s)
                 out = guidance.step(ns_to_s(t), dt_s, np.array([pos]), np.array([settled]))
                 vel = tuple(float(v) for v in out.vel_cmd_ned_mps[0])
+                vel = fleet.keep_clear_velocity(0, pos, vel)  # type: ignore[arg-type]  # zones of vehicles out
                 yaw = float(out.yaw_cmd_rad[0])
                 yaw_rate = float(out.yaw_rate_cmd_radps[0])
                 cmd = fleet.master_cmd

@@ -113,6 +113,7 @@ class TelemetrySnapshot:
     saw_in_air: bool = False  # in_air was reported True at least once
     landed_state: int = 0
     health_all_ok: bool = False
+    gps_fix_type: int = -1  # mavsdk FixType of GPS_RAW_INT (3: 3D fix); -1 before the first
     connected: bool = False
     position_wall_s: float = -math.inf
     n_position: int = 0
@@ -264,6 +265,7 @@ class VehicleLink:
             (tel.subscribe_in_air, tel.unsubscribe_in_air, self._on_in_air),
             (tel.subscribe_landed_state, tel.unsubscribe_landed_state, self._on_landed),
             (tel.subscribe_health_all_ok, tel.unsubscribe_health_all_ok, self._on_health),
+            (tel.subscribe_gps_info, tel.unsubscribe_gps_info, self._on_gps_info),
         ]
         if self.home is not None:
             streams.append((tel.subscribe_raw_gps, tel.unsubscribe_raw_gps, self._on_raw_gps))
@@ -325,6 +327,9 @@ class VehicleLink:
 
     def _on_landed(self, state: Any) -> None:
         self.tel.landed_state = int(state)
+
+    def _on_gps_info(self, info: Any) -> None:
+        self.tel.gps_fix_type = int(info.fix_type)
 
     def _on_health(self, ok: Any) -> None:
         self.tel.health_all_ok = bool(ok)

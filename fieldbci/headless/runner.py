@@ -348,8 +348,8 @@ class _Trial:
                     continue
                 if est is not None and keep.departing(i):  # GPS fix lost: fly out before PX4 lands it
                     latest = self.channel.latest[i]
-                    age = math.inf if latest is None else (t_ns - latest.t_sent_ns) * S_PER_NS
-                    v = actions[i] = keep.velocity(k, est[k], keep.escape(i, latest, age, est[k]))
+                    age_s = math.inf if latest is None else (t_ns - latest.t_sent_ns) * S_PER_NS
+                    v = actions[i] = keep.velocity(k, est[k], keep.escape(i, latest, age_s, est[k]))
                     self.ctl.set_velocity(k, v, float(s.rpy_rad[k, 2]))
                     if self.flog is not None:
                         self.flog.setpoint(t_ns, k, v, yaw_rad=float(s.rpy_rad[k, 2]), mode="velocity")

@@ -23,9 +23,9 @@ from fieldbci.telemetry.reader import FlightLogData
 NS = 1e9
 # The records both sides write for a fault and PX4's / the swarm's reaction to it.
 SEQUENCE_KINDS = ("fault_start", "fault_end", "vehicle:failsafe", "failsafe", "vehicle_lost", "touchdown",
-                  "crashed", "link_timeout", "link_regained")
+                  "crashed", "link_timeout", "link_regained", "leave_formation", "rejoin_formation")
 REACTION_KINDS = ("vehicle:failsafe", "vehicle:mode", "failsafe", "vehicle_lost", "touchdown", "crashed", "hold",
-                  "link_timeout", "link_regained")
+                  "link_timeout", "link_regained", "leave_formation", "rejoin_formation")
 _INDEX_RE = re.compile(r"^fault (\d+):")
 
 

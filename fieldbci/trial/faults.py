@@ -83,6 +83,7 @@ class TrialFaults:
         if state is not None and self.watch.watched:
             for k, kind, message in self.watch.sample(state.pos_ned_m, state.vel_ned_mps, state.rpy_rad,
                                                       state.on_ground):
+                fleet.down.add(k)  # on the ground: its keep-clear zone ends (faults.keepclear)
                 if kind == "crashed" and k not in fleet.failures:  # a wreck leaves the formation
                     fleet.fail(k, kind, message)
                 else:

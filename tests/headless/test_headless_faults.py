@@ -60,7 +60,9 @@ def test_same_seed_same_faulted_run(tmp_path: Path) -> None:
               {"kind": "wind_gust", "at_s": 21.0, "duration_s": 2.0, "vector_ned_mps": [2.0, 0.0, 0.0]}]
     a = fault_event_sequence(_fly(_mission(script), tmp_path / "a.mcap")[1])
     b = fault_event_sequence(_fly(_mission(script), tmp_path / "b.mcap")[1])
-    assert a == b and [kind for _, _, kind in a][:2] == ["fault_start", "fault_start"]
+    # The GPS-less follower leaves the formation the control step after its fix drops.
+    assert a == b and [kind for _, _, kind in a][:3] == ["fault_start", "leave_formation", "fault_start"]
+    assert a[1][0] - a[0][0] == pytest.approx(0.05, abs=1e-6)
     fs = [t for t, k, kind in a if kind == "vehicle:failsafe"]
     assert fs and fs[0] - a[0][0] == pytest.approx(6.0, abs=0.06)
 

@@ -23,6 +23,7 @@ import pytest
 import yaml
 
 from fieldbci.api import Trial, TrialResult
+from fieldbci.core.rates import GPS_FIX_HZ
 from fieldbci.headless.runner import run_headless
 from fieldbci.mission import Mission, parse_mission
 from fieldbci.scoring import score_log
@@ -129,10 +130,13 @@ def test_gps_loss_blackout_and_gust_in_sitl_match_the_headless_runner(tmp_path: 
     _headless(mission, hl_log)
     sitl_seq, hl_seq = _relative(fault_event_sequence(data)), _relative(fault_event_sequence(read_log(hl_log)))
     assert [(k, kind) for _, k, kind in sitl_seq] == [(k, kind) for _, k, kind in hl_seq] == [
-        (2, "fault_start"), (1, "fault_start"), (None, "fault_start"), (1, "fault_end"), (None, "fault_end"),
-        (2, "vehicle:failsafe"), (2, "failsafe"), (2, "fault_end"), (2, "touchdown"), (1, "touchdown")]
+        (2, "fault_start"), (1, "fault_start"), (None, "fault_start"), (2, "leave_formation"), (1, "fault_end"),
+        (None, "fault_end"), (2, "vehicle:failsafe"), (2, "failsafe"), (2, "fault_end"), (2, "touchdown"),
+        (1, "touchdown")]
     for (ts, k, kind), (th, _, _) in zip(sitl_seq, hl_seq, strict=True):
-        tol = 2 * CONTROL_S if kind != "touchdown" else (1.0 if k == 2 else 5.0)
+        # The follower sees its fix drop at once headless, at its next GPS_RAW_INT (5 Hz) in SITL.
+        tol = {"touchdown": 1.0 if k == 2 else 5.0, "leave_formation": 1 / GPS_FIX_HZ + 2 * CONTROL_S}.get(
+            kind, 2 * CONTROL_S)
         assert ts == pytest.approx(th, abs=tol), (k, kind, ts, th)
 
 
