@@ -4,7 +4,9 @@ Each control step it builds a `FollowerView` from its own MAVSDK telemetry (posi
 velocity with the vehicle's GPS noise) and the newest broadcast the radio delivered, never
 from ground truth, steps its policy and sends an offboard velocity setpoint. If the policy
 fails, or the vehicle goes silent or fails safe, the controller raises `VehicleFailure`;
-the trial records it and the others fly on.
+the trial records it and the others fly on. Every command is kept out of the keep-clear zones
+of vehicles out of the formation, and on a GPS fix loss the follower flies out of the
+formation before PX4's position failsafe lands it (`fieldbci.faults.keepclear`).
 """
 
 from __future__ import annotations

@@ -41,7 +41,10 @@ from fieldbci.mission.assembly import assembly_plan
 from fieldbci.mission.formation import expert_follower_velocity
 from fieldbci.mission.loader import Mission
 
-ZONE_MARGIN_M = 1.0  # added to min_separation_m: GPS noise (0.3 m) and a follower's tracking error
+# Added to min_separation_m: both positions are estimates (0.3 m GPS error per axis each: 0.75 m
+# apart measured between a silent vehicle's last estimate and its truth) plus a follower's
+# tracking error; 1.0 m left 1.34 m in the fault campaign (spiral_8 seed 14000, gcs_link_loss).
+ZONE_MARGIN_M = 1.5
 ESCAPE_MARGIN_M = 1.5  # an escape slot's zone is this far clear of every other slot column
 ESCAPE_STEP_M = 0.5  # the escape slot's distance from the master is searched in these steps
 LOOKAHEAD_S = 1.0  # a vehicle outside a zone may close on its edge at most (gap / LOOKAHEAD_S)
@@ -95,28 +98,35 @@ def keep_clear_velocity(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.
     if not zones:
         return vel_ned_mps, []
     p = np.asarray(pos_ned_m, dtype=np.float64)
-    out: NDArray[np.float64] | None = None
+    v0n, v0e = float(vel_ned_mps[0]), float(vel_ned_mps[1])
+    speed_xy = math.hypot(v0n, v0e)
+    dn = de = 0.0
     acted: list[int] = []
+    # Each zone's correction is judged on the command itself and the corrections add up: between
+    # two zones the opposite pushes cancel and the rest moves the vehicle out sideways, rather
+    # than the later zone undoing the earlier one.
     for z in zones:
         if not _applies(z, p):
             continue
-        v = np.array(vel_ned_mps, dtype=np.float64) if out is None else out
-        speed_xy = math.hypot(float(v[0]), float(v[1]))
         dist, un, ue = _outward(z, p)
         if dist >= z.radius_m + speed_xy * LOOKAHEAD_S:
             continue  # cannot reach the zone within the lookahead
-        radial = float(v[0]) * un + float(v[1]) * ue  # > 0: moving away from the axis
+        radial = v0n * un + v0e * ue  # > 0: moving away from the axis
         if dist < z.radius_m:
             want = min(PUSH_GAIN_PER_S * (z.radius_m - dist), MAX_PUSH_MPS)
         else:
             want = -(dist - z.radius_m) / LOOKAHEAD_S  # the fastest approach that stops at the edge
         if radial >= want:
             continue
-        v[0] += (want - radial) * un
-        v[1] += (want - radial) * ue
-        out = v
+        dn += (want - radial) * un
+        de += (want - radial) * ue
         acted.append(z.k)
-    return (vel_ned_mps if out is None else out), acted
+    if not acted:
+        return vel_ned_mps, []
+    out = np.array(vel_ned_mps, dtype=np.float64)
+    out[0] += dn
+    out[1] += de
+    return out, acted
 
 
 def keep_clear_position(target_ned_m: NDArray[np.float64], zones: Sequence[Zone]

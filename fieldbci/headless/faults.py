@@ -14,6 +14,10 @@ formation as the SITL controller does: `failsafe`); a vehicle taken out flies it
 station reports the vehicle lost; PX4 holds after COM_OF_LOSS_T and returns after
 COM_DL_LOSS_T) and the battery thresholds (BAT_LOW_THR: RTL, BAT_CRIT_THR: land), with the
 shim's records, so the event sequence is SITL's.
+
+`keep` (`headless.keepclear`) is the swarm's own care around them, as the SITL controllers
+take it: a follower that loses its fix leaves the formation before PX4 lands it, and every
+commanded vehicle keeps out of the keep-clear zones of the vehicles taken out.
 """
 
 from __future__ import annotations

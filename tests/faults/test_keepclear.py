@@ -54,6 +54,14 @@ def test_outside_it_may_close_only_as_fast_as_it_stops_at_the_edge() -> None:
     assert keep_clear_velocity(np.array([0.0, 6.0, -10.0]), far, [z])[0] is far
 
 
+def test_between_two_zones_the_pushes_add_up_and_leave_sideways() -> None:
+    a = make_zone(3, (0.0, -2.0, -20.0), landing=False, radius_m=3.0)
+    b = make_zone(5, (0.0, 2.0, -20.0), landing=False, radius_m=3.0)
+    # Just north of the midpoint, at rest: the east-west pushes cancel, the north ones add.
+    v, acted = keep_clear_velocity(np.array([0.2, 0.0, -20.0]), np.zeros(3), [a, b])
+    assert acted == [3, 5] and abs(v[1]) < 1e-9 and v[0] > 0.1
+
+
 def test_a_landing_vehicle_only_clears_the_column_below_it() -> None:
     z = make_zone(1, (0.0, 0.0, -23.0), landing=True, radius_m=2.5)  # lands from 23 m up
     assert z.top_down_m == pytest.approx(-25.5)
@@ -65,7 +73,7 @@ def test_a_landing_vehicle_only_clears_the_column_below_it() -> None:
 
 
 def test_escape_slots_clear_every_other_column() -> None:
-    """spiral_5: up/down escape 7 m to the left (the spiral's centre is on the right), the others
+    """spiral_5: up/down escape 7.5 m to the left (the spiral's centre is on the right), the others
     outward along their own offset; each escape slot's zone ends ESCAPE_MARGIN_M (1.5 m) or more
     from every other slot's column and from the master's."""
     for name in ("spiral_5", "spiral_8"):
@@ -79,8 +87,8 @@ def test_escape_slots_clear_every_other_column() -> None:
             gap = np.hypot(*(others - esc[i, :2]).T).min() - zone_radius_m(m.swarm.min_separation_m)
             assert gap >= 1.5 - 1e-9, (name, i, gap)
         if name == "spiral_5":
-            assert esc[:2, :2] == pytest.approx(np.array([[0.0, -7.0], [0.0, -7.0]]))
-            assert esc[4, :2] == pytest.approx(np.array([-4.0, 0.0]))  # back: straight back
+            assert esc[:2, :2] == pytest.approx(np.array([[0.0, -7.5], [0.0, -7.5]]))
+            assert esc[4, :2] == pytest.approx(np.array([-4.5, 0.0]))  # back: straight back
 
 
 def test_departure_leaves_on_a_fix_loss_flies_the_escape_slot_and_rejoins() -> None:

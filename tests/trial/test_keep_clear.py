@@ -80,11 +80,11 @@ def test_a_follower_losing_gps_above_the_master_leaves_before_px4_lands_it(tmp_p
         t0, t_leave, t_fs = seq[0][0], seq[1][0], seq[2][0]
         assert 0.0 < t_leave - t0 <= 1 / GPS_FIX_HZ + 2 * CONTROL_S  # its next fix report
         assert t_fs - t0 == pytest.approx(6.0, abs=0.1)  # EKF2_NOAID_TOUT + COM_POS_FS_DELAY
-        # When PX4 takes it, it is out of the master's column: its escape slot is 4 m to the left.
+        # When PX4 takes it, it is out of the master's column: its escape slot is 4.5 m to the left.
         m, f = data.vehicle(0, "truth"), data.vehicle(1, "truth")
         i = int(np.searchsorted(f.t_ns, t_fs * 1e9))
         gap = f.vectors("pos_ned_m")[i, :2] - m.vectors("pos_ned_m")[min(i, len(m.t_ns) - 1), :2]
-        assert float(np.hypot(*gap)) > 3.0, (path.name, gap)  # beyond its zone radius (2.5 m)
+        assert float(np.hypot(*gap)) > 3.0, (path.name, gap)  # twice the minimum separation
         # Nobody else came closer than the mission's minimum separation to any vehicle.
         assert _non_faulted_min_separation(path, 1) >= MIN_SEP_M
         assert score_log(path)["separation_violations"] == 0
