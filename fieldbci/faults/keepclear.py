@@ -91,20 +91,78 @@ def _outward(z: Zone, pos_ned_m: NDArray[np.float64]) -> tuple[float, float, flo
     return dist, dn / dist, de / dist
 
 
+def _inside(z: Zone, n: float, e: float, slack_m: float = 0.0) -> bool:
+    return math.hypot(n - z.center_ne_m[0], e - z.center_ne_m[1]) < z.radius_m - slack_m
+
+
+def exit_point_ne_m(pos_ned_m: NDArray[np.float64], zones: Sequence[Zone]) -> tuple[float, float] | None:
+    """The nearest horizontal point outside every zone in `zones` (those that apply at this
+    altitude), None when the position is in none. Where zones overlap that is a radial
+    projection onto one edge that no other zone covers, or a point where two edges cross: a
+    vehicle between two zones leaves sideways, never from one zone into the other."""
+    p_n, p_e = float(pos_ned_m[0]), float(pos_ned_m[1])
+    live = [z for z in zones if _applies(z, pos_ned_m)]
+    if not any(_inside(z, p_n, p_e) for z in live):
+        return None
+    eps = 1e-3
+    cands: list[tuple[float, float]] = []
+    for z in live:
+        _, un, ue = _outward(z, pos_ned_m)
+        cands.append((z.center_ne_m[0] + un * (z.radius_m + eps), z.center_ne_m[1] + ue * (z.radius_m + eps)))
+    for i, a in enumerate(live):
+        for b in live[i + 1:]:
+            dn, de = b.center_ne_m[0] - a.center_ne_m[0], b.center_ne_m[1] - a.center_ne_m[1]
+            d = math.hypot(dn, de)
+            ra, rb = a.radius_m + eps, b.radius_m + eps
+            if d < 1e-9 or d >= ra + rb or d <= abs(ra - rb):
+                continue
+            x = (d * d + ra * ra - rb * rb) / (2.0 * d)  # along a -> b
+            h = math.sqrt(max(ra * ra - x * x, 0.0))
+            mn, me = a.center_ne_m[0] + x * dn / d, a.center_ne_m[1] + x * de / d
+            cands += [(mn - h * de / d, me + h * dn / d), (mn + h * de / d, me - h * dn / d)]
+    free = [c for c in cands if not any(_inside(z, c[0], c[1], -1e-9) for z in live)]
+    if not free:  # cannot happen for finitely many discs; stay put rather than guess
+        return (p_n, p_e)
+    return min(free, key=lambda c: math.hypot(c[0] - p_n, c[1] - p_e))
+
+
 def keep_clear_velocity(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64],
                         zones: Sequence[Zone]) -> tuple[NDArray[np.float64], list[int]]:
     """The velocity command (3,) at the vehicle's estimated position, pushed out of `zones`;
-    returns it (the input itself when no zone acts) and the vehicles whose zones acted."""
+    returns it (the input itself when no zone acts) and the vehicles whose zones acted.
+
+    Inside a zone (or several): no speed toward the axis of any of them, and toward the nearest
+    point outside them all (`exit_point_ne_m`) at least PUSH_GAIN_PER_S per metre from it (at
+    most MAX_PUSH_MPS); what is left of the command across that direction is kept. Outside: the speed toward each zone's axis limited so that
+    it could stop at the edge within LOOKAHEAD_S (the corrections add up)."""
     if not zones:
         return vel_ned_mps, []
     p = np.asarray(pos_ned_m, dtype=np.float64)
     v0n, v0e = float(vel_ned_mps[0]), float(vel_ned_mps[1])
+    exit_ne = exit_point_ne_m(p, zones)
+    if exit_ne is not None:
+        acted = [z.k for z in zones if _applies(z, p) and _inside(z, float(p[0]), float(p[1]))]
+        dn, de = exit_ne[0] - float(p[0]), exit_ne[1] - float(p[1])
+        d = math.hypot(dn, de)
+        out = np.array(vel_ned_mps, dtype=np.float64)
+        for z in zones:  # no speed deeper into any zone it is in
+            if z.k in acted:
+                _, zn, ze = _outward(z, p)
+                r = float(out[0]) * zn + float(out[1]) * ze
+                if r < 0.0:
+                    out[0] -= r * zn
+                    out[1] -= r * ze
+        if d < 1e-9:
+            return out, acted
+        un, ue = dn / d, de / d
+        radial = float(out[0]) * un + float(out[1]) * ue
+        want = max(radial, min(PUSH_GAIN_PER_S * d, MAX_PUSH_MPS))
+        out[0] += (want - radial) * un
+        out[1] += (want - radial) * ue
+        return out, acted
     speed_xy = math.hypot(v0n, v0e)
-    dn = de = 0.0
-    acted: list[int] = []
-    # Each zone's correction is judged on the command itself and the corrections add up: between
-    # two zones the opposite pushes cancel and the rest moves the vehicle out sideways, rather
-    # than the later zone undoing the earlier one.
+    cn = ce = 0.0
+    acted = []
     for z in zones:
         if not _applies(z, p):
             continue
@@ -112,40 +170,33 @@ def keep_clear_velocity(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.
         if dist >= z.radius_m + speed_xy * LOOKAHEAD_S:
             continue  # cannot reach the zone within the lookahead
         radial = v0n * un + v0e * ue  # > 0: moving away from the axis
-        if dist < z.radius_m:
-            want = min(PUSH_GAIN_PER_S * (z.radius_m - dist), MAX_PUSH_MPS)
-        else:
-            want = -(dist - z.radius_m) / LOOKAHEAD_S  # the fastest approach that stops at the edge
+        want = -(dist - z.radius_m) / LOOKAHEAD_S  # the fastest approach that stops at the edge
         if radial >= want:
             continue
-        dn += (want - radial) * un
-        de += (want - radial) * ue
+        cn += (want - radial) * un
+        ce += (want - radial) * ue
         acted.append(z.k)
     if not acted:
         return vel_ned_mps, []
     out = np.array(vel_ned_mps, dtype=np.float64)
-    out[0] += dn
-    out[1] += de
+    out[0] += cn
+    out[1] += ce
     return out, acted
 
 
 def keep_clear_position(target_ned_m: NDArray[np.float64], zones: Sequence[Zone]
                         ) -> tuple[NDArray[np.float64], list[int]]:
-    """A position setpoint (3,) moved out of `zones` (onto the nearest edge, radially)."""
+    """A position setpoint (3,) moved out of `zones`, onto the nearest point outside them all."""
     if not zones:
         return target_ned_m, []
-    t = np.array(target_ned_m, dtype=np.float64)
-    acted: list[int] = []
-    for z in zones:
-        if not _applies(z, t):
-            continue
-        dist, un, ue = _outward(z, t)
-        if dist >= z.radius_m:
-            continue
-        t[0] = z.center_ne_m[0] + un * z.radius_m
-        t[1] = z.center_ne_m[1] + ue * z.radius_m
-        acted.append(z.k)
-    return (target_ned_m if not acted else t), acted
+    t = np.asarray(target_ned_m, dtype=np.float64)
+    exit_ne = exit_point_ne_m(t, zones)
+    if exit_ne is None:
+        return target_ned_m, []
+    acted = [z.k for z in zones if _applies(z, t) and _inside(z, float(t[0]), float(t[1]))]
+    out = t.copy()
+    out[0], out[1] = exit_ne
+    return out, acted
 
 
 def escape_offsets_frd_m(offsets_frd_m: NDArray[np.float64], min_separation_m: float,

@@ -13,6 +13,7 @@ from fieldbci.faults.keepclear import (
     MAX_PUSH_MPS,
     PUSH_GAIN_PER_S,
     Departure,
+    exit_point_ne_m,
     keep_clear_position,
     keep_clear_velocity,
     make_zone,
@@ -36,7 +37,7 @@ def test_inside_a_column_the_command_points_out_and_grows_with_the_depth() -> No
     # leaves at PUSH_GAIN_PER_S per metre inside; the along-the-edge part stays.
     v, acted = keep_clear_velocity(np.array([9.0, 0.0, -25.0]), np.array([4.0, 1.0, 0.5]), [z])
     assert acted == [3]
-    assert v[0] == pytest.approx(-PUSH_GAIN_PER_S * 1.5) and v[1] == pytest.approx(1.0) and v[2] == 0.5
+    assert v[0] == pytest.approx(-PUSH_GAIN_PER_S * 1.5, abs=0.01) and v[1] == pytest.approx(1.0) and v[2] == 0.5
     # Deep inside the push saturates.
     v, _ = keep_clear_velocity(np.array([10.0, 0.01, -25.0]), np.zeros(3), [z])
     assert v[1] == pytest.approx(min(PUSH_GAIN_PER_S * 2.49, MAX_PUSH_MPS)) and abs(v[0]) < 1e-9
@@ -60,6 +61,12 @@ def test_between_two_zones_the_pushes_add_up_and_leave_sideways() -> None:
     # Just north of the midpoint, at rest: the east-west pushes cancel, the north ones add.
     v, acted = keep_clear_velocity(np.array([0.2, 0.0, -20.0]), np.zeros(3), [a, b])
     assert acted == [3, 5] and abs(v[1]) < 1e-9 and v[0] > 0.1
+    # Its way out is where the two edges cross, sqrt(3^2 - 2^2) m north of the midpoint, not
+    # from one zone into the other (the spiral_8 link-loss squeeze: 0.56 m before).
+    assert exit_point_ne_m(np.array([0.2, 0.0, -20.0]), [a, b]) == pytest.approx((5 ** 0.5, 0.0), abs=0.01)
+    # Commanded west into zone 3: it still goes north, and not west.
+    v, _ = keep_clear_velocity(np.array([0.2, 0.0, -20.0]), np.array([0.0, -2.0, 0.0]), [a, b])
+    assert v[0] > 0.1 and v[1] > -0.1
 
 
 def test_a_landing_vehicle_only_clears_the_column_below_it() -> None:
@@ -69,7 +76,7 @@ def test_a_landing_vehicle_only_clears_the_column_below_it() -> None:
     assert keep_clear_velocity(np.array([0.0, 0.5, -26.0]), above, [z])[0] is above  # 3 m above it
     assert keep_clear_velocity(np.array([0.0, 0.5, -20.0]), np.zeros(3), [z])[1] == [1]  # 3 m below it
     t, acted = keep_clear_position(np.array([0.0, 1.0, -20.0]), [z])
-    assert acted == [1] and t[1] == pytest.approx(2.5) and t[0] == pytest.approx(0.0) and t[2] == -20.0
+    assert acted == [1] and t[1] == pytest.approx(2.5, abs=0.01) and t[0] == pytest.approx(0.0) and t[2] == -20.0
 
 
 def test_escape_slots_clear_every_other_column() -> None:
