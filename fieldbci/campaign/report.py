@@ -24,7 +24,10 @@ REPORT_METRICS: tuple[tuple[str, str], ...] = (
     ("normalized_reward", "normalized reward"),
     ("mean_position_error_cruise_m", "relative position error, cruise (m)"),
     ("completion_time_s", "completion time (s)"),
-    ("energy_j.total", "computation + communication energy (J)"),
+    # The paper's energy is computation + communication (its Fig. 6 moves with the workload);
+    # propulsion dwarfs it by three orders of magnitude, so the total gets its own line.
+    ("energy_j.comp_comm", "computation + communication energy (J)"),
+    ("energy_j.total", "total energy, propulsion included (J)"),
 )
 
 

@@ -73,9 +73,14 @@ def test_workers_1_2_and_ray_give_identical_metrics(tmp_path: Path) -> None:
     files = {Path(p).name for p in rep.stdout.split()}
     assert "executors-normalized_reward-vs-compute_workload_cycles_per_bit.png" in files
     assert "executors-energy_j_total-vs-compute_workload_cycles_per_bit.svg" in files
+    assert "executors-energy_j_comp_comm-vs-compute_workload_cycles_per_bit.png" in files
     assert all((tmp_path / "rep" / n).stat().st_size > 1000 for n in files)
     md = (tmp_path / "rep" / "summary.md").read_text()
     low = [x for x in r if x["vary_x.compute.workload_cycles_per_bit"] == 500.0]
     mean = sum(float(x["normalized_reward"]) for x in low) / 2
     line = next(ln for ln in md.splitlines() if ln.startswith("| ") and "| 500 |" in ln)
     assert f"{mean:.4g} ± " in line and "| 2 | 0 | 0 |" in line
+    # the paper's energy (computation + communication) beside the total, propulsion included
+    comp = sum(float(x["energy_j.comp_comm"]) for x in low) / 2
+    total = sum(float(x["energy_j.total"]) for x in low) / 2
+    assert f"{comp:.4g} ± " in line and f"{total:.4g} ± " in line and total > 100 * comp
