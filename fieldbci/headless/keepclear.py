@@ -49,14 +49,15 @@ class HeadlessKeepClear:
     def talks_again(self, k: int) -> None:
         self.silent_at.pop(k, None)
 
-    def update(self) -> None:
-        """The zones of this control step (before any command)."""
+    def update(self, est_ned_m: NDArray[np.float64] | None = None) -> None:
+        """The zones of this control step (before any command); `est_ned_m` is every vehicle's
+        position estimate this step, when the caller has it already."""
         f = self.faults
         if not f.out:
             self.zones = []
             return
         t = f.trial
-        est = t.nav.position(t.state.pos_ned_m)
+        est = t.nav.position(t.state.pos_ned_m) if est_ned_m is None else est_ned_m
         zones = []
         for k in sorted(f.out):
             if k in f.watch.outcome:  # on the ground: nothing left to keep clear of

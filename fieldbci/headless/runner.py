@@ -298,7 +298,8 @@ class _Trial:
             self.fixes.sample(t_ns, s.pos_ned_m)
             errs = self.fixes.slot_errors_m(myaw, self.offsets)
             keep = self.faults.keep  # keep-clear zones of the vehicles out of the formation (faults.keepclear)
-            keep.update()
+            est = self.nav.position(s.pos_ned_m) if self.faults else None  # what each vehicle believes
+            keep.update(est)
             # As SITL: live followers only (a follower leaving on a fix loss no longer counts).
             live = [i for i in range(self.nf) if i + 1 not in self.faults.out and not keep.departing(i)]
             is_settled = bool(errs[live].max() <= tol) if live else True
@@ -337,7 +338,6 @@ class _Trial:
             # Followers.
             actions, yaws = self.follower_actions(s, vel_cmd, yaw_cmd, prev_action, hold_pos)
             holds = self.faults.link_fallback(t_ns, self.channel.latest) if self.kind == "learned" else {}
-            est = self.nav.position(s.pos_ned_m) if self.faults else None  # what each follower believes
             for i in range(self.nf):
                 keep.check_fix(i)  # each follower's controller looks at its fix type
             if keep.zones or any(keep.departing(i) for i in range(self.nf)):

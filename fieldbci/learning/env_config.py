@@ -80,7 +80,7 @@ class EnvConfig:
     max_descent_mps: float = 2.0
     """Descent speed limit of the flight controller (m/s)."""
     obs: str = DEFAULT_OBS_KIND
-    """Observation layout (`fieldbci.learning.obs.OBS_KINDS`): `engineered` or `raw`."""
+    """Observation layout (`fieldbci.learning.obs.OBS_KINDS`: `engineered`, `raw`, `plan`, `plan_cmd`)."""
 
     def __post_init__(self) -> None:
         if self.n_envs < 1 or self.horizon_steps < 1:
