@@ -29,6 +29,7 @@ from fieldbci.faults.keepclear import (
     keep_clear_position,
     keep_clear_velocity,
     make_zone,
+    neighbour_clear_m,
     zone_radius_m,
 )
 from fieldbci.mission.formation import slot_errors_m
@@ -157,6 +158,7 @@ class Fleet:
         self.departed: set[int] = set()
         self.down: set[int] = set()
         self.zone_radius_m = zone_radius_m(mission.swarm.min_separation_m)
+        self.neighbour_clear_m = neighbour_clear_m(mission.swarm.min_separation_m)
         self._keep_clear_logged: set[tuple[int, int]] = set()
         self.master_cmd = MasterCommand()
         self.cruise_started = asyncio.Event()
@@ -209,13 +211,20 @@ class Fleet:
             zones.append(make_zone(j, pos, self.links[j].tel.flight_mode == FlightMode.LAND, self.zone_radius_m))
         return zones
 
+    def _others_ned_m(self, k: int) -> NDArray[np.float64] | None:
+        """The last telemetry positions of the vehicles other than k still in the formation."""
+        pos = [p for j, link in enumerate(self.links)
+               if j != k and j not in self.failures and (p := link.tel.pos_ned_m) is not None]
+        return np.asarray(pos, dtype=np.float64) if pos else None
+
     def keep_clear_velocity(self, k: int, pos_ned_m: Any, vel: tuple[float, float, float]
                             ) -> tuple[float, float, float]:
         """Vehicle k's velocity command pushed out of the zones (unchanged without any)."""
         zones = self.keep_clear_zones(k) if self.failures else []
         if not zones:
             return vel
-        out, acted = keep_clear_velocity(np.asarray(pos_ned_m, dtype=np.float64), np.asarray(vel), zones)
+        out, acted = keep_clear_velocity(np.asarray(pos_ned_m, dtype=np.float64), np.asarray(vel), zones,
+                                         self._others_ned_m(k), self.neighbour_clear_m)
         self._log_keep_clear(k, acted, zones)
         return (float(out[0]), float(out[1]), float(out[2]))
 

@@ -50,10 +50,22 @@ ESCAPE_STEP_M = 0.5  # the escape slot's distance from the master is searched in
 LOOKAHEAD_S = 1.0  # a vehicle outside a zone may close on its edge at most (gap / LOOKAHEAD_S)
 PUSH_GAIN_PER_S = 1.5  # outward speed per metre inside a zone
 MAX_PUSH_MPS = 3.0
+# A pushed vehicle must not be pushed into a neighbour: within this much (added to
+# min_separation_m) of a vehicle still in the formation on its layer, it may close on it only as
+# fast as it could stop that far from it within LOOKAHEAD_S. Two zones' edges cross at the
+# formation's slots (a 3 m zone about a slot 3 m from its neighbours): spiral_8's
+# `back_left_up`, pushed out of two zones, sat 1.06 m from `up` for 6.6 s (seed 14002).
+NEIGHBOUR_MARGIN_M = 0.5
 
 
 def zone_radius_m(min_separation_m: float) -> float:
     return float(min_separation_m) + ZONE_MARGIN_M
+
+
+def neighbour_clear_m(min_separation_m: float) -> float:
+    """How far (horizontally, and vertically for "on its layer") a pushed vehicle keeps from the
+    vehicles still in the formation (`keep_clear_velocity`'s `others_ned_m`)."""
+    return float(min_separation_m) + NEIGHBOUR_MARGIN_M
 
 
 @dataclass(frozen=True)
@@ -127,7 +139,39 @@ def exit_point_ne_m(pos_ned_m: NDArray[np.float64], zones: Sequence[Zone]) -> tu
 
 
 def keep_clear_velocity(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64],
-                        zones: Sequence[Zone]) -> tuple[NDArray[np.float64], list[int]]:
+                        zones: Sequence[Zone], others_ned_m: NDArray[np.float64] | None = None,
+                        clear_m: float = 0.0) -> tuple[NDArray[np.float64], list[int]]:
+    """`_zone_velocity`, then, where a zone acted, the speed toward each of `others_ned_m` (M, 3:
+    the vehicles still in the formation) within `clear_m` of its altitude limited so that it could
+    stop `clear_m` from it within LOOKAHEAD_S (`_neighbour_limit`): a push never drives a vehicle
+    into a neighbour."""
+    out, acted = _zone_velocity(pos_ned_m, vel_ned_mps, zones)
+    if acted and others_ned_m is not None and len(others_ned_m) and clear_m > 0.0:
+        out = _neighbour_limit(np.asarray(pos_ned_m, dtype=np.float64), np.array(out, dtype=np.float64),
+                               np.asarray(others_ned_m, dtype=np.float64).reshape(-1, 3), clear_m)
+    return out, acted
+
+
+def _neighbour_limit(p: NDArray[np.float64], v: NDArray[np.float64], others: NDArray[np.float64],
+                     clear_m: float) -> NDArray[np.float64]:
+    for o in others:
+        if abs(float(o[2] - p[2])) >= clear_m:
+            continue  # another layer
+        dn, de = float(o[0] - p[0]), float(o[1] - p[1])
+        dist = math.hypot(dn, de)
+        if dist < 1e-6 or dist >= clear_m + math.hypot(float(v[0]), float(v[1])) * LOOKAHEAD_S:
+            continue
+        un, ue = dn / dist, de / dist
+        closing = float(v[0]) * un + float(v[1]) * ue  # > 0: toward the neighbour
+        most = max((dist - clear_m) / LOOKAHEAD_S, 0.0)
+        if closing > most:
+            v[0] -= (closing - most) * un
+            v[1] -= (closing - most) * ue
+    return v
+
+
+def _zone_velocity(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64],
+                   zones: Sequence[Zone]) -> tuple[NDArray[np.float64], list[int]]:
     """The velocity command (3,) at the vehicle's estimated position, pushed out of `zones`;
     returns it (the input itself when no zone acts) and the vehicles whose zones acted.
 

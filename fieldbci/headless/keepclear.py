@@ -24,6 +24,7 @@ from fieldbci.faults.keepclear import (
     keep_clear_velocity,
     make_zone,
     mission_escape_offsets_frd_m,
+    neighbour_clear_m,
     zone_radius_m,
 )
 from fieldbci.headless.autopilot import ApMode
@@ -36,6 +37,8 @@ class HeadlessKeepClear:
         self.faults = faults
         m = faults.trial.mission
         self.radius_m = zone_radius_m(m.swarm.min_separation_m)
+        self.clear_m = neighbour_clear_m(m.swarm.min_separation_m)
+        self.est_ned_m: NDArray[np.float64] | None = None  # every vehicle's estimate this step
         self.departures = [Departure(e) for e in mission_escape_offsets_frd_m(m)] if faults else []
         self.silent_at: dict[int, NDArray[np.float64]] = {}  # last known estimate of a silent vehicle
         self._logged: set[tuple[int, int]] = set()
@@ -58,6 +61,7 @@ class HeadlessKeepClear:
             return
         t = f.trial
         est = t.nav.position(t.state.pos_ned_m) if est_ned_m is None else est_ned_m
+        self.est_ned_m = est
         zones = []
         for k in sorted(f.out):
             if k in f.watch.outcome:  # on the ground: nothing left to keep clear of
@@ -88,7 +92,8 @@ class HeadlessKeepClear:
                  ) -> NDArray[np.float64]:
         if not self.zones:
             return vel_ned_mps
-        out, acted = keep_clear_velocity(pos_ned_m, vel_ned_mps, [z for z in self.zones if z.k != k])
+        out, acted = keep_clear_velocity(pos_ned_m, vel_ned_mps, [z for z in self.zones if z.k != k],
+                                         self._others(k), self.clear_m)
         self._log(k, acted)
         return out
 
@@ -98,6 +103,14 @@ class HeadlessKeepClear:
         out, acted = keep_clear_position(target_ned_m, [z for z in self.zones if z.k != k])
         self._log(k, acted)
         return out
+
+    def _others(self, k: int) -> NDArray[np.float64] | None:
+        """The estimates of the vehicles other than k still in the formation (what the ground
+        station's telemetry says of them)."""
+        if self.est_ned_m is None:
+            return None
+        keep = [j for j in range(len(self.est_ned_m)) if j != k and j not in self.faults.out]
+        return self.est_ned_m[keep]
 
     def _log(self, k: int, acted: list[int]) -> None:
         for zk in acted:

@@ -18,6 +18,7 @@ from fieldbci.faults.keepclear import (
     keep_clear_velocity,
     make_zone,
     mission_escape_offsets_frd_m,
+    neighbour_clear_m,
     zone_radius_m,
 )
 from fieldbci.mission import load_mission
@@ -53,6 +54,30 @@ def test_outside_it_may_close_only_as_fast_as_it_stops_at_the_edge() -> None:
     assert keep_clear_velocity(np.array([0.0, 4.0, -10.0]), away, [z])[0] is away
     far = np.array([0.0, -3.0, 0.0])
     assert keep_clear_velocity(np.array([0.0, 6.0, -10.0]), far, [z])[0] is far
+
+
+def test_a_push_never_drives_a_vehicle_into_a_neighbour_on_its_layer() -> None:
+    # spiral_8's geometry (seed 14002): a zone about `back` (FRD -3, 0); `back_left_up` 3 m
+    # above it, just inside the zone's column, and `up` 2.2 m ahead of it on its layer, where the
+    # push would take it. The push toward `up` is cut to what stops 2 m from it within the
+    # lookahead; the sideways part of the push stays.
+    clear = neighbour_clear_m(1.5)
+    assert clear == pytest.approx(2.0)
+    z = make_zone(5, (-3.0, 0.0, -20.0), landing=False, radius_m=3.0)
+    p = np.array([-2.0, -1.5, -23.0])  # 1.8 m from the axis, 1.2 m inside
+    up = np.array([[0.2, -1.5, -23.0]])
+    free, acted = keep_clear_velocity(p, np.zeros(3), [z])
+    assert acted == [5] and free[0] > 0.5  # without neighbours it leaves toward `up`
+    v, acted = keep_clear_velocity(p, np.zeros(3), [z], up, clear)
+    assert acted == [5]
+    assert v[0] <= (2.2 - clear) / LOOKAHEAD_S + 1e-9 and v[0] == pytest.approx(0.2 / LOOKAHEAD_S)
+    assert v[1] == pytest.approx(free[1])  # the sideways part of the push is kept
+    # A neighbour on another layer (3 m below) or not in the way is not a limit.
+    below = up + np.array([0.0, 0.0, 3.0])
+    assert np.allclose(keep_clear_velocity(p, np.zeros(3), [z], below, clear)[0], free)
+    # Without a zone acting the command is the very object, neighbours or not.
+    cmd = np.array([2.0, 0.0, 0.0])
+    assert keep_clear_velocity(np.array([10.0, 10.0, -23.0]), cmd, [z], up, clear)[0] is cmd
 
 
 def test_between_two_zones_the_pushes_add_up_and_leave_sideways() -> None:

@@ -7,15 +7,14 @@ decided `elapsed >= hover duration` one 50 ms control step later (hover 0 of spi
 ended at 45.15 s instead of 45.1 s; every figure after it moved). These tests fly the first
 50 s of sim time of spiral_5.yaml (takeoff, assembly, 30 s of cruise through the end of the
 first hover point) with two shipped checkpoints, one per observation layout, score the MCAP
-log and compare every figure with the value measured on this tree, exactly (as the scorer
-rounds it).
+log and compare every figure with the value measured on this tree: counts, phase times and
+hovers exactly, real figures to a relative 1e-5 (another CPU moves their last digits).
 
 A failure here is not a bug by itself: it says the flight changed. If the change is intended
 (a new law, a fixed rate), re-measure (`pytest tests/headless/test_pinned_figures.py -s`
 prints each flight's figures) and update the values in the same commit, saying why they
 moved. JSBSim and torch are deterministic for a given build on a given machine; another CPU
-(another vector unit under torch's matmuls) could move the last digits, which this test
-would also report.
+(another vector unit under torch's matmuls) moves the last digits, which `REL_TOL` allows.
 """
 
 from __future__ import annotations
@@ -36,6 +35,11 @@ from fieldbci.telemetry import FlightLog
 ROOT = Path(__file__).resolve().parents[2]
 MAX_SIM_S = 50.0
 SEED = 0
+# Another CPU moves the last digits of the real figures (an AMD EPYC against the machine these
+# were pinned on: energy_j.communication 0.150289096175 -> 0.150289096849, min_separation_m
+# 1.88523 -> 1.885231, 4e-9 and 5e-7 relative, through torch's and numpy's vector units); the
+# changes this test is for move them by 1e-4 and more (the guidance clock's bit: 2e-4).
+REL_TOL = 1e-5
 
 # Measured on this tree: `fieldbci eval missions/spiral_5.yaml --policy CKPT --runs 1 --seed 0
 # --max-sim-s 50 --json J` gives the same numbers (it flies on one torch thread too).
@@ -106,6 +110,13 @@ def _fly_one_thread(ckpt: str, tmp_path: Path) -> dict[str, Any]:
 def test_headless_figures_unchanged(ckpt: str, tmp_path: Path) -> None:
     got = _fly(ckpt, tmp_path)
     print(f"{ckpt!r}: {got!r},")
-    changed = {k: (PINNED[ckpt][k], got[k]) for k in KEYS if got[k] != PINNED[ckpt][k]}
+    changed = {k: (PINNED[ckpt][k], got[k]) for k in KEYS if not _same(PINNED[ckpt][k], got[k])}
     assert not changed, f"{ckpt}: figures moved (pinned, now): {changed}"
+
+
+def _same(pinned: Any, got: Any) -> bool:
+    """Counts, times on the 20 ms log grid and phases exactly; real figures to REL_TOL."""
+    if isinstance(pinned, float) and isinstance(got, float):
+        return got == pytest.approx(pinned, rel=REL_TOL, abs=0.0)
+    return bool(got == pinned)
 
