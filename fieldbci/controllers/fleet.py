@@ -211,11 +211,15 @@ class Fleet:
             zones.append(make_zone(j, pos, self.links[j].tel.flight_mode == FlightMode.LAND, self.zone_radius_m))
         return zones
 
-    def _others_ned_m(self, k: int) -> NDArray[np.float64] | None:
-        """The last telemetry positions of the vehicles other than k still in the formation."""
-        pos = [p for j, link in enumerate(self.links)
-               if j != k and j not in self.failures and (p := link.tel.pos_ned_m) is not None]
-        return np.asarray(pos, dtype=np.float64) if pos else None
+    def _others(self, k: int) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]:
+        """The last telemetry (positions, velocities) of the vehicles other than k still in the
+        formation."""
+        tels = [link.tel for j, link in enumerate(self.links)
+                if j != k and j not in self.failures and link.tel.pos_ned_m is not None]
+        if not tels:
+            return None, None
+        return (np.asarray([t.pos_ned_m for t in tels], dtype=np.float64),
+                np.asarray([t.vel_ned_mps for t in tels], dtype=np.float64))
 
     def keep_clear_velocity(self, k: int, pos_ned_m: Any, vel: tuple[float, float, float]
                             ) -> tuple[float, float, float]:
@@ -224,7 +228,7 @@ class Fleet:
         if not zones:
             return vel
         out, acted = keep_clear_velocity(np.asarray(pos_ned_m, dtype=np.float64), np.asarray(vel), zones,
-                                         self._others_ned_m(k), self.neighbour_clear_m)
+                                         *self._others(k), clear_m=self.neighbour_clear_m)
         self._log_keep_clear(k, acted, zones)
         return (float(out[0]), float(out[1]), float(out[2]))
 

@@ -140,29 +140,34 @@ def exit_point_ne_m(pos_ned_m: NDArray[np.float64], zones: Sequence[Zone]) -> tu
 
 def keep_clear_velocity(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64],
                         zones: Sequence[Zone], others_ned_m: NDArray[np.float64] | None = None,
+                        others_vel_ned_mps: NDArray[np.float64] | None = None,
                         clear_m: float = 0.0) -> tuple[NDArray[np.float64], list[int]]:
-    """`_zone_velocity`, then, where a zone acted, the speed toward each of `others_ned_m` (M, 3:
-    the vehicles still in the formation) within `clear_m` of its altitude limited so that it could
-    stop `clear_m` from it within LOOKAHEAD_S (`_neighbour_limit`): a push never drives a vehicle
-    into a neighbour."""
+    """`_zone_velocity`, then, where a zone acted, the closing speed on each of `others_ned_m`
+    (M, 3: the vehicles still in the formation, flying `others_vel_ned_mps`) within `clear_m` of
+    its altitude limited so that it could stop `clear_m` from it within LOOKAHEAD_S
+    (`_neighbour_limit`): a push never drives a vehicle into a neighbour."""
     out, acted = _zone_velocity(pos_ned_m, vel_ned_mps, zones)
     if acted and others_ned_m is not None and len(others_ned_m) and clear_m > 0.0:
-        out = _neighbour_limit(np.asarray(pos_ned_m, dtype=np.float64), np.array(out, dtype=np.float64),
-                               np.asarray(others_ned_m, dtype=np.float64).reshape(-1, 3), clear_m)
+        o = np.asarray(others_ned_m, dtype=np.float64).reshape(-1, 3)
+        ov = np.zeros_like(o) if others_vel_ned_mps is None else np.asarray(others_vel_ned_mps, dtype=np.float64).reshape(-1, 3)
+        out = _neighbour_limit(np.asarray(pos_ned_m, dtype=np.float64), np.array(out, dtype=np.float64), o, ov, clear_m)
     return out, acted
 
 
 def _neighbour_limit(p: NDArray[np.float64], v: NDArray[np.float64], others: NDArray[np.float64],
-                     clear_m: float) -> NDArray[np.float64]:
-    for o in others:
+                     others_vel: NDArray[np.float64], clear_m: float) -> NDArray[np.float64]:
+    # Closing speeds are relative: the formation flies together at up to 9 m/s, and a neighbour
+    # 3 m ahead is not in the way of a vehicle flying its speed.
+    for o, ov in zip(others, others_vel, strict=True):
         if abs(float(o[2] - p[2])) >= clear_m:
             continue  # another layer
         dn, de = float(o[0] - p[0]), float(o[1] - p[1])
         dist = math.hypot(dn, de)
-        if dist < 1e-6 or dist >= clear_m + math.hypot(float(v[0]), float(v[1])) * LOOKAHEAD_S:
+        rel_n, rel_e = float(v[0] - ov[0]), float(v[1] - ov[1])
+        if dist < 1e-6 or dist >= clear_m + math.hypot(rel_n, rel_e) * LOOKAHEAD_S:
             continue
         un, ue = dn / dist, de / dist
-        closing = float(v[0]) * un + float(v[1]) * ue  # > 0: toward the neighbour
+        closing = rel_n * un + rel_e * ue  # > 0: toward the neighbour
         most = max((dist - clear_m) / LOOKAHEAD_S, 0.0)
         if closing > most:
             v[0] -= (closing - most) * un

@@ -39,6 +39,7 @@ class HeadlessKeepClear:
         self.radius_m = zone_radius_m(m.swarm.min_separation_m)
         self.clear_m = neighbour_clear_m(m.swarm.min_separation_m)
         self.est_ned_m: NDArray[np.float64] | None = None  # every vehicle's estimate this step
+        self.est_vel_ned_mps: NDArray[np.float64] | None = None
         self.departures = [Departure(e) for e in mission_escape_offsets_frd_m(m)] if faults else []
         self.silent_at: dict[int, NDArray[np.float64]] = {}  # last known estimate of a silent vehicle
         self._logged: set[tuple[int, int]] = set()
@@ -62,6 +63,7 @@ class HeadlessKeepClear:
         t = f.trial
         est = t.nav.position(t.state.pos_ned_m) if est_ned_m is None else est_ned_m
         self.est_ned_m = est
+        self.est_vel_ned_mps = t.nav.velocity(t.state.vel_ned_mps)
         zones = []
         for k in sorted(f.out):
             if k in f.watch.outcome:  # on the ground: nothing left to keep clear of
@@ -93,7 +95,7 @@ class HeadlessKeepClear:
         if not self.zones:
             return vel_ned_mps
         out, acted = keep_clear_velocity(pos_ned_m, vel_ned_mps, [z for z in self.zones if z.k != k],
-                                         self._others(k), self.clear_m)
+                                         *self._others(k), clear_m=self.clear_m)
         self._log(k, acted)
         return out
 
@@ -104,13 +106,13 @@ class HeadlessKeepClear:
         self._log(k, acted)
         return out
 
-    def _others(self, k: int) -> NDArray[np.float64] | None:
-        """The estimates of the vehicles other than k still in the formation (what the ground
-        station's telemetry says of them)."""
-        if self.est_ned_m is None:
-            return None
+    def _others(self, k: int) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]:
+        """The estimates (positions, velocities) of the vehicles other than k still in the
+        formation (what the ground station's telemetry says of them)."""
+        if self.est_ned_m is None or self.est_vel_ned_mps is None:
+            return None, None
         keep = [j for j in range(len(self.est_ned_m)) if j != k and j not in self.faults.out]
-        return self.est_ned_m[keep]
+        return self.est_ned_m[keep], self.est_vel_ned_mps[keep]
 
     def _log(self, k: int, acted: list[int]) -> None:
         for zk in acted:

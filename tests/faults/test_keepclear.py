@@ -68,16 +68,24 @@ def test_a_push_never_drives_a_vehicle_into_a_neighbour_on_its_layer() -> None:
     up = np.array([[0.2, -1.5, -23.0]])
     free, acted = keep_clear_velocity(p, np.zeros(3), [z])
     assert acted == [5] and free[0] > 0.5  # without neighbours it leaves toward `up`
-    v, acted = keep_clear_velocity(p, np.zeros(3), [z], up, clear)
+    v, acted = keep_clear_velocity(p, np.zeros(3), [z], up, clear_m=clear)
     assert acted == [5]
     assert v[0] <= (2.2 - clear) / LOOKAHEAD_S + 1e-9 and v[0] == pytest.approx(0.2 / LOOKAHEAD_S)
     assert v[1] == pytest.approx(free[1])  # the sideways part of the push is kept
     # A neighbour on another layer (3 m below) or not in the way is not a limit.
     below = up + np.array([0.0, 0.0, 3.0])
-    assert np.allclose(keep_clear_velocity(p, np.zeros(3), [z], below, clear)[0], free)
+    assert np.allclose(keep_clear_velocity(p, np.zeros(3), [z], below, clear_m=clear)[0], free)
+    # Closing speeds are relative: `up` flying what the pushed vehicle flies (the formation
+    # flies together) is no limit on it; the same `up` at rest is.
+    along = np.array([1.0, 0.0, 0.0])
+    alone, _ = keep_clear_velocity(p, along, [z])
+    same, _ = keep_clear_velocity(p, along, [z], up, alone[None, :], clear_m=clear)
+    assert np.allclose(same, alone) and alone[0] > 1.0
+    still, _ = keep_clear_velocity(p, along, [z], up, np.zeros((1, 3)), clear_m=clear)
+    assert still[0] == pytest.approx(0.2 / LOOKAHEAD_S)
     # Without a zone acting the command is the very object, neighbours or not.
     cmd = np.array([2.0, 0.0, 0.0])
-    assert keep_clear_velocity(np.array([10.0, 10.0, -23.0]), cmd, [z], up, clear)[0] is cmd
+    assert keep_clear_velocity(np.array([10.0, 10.0, -23.0]), cmd, [z], up, clear_m=clear)[0] is cmd
 
 
 def test_between_two_zones_the_pushes_add_up_and_leave_sideways() -> None:
