@@ -143,6 +143,8 @@ class FormationEnv:
         self._obs = np.zeros((e, n, self.obs_dim), dtype=np.float32)
         self._expert = np.zeros((e, n, 3), dtype=np.float32)
         self.blackout_left_s = np.zeros((e, n))  # per link: how long it stays deaf (blackout_rate_hz)
+        self.blackout_pending_s = np.zeros((e, n))  # deaf for this long once it has a broadcast
+        self._blackouts_on = c.blackout_rate_hz > 0.0 or c.start_blackout_fraction > 0.0
         self.obs_age_s = np.full((e, n), np.inf)
         self._err_cache: F64 | None = None
 
@@ -191,6 +193,9 @@ class FormationEnv:
         self.gust[mask] = rng.normal(size=(k, n + 1, 3)) * self.gust_std[mask][:, None, None]
         self.channel.clear(mask[:, None])
         self.blackout_left_s[mask] = 0.0
+        if c.start_blackout_fraction > 0.0:  # drawn only when asked: older configs keep their streams
+            deaf = rng.random((k, n)) < c.start_blackout_fraction
+            self.blackout_pending_s[mask] = np.where(deaf, rng.uniform(1.0, c.blackout_max_s, size=(k, n)), 0.0)
         self.nav.reset(np.repeat(mask[:, None], n + 1, axis=1))
         self.last_action[mask] = 0.0
         self._guide(mask, self.dt_s)
@@ -220,7 +225,7 @@ class FormationEnv:
         self.hist_pos = (self.hist_pos + 1) % self.hist_len
         self.cmd_hist[:, self.hist_pos] = self.m_cmd
         self.correct_hist[:, self.hist_pos] = self._correct_action()
-        if self.config.blackout_rate_hz > 0.0:  # drawn only when asked: older configs keep their streams
+        if self._blackouts_on:  # drawn only when asked: older configs keep their streams
             self._blackouts()
         self._broadcast(every)
         self.last_action = a.astype(np.float32)
@@ -336,8 +341,13 @@ class FormationEnv:
         """Count the running blackouts down and start new ones (`blackout_rate_hz`)."""
         c, left = self.config, self.blackout_left_s
         np.maximum(left - self.dt_s, 0.0, out=left)
-        start = (left <= 0.0) & (self.rng.random(left.shape) < c.blackout_rate_hz * self.dt_s)
-        left[start] = self.rng.uniform(1.0, c.blackout_max_s, size=int(start.sum()))
+        if c.start_blackout_fraction > 0.0:  # a start blackout begins once the link has a broadcast
+            begin = (self.blackout_pending_s > 0.0) & self.channel.has
+            left[begin] = self.blackout_pending_s[begin]
+            self.blackout_pending_s[begin] = 0.0
+        if c.blackout_rate_hz > 0.0:
+            start = (left <= 0.0) & (self.rng.random(left.shape) < c.blackout_rate_hz * self.dt_s)
+            left[start] = self.rng.uniform(1.0, c.blackout_max_s, size=int(start.sum()))
 
     def _broadcast(self, mask: NDArray[np.bool_]) -> None:
         """Where a broadcast is due, send the master's state to every follower through the radio."""
@@ -361,7 +371,7 @@ class FormationEnv:
             "hover": per_link(self.guidance.hover_index),
             "hover_t": per_link(np.where(self.guidance.phase == Phase.HOVER, self.guidance.t_s - self.guidance.hover_t0_s, 0.0)),
         }
-        if self.config.blackout_rate_hz > 0.0:
+        if self._blackouts_on:
             ch.send(self._t_ns(), dist.ravel(), where=due[:, None], payload=payload,
                     blackout=(self.blackout_left_s[due] > 0.0).ravel())
         else:

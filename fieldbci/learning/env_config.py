@@ -42,6 +42,13 @@ class EnvConfig:
     enough, so a policy never learns to fly on its prediction through it."""
     blackout_max_s: float = 6.0
     """Longest blackout (s)."""
+    start_blackout_fraction: float = 0.0
+    """Fraction of followers whose link goes deaf right after the first broadcast it delivers in
+    an episode, for a time uniform in [1, `blackout_max_s`] s. Every episode starts with the
+    master at rest and leaving, as a mission's go after the hold: a follower that hears the hold
+    and then nothing for 4 s (spiral_8 family seed 9001 mission 001, `up`) must fly the plan's
+    predicted ramp, which the blackouts of `blackout_rate_hz` show too rarely at the go and too
+    often everywhere else (where the master's real hover times leave the plan's)."""
     expert_source: str = "truth"
     """What the demonstrating expert flies by: `truth` (the world's positions) or `telemetry`
     (the master's and the follower's own position estimates, as `expert-telemetry` in the
@@ -91,6 +98,8 @@ class EnvConfig:
             raise ValueError(f"EnvConfig: expert_source must be one of {', '.join(EXPERT_SOURCES)}, got {self.expert_source!r}")
         if not self.blackout_rate_hz >= 0.0 or not self.blackout_max_s >= 1.0:
             raise ValueError("EnvConfig: blackout_rate_hz must be >= 0 and blackout_max_s >= 1")
+        if not 0.0 <= self.start_blackout_fraction <= 1.0:
+            raise ValueError("EnvConfig: start_blackout_fraction must be in [0, 1]")
         if not 0.0 <= self.far_start_fraction <= 1.0 or not self.far_start_max_m >= 0.0:
             raise ValueError("EnvConfig: far_start_fraction must be in [0, 1] and far_start_max_m >= 0")
         if self.obs not in OBS_KINDS:

@@ -80,7 +80,7 @@ def evaluate(actor: nn.Module, mission: Mission | list[Mission], env_cfg: EnvCon
     starts and blackouts are training devices, not the task: evaluation starts every follower
     near its slot, on the missions' own radio (with the training's extra loss)."""
     cfg = EnvConfig(**{**asdict(env_cfg), "n_envs": n_envs, "seed": seed + EVAL_SEED_OFFSET, "far_start_fraction": 0.0,
-                       "blackout_rate_hz": 0.0})
+                       "blackout_rate_hz": 0.0, "start_blackout_fraction": 0.0})
     env = _make_env(mission, cfg)
     return evaluate_actor(actor, env, cfg.horizon_steps)  # type: ignore[arg-type]
 

@@ -201,3 +201,33 @@ def test_training_blackouts_make_long_silences_common(spiral5: Mission) -> None:
     assert 0.05 < stale_fraction(0.1) < 0.2
     with pytest.raises(ValueError, match="blackout"):
         EnvConfig(blackout_rate_hz=-1.0)
+
+
+def test_start_blackouts_deafen_a_link_after_its_first_broadcast(spiral5: Mission) -> None:
+    env = FormationEnv(spiral5, EnvConfig(n_envs=16, horizon_steps=400, seed=3, start_blackout_fraction=0.5))
+    env.reset()
+    ages, heard = [], []
+    for _ in range(120):  # 6 s, the longest start blackout
+        env.step(env.expert_action)
+        ages.append(env.obs_age_s.copy())
+        heard.append(np.isfinite(env.obs_age_s))
+    a = np.array(ages)  # (T, E, N)
+    # A deaf link first heard a broadcast (the hold, as at a mission's go), then nothing for
+    # 1-6 s: at 1 s about half the links are more than 0.9 s stale, none without the option.
+    stale_1s = (a[19] > 0.9) & np.array(heard)[19]
+    assert 0.35 < stale_1s.mean() < 0.65
+    assert np.array(heard)[19].mean() > 0.95
+    longest = np.where(np.isfinite(a), a, 0.0).max(axis=0)  # the longest silence after a broadcast
+    assert (longest[stale_1s] >= 0.95).all() and longest.max() <= 6.2
+    # After the start blackout the link hears again: by 7 s every link has a fresh broadcast
+    for _ in range(20):
+        env.step(env.expert_action)
+    assert (env.obs_age_s < 2.0).mean() > 0.9
+    # Off by default, and the default draws the same random stream as before the option.
+    env0 = FormationEnv(spiral5, EnvConfig(n_envs=16, horizon_steps=400, seed=3))
+    env0.reset()
+    for _ in range(20):
+        env0.step(env0.expert_action)
+    assert (env0.obs_age_s > 0.9).mean() < 0.05
+    with pytest.raises(ValueError, match="start_blackout_fraction"):
+        EnvConfig(start_blackout_fraction=1.5)
