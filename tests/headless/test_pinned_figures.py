@@ -35,9 +35,9 @@ from fieldbci.telemetry import FlightLog
 ROOT = Path(__file__).resolve().parents[2]
 MAX_SIM_S = 50.0
 SEED = 0
-# Another CPU moves the last digits of the real figures (an AMD EPYC against the machine these
-# were pinned on: energy_j.communication 0.150289096175 -> 0.150289096849, min_separation_m
-# 1.88523 -> 1.885231, 4e-9 and 5e-7 relative, through torch's and numpy's vector units); the
+# Another machine moves the last digits of the real figures: a fresh venv on an AMD EPYC
+# against the one these were pinned on gave energy_j.communication 0.150289096175 ->
+# 0.150289096849 and min_separation_m 1.88523 -> 1.885231 (4e-9 and 5e-7 relative); the
 # changes this test is for move them by 1e-4 and more (the guidance clock's bit: 2e-4).
 REL_TOL = 1e-5
 
