@@ -338,7 +338,8 @@ class FormationEnv:
         return np.round(self.t_s * NS_PER_S).astype(np.int64)[:, None]
 
     def _blackouts(self) -> None:
-        """Count the running blackouts down and start new ones (`blackout_rate_hz`)."""
+        """Count the running blackouts down, begin the start blackouts of links that now have a
+        broadcast (`start_blackout_fraction`) and start new ones (`blackout_rate_hz`)."""
         c, left = self.config, self.blackout_left_s
         np.maximum(left - self.dt_s, 0.0, out=left)
         if c.start_blackout_fraction > 0.0:  # a start blackout begins once the link has a broadcast

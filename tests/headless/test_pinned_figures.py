@@ -7,8 +7,9 @@ decided `elapsed >= hover duration` one 50 ms control step later (hover 0 of spi
 ended at 45.15 s instead of 45.1 s; every figure after it moved). These tests fly the first
 50 s of sim time of spiral_5.yaml (takeoff, assembly, 30 s of cruise through the end of the
 first hover point) with two shipped checkpoints, one per observation layout, score the MCAP
-log and compare every figure with the value measured on this tree: counts, phase times and
-hovers exactly, real figures to a relative 1e-5 (another CPU moves their last digits).
+log and compare every figure with the value measured on this tree: counts and hover lists
+exactly, real figures (times included) to a relative 1e-5, far below the 20 ms log grid for a
+time and far below what a changed flight moves (another CPU moves their last digits).
 
 A failure here is not a bug by itself: it says the flight changed. If the change is intended
 (a new law, a fixed rate), re-measure (`pytest tests/headless/test_pinned_figures.py -s`
@@ -115,7 +116,7 @@ def test_headless_figures_unchanged(ckpt: str, tmp_path: Path) -> None:
 
 
 def _same(pinned: Any, got: Any) -> bool:
-    """Counts, times on the 20 ms log grid and phases exactly; real figures to REL_TOL."""
+    """Counts and lists (the hovers) exactly; real figures, times included, to REL_TOL."""
     if isinstance(pinned, float) and isinstance(got, float):
         return got == pytest.approx(pinned, rel=REL_TOL, abs=0.0)
     return bool(got == pinned)

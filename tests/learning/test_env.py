@@ -219,11 +219,11 @@ def test_start_blackouts_deafen_a_link_after_its_first_broadcast(spiral5: Missio
     assert np.array(heard)[19].mean() > 0.95
     longest = np.where(np.isfinite(a), a, 0.0).max(axis=0)  # the longest silence after a broadcast
     assert (longest[stale_1s] >= 0.95).all() and longest.max() <= 6.2
-    # After the start blackout the link hears again: by 7 s every link has a fresh broadcast
+    # After the start blackout the link hears again: by 7 s nearly every link has a fresh one.
     for _ in range(20):
         env.step(env.expert_action)
     assert (env.obs_age_s < 2.0).mean() > 0.9
-    # Off by default, and the default draws the same random stream as before the option.
+    # Off by default: no link is deaf at the start.
     env0 = FormationEnv(spiral5, EnvConfig(n_envs=16, horizon_steps=400, seed=3))
     env0.reset()
     for _ in range(20):
