@@ -76,7 +76,7 @@ def expected(f: Any, link_timeout_s: float | None) -> list[Reaction]:
                 Reaction(f"falls: crashed within {FALL_LIMIT_S:g} s", "crashed", "", FALL_LIMIT_S)]
     if kind == "radio_blackout" and link_timeout_s is not None and (f.duration_s is None
                                                                     or f.duration_s > link_timeout_s + tol):
-        return [Reaction(f"hold its slot at swarm.link_timeout_s ({link_timeout_s:g} s)", "link_timeout", "",
+        return [Reaction(f"fly to its plan slot at swarm.link_timeout_s ({link_timeout_s:g} s)", "link_timeout", "",
                          link_timeout_s + tol)]
     return []  # gps_glitch, wind_gust, a short fault: no failsafe is due (PX4 has none)
 

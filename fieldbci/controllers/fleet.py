@@ -30,6 +30,7 @@ from fieldbci.faults.keepclear import (
     keep_clear_velocity,
     make_zone,
     neighbour_clear_m,
+    neighbour_limit,
     zone_radius_m,
 )
 from fieldbci.mission.formation import slot_errors_m
@@ -230,6 +231,14 @@ class Fleet:
         out, acted = keep_clear_velocity(np.asarray(pos_ned_m, dtype=np.float64), np.asarray(vel), zones,
                                          *self._others(k), clear_m=self.neighbour_clear_m)
         self._log_keep_clear(k, acted, zones)
+        return (float(out[0]), float(out[1]), float(out[2]))
+
+    def keep_clear_neighbours(self, k: int, pos_ned_m: Any, vel: tuple[float, float, float]
+                              ) -> tuple[float, float, float]:
+        """Vehicle k's command with its closing speed on every vehicle still in the formation
+        limited, zone or none (the link fallback's catch-up: `faults.keepclear.neighbour_limit`)."""
+        out = neighbour_limit(np.asarray(pos_ned_m, dtype=np.float64), np.asarray(vel, dtype=np.float64),
+                              *self._others(k), clear_m=self.neighbour_clear_m)
         return (float(out[0]), float(out[1]), float(out[2]))
 
     def keep_clear_position(self, k: int, pos: tuple[float, float, float]) -> tuple[float, float, float]:

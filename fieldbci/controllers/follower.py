@@ -29,6 +29,7 @@ from fieldbci.core.units import ns_to_s
 from fieldbci.faults.fallback import SlotHoldFallback
 from fieldbci.faults.keepclear import Departure, mission_escape_offsets_frd_m
 from fieldbci.mission.assembly import AssemblyPlan
+from fieldbci.mission.predict import FlightPlan
 from fieldbci.radio.compute import compute_cycles
 
 log = logging.getLogger(__name__)
@@ -63,10 +64,10 @@ class FollowerController:
         self.latency_s: list[float] = []
         self.cycles = float(compute_cycles(fleet.mission.compute.sample_bits,
                                            fleet.mission.compute.workload_cycles_per_bit))
-        # swarm.link_timeout_s: hold the estimated slot without broadcasts (not for the expert,
+        # swarm.link_timeout_s: fly to the flight plan's slot without broadcasts (not for the expert,
         # which reads the master's truth or telemetry, never the radio).
         timeout_s = fleet.mission.swarm.link_timeout_s
-        self.fallback = (SlotHoldFallback(timeout_s, self.offset_frd_m)
+        self.fallback = (SlotHoldFallback(timeout_s, self.offset_frd_m, FlightPlan.from_mission(fleet.mission))
                          if timeout_s is not None and not isinstance(policy, ExpertPolicy) else None)
         # A GPS fix loss: fly to the escape slot before PX4's position failsafe lands it.
         self.departure = Departure(mission_escape_offsets_frd_m(fleet.mission)[k - 1])
@@ -151,17 +152,20 @@ class FollowerController:
         return v, m_yaw, 0.0
 
     async def _hold_without_link(self, view: FollowerView, t: int) -> bool:
-        """The link fallback's step; True when it holds the slot this step (position setpoint)."""
-        assert self.fallback is not None
-        step = self.fallback.step(view.broadcast_age_s, view.last_broadcast)
+        """The link fallback's step; True when it flies this step (toward the plan's slot)."""
+        assert self.fallback is not None and view.pos_ned_m is not None
+        step = self.fallback.step(view.broadcast_age_s, view.last_broadcast, np.asarray(view.pos_ned_m))
         if step.event is not None:
             self.fleet.log.event(t, self.k, step.event, step.message, "warning" if step.event == "link_timeout" else "info")
-        if step.hold_pos_ned_m is None:
+        if step.vel_ned_mps is None:
             return False
-        pos = (float(step.hold_pos_ned_m[0]), float(step.hold_pos_ned_m[1]), float(step.hold_pos_ned_m[2]))
-        pos = self.fleet.keep_clear_position(self.k, pos)
-        await self.link.call("hold setpoint", self.link.set_position_ned(pos, view.yaw_rad), self.fleet.timeouts.command_s)
-        self.fleet.log.setpoint(t, self.k, (0.0, 0.0, 0.0), yaw_rad=view.yaw_rad, pos_ned_m=pos, mode="position")
+        v = step.vel_ned_mps
+        vel = self.fleet.keep_clear_velocity(self.k, view.pos_ned_m, (float(v[0]), float(v[1]), float(v[2])))
+        vel = self.fleet.keep_clear_neighbours(self.k, view.pos_ned_m, vel)  # and clear of the others
+        await self.link.call("fallback setpoint", self.link.set_velocity_ned(vel, view.yaw_rad),
+                             self.fleet.timeouts.command_s)
+        self.prev_action = vel
+        self.fleet.log.setpoint(t, self.k, vel, yaw_rad=view.yaw_rad, mode="velocity")
         self.fleet.log.telemetry(t, self.k, self.link.tel.as_fields())
         return True
 

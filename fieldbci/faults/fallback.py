@@ -1,51 +1,91 @@
-"""A follower that hears no broadcast for `swarm.link_timeout_s` holds where it believed its slot
-was, and rejoins its policy when broadcasts return (the controllers' own reaction, the same in
-the headless runner and SITL).
+"""A follower that hears no broadcast for `swarm.link_timeout_s` leaves its policy for a safe
+fallback, and rejoins its policy when broadcasts return (the controllers' own reaction, the same
+in the headless runner and SITL).
 
-Its estimate of the slot is the newest broadcast's master position plus the slot offset turned
-by the master's heading, frozen when the link times out: extrapolating a master it no longer
-hears is how a follower ends up hundreds of metres away. The other followers keep their slots,
-so the hold is clear of them as long as the formation was (the slots are `min_separation_m`
-apart by construction).
+The fallback flies the hand-written formation law toward where the flight plan puts the
+follower's slot now (`mission.predict`): the newest broadcast's place along the plan, moved on
+over its age with the guidance's own speed profile, stopping at the next hover point and for
+its nominal time, and never more than `MAX_PREDICT_S` ahead. In a hover that is a hold at the
+slot; in the cruise the follower keeps up with a master it cannot hear, so it comes back into
+radio range instead of waiting where the master was (a slot frozen at the timeout left two
+followers 48 m behind for a whole 40 s hover in the fault campaign: the radio reaches about 6 m
+at slot distance). The prediction follows the plan, never a straight line: extrapolating the
+master's velocity is how a follower ends up hundreds of metres away. Without a plan point (a
+broadcast from before the cruise) the slot is frozen where the newest broadcast put it.
+
+The command goes through the keep-clear rules like a policy's (`faults.keepclear`); the other
+followers keep their slots, which are `min_separation_m` apart by construction.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
+from fieldbci.core.frames import wrap_pi
 from fieldbci.core.records import MasterBroadcast
+from fieldbci.mission.formation import expert_follower_velocity
+from fieldbci.mission.guidance import Phase
+from fieldbci.mission.predict import FlightPlan
 from fieldbci.mission.slots import slot_positions_ned
+
+YAW_RATE_DT_S = 0.1  # the predicted heading's rate, by a difference over this
 
 
 @dataclass(frozen=True)
 class FallbackStep:
-    hold_pos_ned_m: NDArray[np.float64] | None  # None: fly the policy
+    vel_ned_mps: NDArray[np.float64] | None  # None: fly the policy
+    slot_ned_m: NDArray[np.float64] | None = None  # where it believes its slot is now
     event: str | None = None  # "link_timeout" / "link_regained" when it changes
     message: str = ""
 
 
 class SlotHoldFallback:
-    """One follower's fallback: `step(age_s, newest broadcast)` at each control step."""
+    """One follower's fallback: `step(age_s, newest broadcast, own position)` each control step."""
 
-    def __init__(self, timeout_s: float, offset_frd_m: NDArray[np.float64]) -> None:
+    def __init__(self, timeout_s: float, offset_frd_m: NDArray[np.float64], plan: FlightPlan | None = None) -> None:
         self.timeout_s = float(timeout_s)
         self.offset_frd_m = np.asarray(offset_frd_m, dtype=np.float64).reshape(1, 3)
-        self.hold: NDArray[np.float64] | None = None
+        self.plan = plan
+        self.active = False
 
-    def step(self, age_s: float, newest: MasterBroadcast | None) -> FallbackStep:
+    def estimate(self, b: MasterBroadcast, age_s: float) -> tuple[NDArray[np.float64], float, float, NDArray[np.float64]]:
+        """(master position, heading, heading rate, velocity) `age_s` after broadcast `b`, by the plan
+        (held where it was without a plan or a plan point)."""
+        pos = np.array(b.pos_ned_m, dtype=np.float64)
+        if self.plan is None or not math.isfinite(b.path_s_m):
+            return pos, float(b.yaw_rad), 0.0, np.zeros(3)
+        ages = np.array([age_s, age_s + YAW_RATE_DT_S])
+        n = len(ages)
+        p = self.plan.predict(np.tile(pos, (n, 1)), np.tile(np.array(b.vel_ned_mps), (n, 1)),
+                              np.full(n, b.yaw_rad), np.full(n, b.path_s_m), np.full(n, b.path_speed_mps),
+                              np.full(n, b.hover_index), np.full(n, b.phase), ages, np.full(n, b.hover_elapsed_s))
+        if int(p.phase[0]) != int(Phase.CRUISE):  # holding at a hover point: no speed to keep
+            return p.pos_ned_m[0], float(p.yaw_rad[0]), 0.0, np.zeros(3)
+        rate = float(wrap_pi(p.yaw_rad[1] - p.yaw_rad[0])) / YAW_RATE_DT_S
+        return p.pos_ned_m[0], float(p.yaw_rad[0]), rate, p.vel_ned_mps[0]
+
+    def step(self, age_s: float, newest: MasterBroadcast | None, own_pos_ned_m: NDArray[np.float64]) -> FallbackStep:
         if age_s <= self.timeout_s:
-            if self.hold is None:
+            if not self.active:
                 return FallbackStep(None)
-            self.hold = None
-            return FallbackStep(None, "link_regained", f"broadcasts back (newest {age_s:.2f} s old): rejoining")
-        if self.hold is None:
-            if newest is None:  # never heard the master: nothing to hold on to but its own policy
-                return FallbackStep(None)
-            self.hold = slot_positions_ned(np.array(newest.pos_ned_m), newest.yaw_rad, self.offset_frd_m)[0]
-            where = ", ".join(f"{x:.1f}" for x in self.hold)
-            return FallbackStep(self.hold, "link_timeout", f"no broadcast for {age_s:.2f} s (swarm.link_timeout_s "
-                                f"{self.timeout_s:g} s): holding the estimated slot at NED ({where}) m")
-        return FallbackStep(self.hold)
+            self.active = False
+            return FallbackStep(None, None, "link_regained", f"broadcasts back (newest {age_s:.2f} s old): rejoining")
+        if newest is None:  # never heard the master: nothing to go on but its own policy
+            return FallbackStep(None)
+        m_pos, m_yaw, m_rate, m_vel = self.estimate(newest, age_s)
+        slot = slot_positions_ned(m_pos, m_yaw, self.offset_frd_m)[0]
+        vel = expert_follower_velocity(m_pos[None], np.array([m_yaw]), np.array([m_rate]), m_vel[None],
+                                       np.asarray(own_pos_ned_m, dtype=np.float64).reshape(1, 1, 3),
+                                       self.offset_frd_m)[0, 0]
+        if self.active:
+            return FallbackStep(vel, slot)
+        self.active = True
+        where = ", ".join(f"{x:.1f}" for x in slot)
+        how = "following the flight plan's estimate of it" if self.plan is not None and math.isfinite(
+            newest.path_s_m) else "holding it"
+        return FallbackStep(vel, slot, "link_timeout", f"no broadcast for {age_s:.2f} s (swarm.link_timeout_s "
+                            f"{self.timeout_s:g} s): estimated slot at NED ({where}) m, {how}")

@@ -154,6 +154,20 @@ def keep_clear_velocity(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.
     return out, acted
 
 
+def neighbour_limit(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64],
+                    others_ned_m: NDArray[np.float64] | None, others_vel_ned_mps: NDArray[np.float64] | None,
+                    clear_m: float) -> NDArray[np.float64]:
+    """`_neighbour_limit` on its own, zone or none: for a vehicle flying outside the formation's
+    rules (the link fallback's catch-up toward its slot), which must not close on a neighbour
+    either. Returns a new array."""
+    out = np.array(vel_ned_mps, dtype=np.float64)
+    if others_ned_m is None or not len(others_ned_m) or clear_m <= 0.0:
+        return out
+    o = np.asarray(others_ned_m, dtype=np.float64).reshape(-1, 3)
+    ov = np.zeros_like(o) if others_vel_ned_mps is None else np.asarray(others_vel_ned_mps, dtype=np.float64).reshape(-1, 3)
+    return _neighbour_limit(np.asarray(pos_ned_m, dtype=np.float64), out, o, ov, clear_m)
+
+
 def _neighbour_limit(p: NDArray[np.float64], v: NDArray[np.float64], others: NDArray[np.float64],
                      others_vel: NDArray[np.float64], clear_m: float) -> NDArray[np.float64]:
     # Closing speeds are relative: the formation flies together at up to 9 m/s, and a neighbour

@@ -25,6 +25,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from fieldbci.core.rates import CONTROL_DT_NS
 from fieldbci.core.units import ns_to_s
@@ -36,6 +37,7 @@ from fieldbci.faults.schedule import FaultSchedule, FaultTransition
 from fieldbci.headless.autopilot import MAVSDK_NAME, ApMode, HeadlessAutopilot
 from fieldbci.headless.keepclear import HeadlessKeepClear
 from fieldbci.mission.loader import Mission
+from fieldbci.mission.predict import FlightPlan
 
 
 class HeadlessFaults:
@@ -55,7 +57,9 @@ class HeadlessFaults:
         self.ap = HeadlessAutopilot(trial.ctl, trial.swarm.ground_offsets_ned_m, m.geofence.max_alt_m,
                                     lambda k, kind, msg, sev: trial.event(k, kind, msg, sev))
         self.dead: set[int] = set()  # vehicle_crash: a dead autopilot has no failsafe either
-        self.fallbacks = [] if timeout_s is None else [SlotHoldFallback(timeout_s, offsets[i]) for i in range(m.n_followers)]
+        plan = FlightPlan.from_mission(m)
+        self.fallbacks = [] if timeout_s is None else [SlotHoldFallback(timeout_s, offsets[i], plan)
+                                                       for i in range(m.n_followers)]
         self.keep = HeadlessKeepClear(self)  # leaving on a fix loss, keep-clear zones (faults.keepclear)
 
     def __bool__(self) -> bool:
@@ -97,20 +101,21 @@ class HeadlessFaults:
             else:
                 self.trial.event(k, kind, message, "info")
 
-    def link_fallback(self, t_ns: int, latest: list[Any]) -> dict[int, Any]:
-        """Follower index -> slot to hold for those without broadcasts for swarm.link_timeout_s
-        (the SITL follower controller's rule, `faults.fallback`), logging each change."""
+    def link_fallback(self, t_ns: int, latest: list[Any], est_ned_m: NDArray[np.float64]) -> dict[int, Any]:
+        """Follower index -> the fallback's velocity command for those without broadcasts for
+        swarm.link_timeout_s (the SITL follower controller's rule, `faults.fallback`), from each
+        vehicle's estimate of its position `est_ned_m` (V, 3), logging each change."""
         holds: dict[int, Any] = {}
         for i, fb in enumerate(self.fallbacks):
             if i + 1 in self.out:  # out of the formation: its controller stopped (as SITL's does)
                 continue
             b = latest[i]
             age = float("inf") if b is None else ns_to_s(t_ns - b.t_sent_ns)
-            step = fb.step(age, b)
+            step = fb.step(age, b, est_ned_m[i + 1])
             if step.event is not None:
                 self.trial.event(i + 1, step.event, step.message, "warning" if step.event == "link_timeout" else "info")
-            if step.hold_pos_ned_m is not None:
-                holds[i] = step.hold_pos_ned_m
+            if step.vel_ned_mps is not None:
+                holds[i] = step.vel_ned_mps
         return holds
 
     def flies_itself(self, k: int) -> bool:

@@ -25,6 +25,7 @@ from fieldbci.faults.keepclear import (
     make_zone,
     mission_escape_offsets_frd_m,
     neighbour_clear_m,
+    neighbour_limit,
     zone_radius_m,
 )
 from fieldbci.headless.autopilot import ApMode
@@ -98,6 +99,15 @@ class HeadlessKeepClear:
                                          *self._others(k), clear_m=self.clear_m)
         self._log(k, acted)
         return out
+
+    def neighbours(self, k: int, pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64],
+                   est_ned_m: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Vehicle k's command with its closing speed on every vehicle still in the formation
+        limited (`faults.keepclear.neighbour_limit`), from this step's estimates `est_ned_m`."""
+        t = self.faults.trial
+        keep = [j for j in range(len(est_ned_m)) if j != k and j not in self.faults.out]
+        vel = t.nav.velocity(t.state.vel_ned_mps)
+        return neighbour_limit(pos_ned_m, vel_ned_mps, est_ned_m[keep], vel[keep], self.clear_m)
 
     def position(self, k: int, target_ned_m: NDArray[np.float64]) -> NDArray[np.float64]:
         if not self.zones:

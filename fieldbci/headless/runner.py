@@ -337,10 +337,14 @@ class _Trial:
 
             # Followers.
             actions, yaws = self.follower_actions(s, vel_cmd, yaw_cmd, prev_action, hold_pos)
-            holds = self.faults.link_fallback(t_ns, self.channel.latest) if self.kind == "learned" else {}
+            holds: dict[int, NDArray[np.float64]] = {}
+            fb_est = est
+            if self.kind == "learned" and self.faults.fallbacks:
+                fb_est = est if est is not None else self.nav.position(s.pos_ned_m)
+                holds = self.faults.link_fallback(t_ns, self.channel.latest, fb_est)
             for i in range(self.nf):
                 keep.check_fix(i)  # each follower's controller looks at its fix type
-            if keep.zones or any(keep.departing(i) for i in range(self.nf)):
+            if keep.zones or holds or any(keep.departing(i) for i in range(self.nf)):
                 actions = actions.copy()  # the commands flown (and the next step's prev_action) differ
             for i in range(self.nf):
                 k = i + 1
@@ -354,17 +358,19 @@ class _Trial:
                     if self.flog is not None:
                         self.flog.setpoint(t_ns, k, v, yaw_rad=float(s.rpy_rad[k, 2]), mode="velocity")
                     continue
+                if i in holds:  # no broadcast for swarm.link_timeout_s: fly to the plan's slot
+                    actions[i] = holds[i]
                 if est is not None:
-                    if i in holds:
-                        holds[i] = keep.position(k, holds[i])
-                    elif self.kind == "hover":
+                    if self.kind == "hover":
                         hold_pos[i] = keep.position(k, hold_pos[i])
                     else:
                         actions[i] = keep.velocity(k, est[k], actions[i])
-                if i in holds:  # no broadcast for swarm.link_timeout_s: hold the estimated slot
-                    self.ctl.set_position(k, holds[i], yaw_rad=float(s.rpy_rad[k, 2]))
+                if i in holds:  # and clear of the others, zone or none
+                    assert fb_est is not None
+                    actions[i] = keep.neighbours(k, fb_est[k], actions[i], fb_est)
+                    self.ctl.set_velocity(k, actions[i], float(s.rpy_rad[k, 2]))
                     if self.flog is not None:
-                        self.flog.setpoint(t_ns, k, None, pos_ned_m=holds[i], mode="position")
+                        self.flog.setpoint(t_ns, k, actions[i], yaw_rad=float(s.rpy_rad[k, 2]), mode="velocity")
                     continue
                 if self.kind == "hover":
                     self.ctl.set_position(k, hold_pos[i])

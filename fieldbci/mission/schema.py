@@ -73,8 +73,8 @@ class Swarm(Strict):
     formation: tuple[SlotName, ...] | None = None
     min_separation_m: Pos = 1.5
     compute: SwarmCompute = SwarmCompute()
-    # A follower hearing no broadcast this long holds its estimated slot until they return
-    # (fieldbci/faults/fallback.py); None: it flies its policy whatever it hears (as before).
+    # A follower hearing no broadcast this long flies to its slot by the flight plan until they
+    # return (fieldbci/faults/fallback.py); None: it flies its policy whatever it hears (as before).
     link_timeout_s: Pos | None = None
 
     @model_validator(mode="after")

@@ -15,6 +15,7 @@ from fieldbci.errors import FieldbciError
 from fieldbci.headless.runner import run_headless
 from fieldbci.mission import Mission, parse_mission
 from fieldbci.scoring.faults import fault_event_sequence
+from fieldbci.scoring.trial import score_data
 from fieldbci.telemetry import FlightLog, read_log
 
 REPO = Path(__file__).resolve().parents[2]
@@ -162,3 +163,44 @@ def test_a_wind_gust_pushes_every_vehicle_and_the_controllers_recover(tmp_path: 
         assert np.abs(diff[t[:n] < t0]).max() == 0.0
         during = diff[(t[:n] > t0) & (t[:n] < t0 + 3.0)]
         assert 0.05 < during.max() < 1.0, (k, during.max())  # blown downwind, held against it
+
+
+def test_a_follower_without_broadcasts_in_the_cruise_keeps_up_with_the_flight_plan(tmp_path: Path) -> None:
+    """Follower 1 hears nothing for 5 s from 1.5 s into the cruise (swarm.link_timeout_s 1 s): the
+    fallback flies it to where the flight plan puts its slot, so it keeps up with the master
+    (about 30 m on by the end) instead of waiting where the slot was at the timeout, and rejoins
+    when broadcasts return; nobody comes within the minimum separation."""
+    from test_runner import BroadcastFollower
+
+    spec = yaml.safe_load((REPO / "missions" / "tiny.yaml").read_text())
+    spec["path"]["spiral"]["turns"] = 1.0  # a first leg of about 14 s
+    spec["path"]["hover_points"] = [{"at": 0.5, "hover_s": 2.0}, {"at": 1.0, "hover_s": 2.0}]
+    spec["swarm"]["link_timeout_s"] = 1.0
+    spec["faults"] = [{"kind": "radio_blackout", "vehicle": 1, "at_s": 18.0, "duration_s": 5.0}]
+    mission = parse_mission(yaml.safe_dump(spec), source="tiny, one turn + blackout in the cruise")
+    path = tmp_path / "cruise_blackout.mcap"
+    log = FlightLog.create(path, mission=mission, seed=0, speed=0.0, source="sim")
+    try:
+        assert run_headless(mission, follower_policy=BroadcastFollower(), seed=0, log=log).completed
+    finally:
+        log.close()
+    data = read_log(path)
+    seq = fault_event_sequence(data)
+    assert [(k, kind) for _, k, kind in seq[:4]] == [(1, "fault_start"), (1, "link_timeout"), (1, "fault_end"),
+                                                     (1, "link_regained")], seq
+    t_start, t_hold, t_end, t_back = (t for t, _, _ in seq[:4])
+    score, series = score_data(data, with_series=True)
+    assert series is not None and t_start > score["phases_s"]["cruise_start"] + 1.0  # in the cruise
+    assert score["phases_s"]["hovers"][0][0] > t_end + 2.0  # and the whole outage before hover 0
+    t_s = series.t_ns / 1e9
+    during = (t_s >= t_hold) & (t_s <= t_end)
+    assert float(series.error_m[during, 0].max()) < 5.0  # a frozen slot is 9 m/s x 4 s behind by the end
+    ev = next(m for m in data.topic("/events").messages if m["kind"] == "link_timeout")
+    assert "flight plan" in ev["message"]
+    frozen = np.array([float(x) for x in ev["message"].split("NED (")[1].split(")")[0].split(",")])
+    truth = data.vehicle(1, "truth")
+    at_end = truth.vectors("pos_ned_m")[np.searchsorted(truth.t_ns / 1e9, t_end)]
+    assert float(np.linalg.norm(at_end - frozen)) > 25.0
+    after = (t_s > t_back + 2.0) & (t_s < t_back + 5.0)
+    assert float(series.error_m[after, 0].max()) < 2.0  # back on its policy, on its slot
+    assert score["separation_violations"] == 0 and score["min_separation_m"] >= 1.5

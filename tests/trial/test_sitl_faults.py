@@ -276,10 +276,13 @@ class BroadcastFollower:
 
 
 def test_a_follower_without_broadcasts_holds_its_slot_and_rejoins(tmp_path: Path) -> None:
-    """swarm.link_timeout_s = 1 s; follower 1 hears nothing for 4 s from the first hover (3 s):
-    1 s later it holds where it believed its slot was, the master leaves the hover, the
-    broadcasts return and it rejoins. Headless and SITL alike."""
+    """swarm.link_timeout_s = 1 s; follower 1 hears nothing for 4 s from the first hover (made
+    6 s long here, so the whole outage falls in it): 1 s later it holds its slot where the flight
+    plan puts it (in a hover: where the master hovers), the broadcasts return and it rejoins.
+    Headless and SITL alike. (In the cruise the plan's slot moves on: `tests/faults/test_fallback.py`
+    and the headless test of a blackout in the cruise.)"""
     spec = yaml.safe_load((MISSIONS / "tiny.yaml").read_text())
+    spec["path"]["hover_points"][0]["hover_s"] = 6.0
     spec["swarm"]["link_timeout_s"] = 1.0
     spec["faults"] = [{"kind": "radio_blackout", "vehicle": 1, "at_hover": 0, "duration_s": 4.0}]
     mission = parse_mission(yaml.safe_dump(spec), source="tiny + blackout")
@@ -312,14 +315,16 @@ def test_a_follower_without_broadcasts_holds_its_slot_and_rejoins(tmp_path: Path
         assert 0.0 < t_hold - t0 <= 1.0 + 2 * CONTROL_S + 1e-6
         assert 0.0 <= t_back - t_end < 0.5  # the first broadcast delivered after it
         seqs.append([round(t - t0, 3) for t, _, _ in head])
-        # While it held, it stayed on the held point (it did not follow a master it could not hear).
+        # While it held, it stayed on the held point (the plan keeps the master in its hover).
         ev = next(m for m in data.topic("/events").messages if m["kind"] == "link_timeout")
         hold = np.array([float(x) for x in ev["message"].split("NED (")[1].split(")")[0].split(",")])
         truth = data.vehicle(1, "truth")
         t_s = truth.t_ns / 1e9
         sel = (t_s > t_hold + 2.0) & (t_s < t_back)
         assert sel.sum() > 20
-        assert float(np.linalg.norm(truth.vectors("pos_ned_m")[sel] - hold, axis=1).max()) < 0.6
+        # 0.8 m: the law flies on its own GPS estimate (0.3 m per axis, slowly correlated) to a
+        # point printed to 0.1 m; a slot that moved on with a cruising master would be metres away.
+        assert float(np.linalg.norm(truth.vectors("pos_ned_m")[sel] - hold, axis=1).max()) < 0.8
         score = score_log(path)
         assert score["separation_violations"] == 0 and score["min_separation_m"] >= 1.5, score["min_separation_m"]
         assert score["per_vehicle"][1]["max_position_error_m"] < 6.0  # it rejoined; it did not fly off

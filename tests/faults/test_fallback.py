@@ -1,0 +1,121 @@
+"""The link fallback (`fieldbci.faults.fallback`): where a follower that hears nothing flies, with
+numbers, against the flight plan's own prediction."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fieldbci.core.records import MasterBroadcast
+from fieldbci.faults.fallback import SlotHoldFallback
+from fieldbci.faults.keepclear import neighbour_limit
+from fieldbci.mission import load_mission
+from fieldbci.mission.formation import KP_SLOT_PER_S
+from fieldbci.mission.guidance import Phase
+from fieldbci.mission.predict import MAX_PREDICT_S, FlightPlan
+from fieldbci.mission.slots import slot_positions_ned
+
+MISSIONS = Path(__file__).resolve().parents[2] / "missions"
+TIMEOUT_S = 2.0
+
+
+def _setup() -> tuple[FlightPlan, np.ndarray]:
+    m = load_mission(MISSIONS / "spiral_5.yaml")
+    return FlightPlan.from_mission(m), m.slot_offsets_frd_m()[4]  # `back`
+
+
+def _broadcast(plan: FlightPlan, s_m: float, speed_mps: float, phase: Phase, hover_index: int,
+               hover_elapsed_s: float = 0.0) -> MasterBroadcast:
+    pos = plan.path.position_ned(s_m)
+    t = plan.path.tangent_ned(s_m)
+    yaw = float(plan.path.heading_rad(s_m))
+    vel = tuple(float(x) for x in t * speed_mps)
+    return MasterBroadcast(0, tuple(float(x) for x in pos), vel, yaw, vel, int(phase),  # type: ignore[arg-type]
+                           path_s_m=s_m, path_speed_mps=speed_mps, hover_index=hover_index,
+                           hover_elapsed_s=hover_elapsed_s)
+
+
+def _slot_at(plan: FlightPlan, off: np.ndarray, s_m: float) -> np.ndarray:
+    return slot_positions_ned(plan.path.position_ned(s_m), float(plan.path.heading_rad(s_m)), off[None])[0]
+
+
+def test_in_the_cruise_it_flies_to_where_the_plan_has_moved_its_slot() -> None:
+    plan, off = _setup()
+    b = _broadcast(plan, 20.0, plan.cruise_speed_mps, Phase.CRUISE, 0)
+    fb = SlotHoldFallback(TIMEOUT_S, off, plan)
+    frozen = _slot_at(plan, off, 20.0)
+    assert fb.step(1.0, b, frozen).vel_ned_mps is None  # within the timeout: the policy flies
+    first = fb.step(TIMEOUT_S + 0.05, b, frozen)
+    assert first.event == "link_timeout" and "flight plan" in first.message
+    for age_s in (2.5, 3.5):
+        st = fb.step(age_s, b, frozen)
+        assert st.event is None and st.slot_ned_m is not None and st.vel_ned_mps is not None
+        # 9 m/s along the path from s = 20 m (it brakes for hover 0 at 78.7 m from s = 51.7 m): the slot
+        # moved age x 9 m on.
+        want = _slot_at(plan, off, 20.0 + plan.cruise_speed_mps * age_s)
+        assert float(np.linalg.norm(st.slot_ned_m - want)) < 0.05
+        assert float(np.linalg.norm(st.slot_ned_m - frozen)) > 0.9 * plan.cruise_speed_mps * age_s
+        # On its slot the command is the slot's own speed (the plan's 9 m/s, turned with the path).
+        on_slot = fb.step(age_s, b, want).vel_ned_mps
+        assert on_slot is not None and float(np.linalg.norm(on_slot)) == pytest.approx(plan.cruise_speed_mps, rel=0.05)
+    back = fb.step(0.05, b, frozen)
+    assert back.event == "link_regained" and back.vel_ned_mps is None
+
+
+def test_it_stops_at_the_next_hover_point_and_never_runs_past_the_cap() -> None:
+    plan, off = _setup()
+    s_hover = float(plan.hover_s_m[0])
+    b = _broadcast(plan, s_hover - 30.0, plan.cruise_speed_mps, Phase.CRUISE, 0)
+    fb = SlotHoldFallback(TIMEOUT_S, off, plan)
+    fb.step(TIMEOUT_S + 0.05, b, np.zeros(3))
+    at_hover = _slot_at(plan, off, s_hover)
+    # 30 m at 9 m/s braking at 1.5 m/s^2: there by 6.4 s; then it stays (a broadcast from the
+    # cruise cannot say when that hover will end: the next one heard will).
+    for age_s in (7.0, 20.0):
+        st = fb.step(age_s, b, at_hover)
+        assert st.slot_ned_m is not None and st.vel_ned_mps is not None
+        assert float(np.linalg.norm(st.slot_ned_m - at_hover)) < 0.05
+        assert float(np.linalg.norm(st.vel_ned_mps)) < 0.05  # a hold: no speed on its slot
+    late = fb.step(MAX_PREDICT_S + 20.0, b, at_hover).slot_ned_m
+    capped = fb.step(MAX_PREDICT_S, b, at_hover).slot_ned_m
+    assert late is not None and capped is not None and np.allclose(late, capped)
+
+
+def test_in_a_hover_it_holds_and_the_command_is_the_formation_law_toward_the_slot() -> None:
+    plan, off = _setup()
+    s_hover = float(plan.hover_s_m[1])
+    b = _broadcast(plan, s_hover, 0.0, Phase.HOVER, 1, hover_elapsed_s=1.0)
+    fb = SlotHoldFallback(TIMEOUT_S, off, plan)
+    slot = _slot_at(plan, off, s_hover)
+    own = slot + np.array([1.0, -0.5, 0.2])
+    st = fb.step(5.0, b, own)
+    assert st.slot_ned_m is not None and st.vel_ned_mps is not None
+    assert np.allclose(st.slot_ned_m, slot, atol=1e-6)
+    assert np.allclose(st.vel_ned_mps, KP_SLOT_PER_S * (slot - own), atol=1e-6)
+
+
+def test_without_a_plan_point_the_slot_is_frozen_where_the_newest_broadcast_put_it() -> None:
+    plan, off = _setup()
+    b = _broadcast(plan, 20.0, plan.cruise_speed_mps, Phase.CRUISE, 0)
+    nb = MasterBroadcast(b.t_sent_ns, b.pos_ned_m, b.vel_ned_mps, b.yaw_rad, b.vel_cmd_ned_mps, b.phase)
+    assert math.isnan(nb.path_s_m)
+    for fb, bc in ((SlotHoldFallback(TIMEOUT_S, off, plan), nb), (SlotHoldFallback(TIMEOUT_S, off, None), b)):
+        first = fb.step(TIMEOUT_S + 0.05, bc, np.zeros(3))
+        assert first.event == "link_timeout" and "holding it" in first.message
+        later = fb.step(10.0, bc, np.zeros(3)).slot_ned_m
+        assert later is not None and np.allclose(later, _slot_at(plan, off, 20.0), atol=1e-6)
+
+
+def test_the_catch_up_never_closes_on_a_neighbour_faster_than_it_could_stop_clear_of_it() -> None:
+    clear_m = 2.0
+    pos = np.array([0.0, 0.0, -20.0])
+    cmd = np.array([4.0, 0.0, 0.0])  # straight at a neighbour 3 m ahead that hovers
+    other = np.array([[3.0, 0.0, -20.0]])
+    out = neighbour_limit(pos, cmd, other, np.zeros((1, 3)), clear_m)
+    assert out[0] == pytest.approx((3.0 - clear_m) / 1.0)  # LOOKAHEAD_S = 1 s
+    # On another layer, or with nobody about, the command is kept.
+    assert np.allclose(neighbour_limit(pos, cmd, other + [0.0, 0.0, 2.5], np.zeros((1, 3)), clear_m), cmd)
+    assert np.allclose(neighbour_limit(pos, cmd, None, None, clear_m), cmd)
