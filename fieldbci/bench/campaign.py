@@ -71,7 +71,14 @@ def _startup_s(workers: int, ray: bool) -> float:
     t0 = time.perf_counter()
     ex: Any = RayExecutor(None, workers, 60.0) if ray else LocalPool(workers, 60.0)
     if ray:
-        ex.run([], lambda k, r: None)
+        import ray as ray_mod
+
+        # As `RayExecutor.run` with work to do: the local instance and its warmed workers.
+        ray_mod.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        try:
+            ex.warm_up(workers)
+        finally:
+            ray_mod.shutdown()
     else:
         # The pool spawns only for work; an empty campaign costs nothing, so time the spawn.
         import multiprocessing as mp

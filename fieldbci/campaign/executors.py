@@ -145,6 +145,15 @@ def _ray_run(task: dict[str, Any]) -> dict[str, Any]:
     return run_one(task)
 
 
+def _ray_warm_up(hold_s: float) -> int:
+    single_thread()
+    _warm_up()
+    # Held a moment, so that every slot's warm-up lands on a worker of its own (a worker done at
+    # once would take the next warm-up too and leave another worker cold).
+    time.sleep(hold_s)
+    return os.getpid()
+
+
 class RayExecutor:
     """Every run a Ray task with one CPU, on a local instance of `workers` CPUs (address
     None) or the cluster at `address` (whose nodes must have fieldbci installed and see the
@@ -157,14 +166,26 @@ class RayExecutor:
         self.workers = workers
         self.timeout_s = timeout_s
 
+    @staticmethod
+    def warm_up(slots: int) -> None:
+        """Import the stack in `slots` Ray workers before the first run, as the local pool's
+        workers do at spawn: a run's wall time (and its time limit) is then the run's, not a
+        worker's start-up. Ray keeps the workers for the job's tasks."""
+        import ray
+
+        warm = ray.remote(num_cpus=1, max_retries=0)(_ray_warm_up)
+        ray.get([warm.remote(0.5) for _ in range(slots)])
+
     def run(self, items: Items, on_result: OnResult) -> None:
         import ray
 
         started_here = not ray.is_initialized()
         if started_here:
             if self.address is None:
-                ray.init(num_cpus=self.workers, include_dashboard=False, log_to_driver=False,
-                         runtime_env={"env_vars": {"OMP_NUM_THREADS": "1"}})
+                # The workers inherit the driver's environment: no job runtime_env, whose
+                # workers Ray starts apart from the ones it prestarts for the driver.
+                os.environ.setdefault("OMP_NUM_THREADS", "1")
+                ray.init(num_cpus=self.workers, include_dashboard=False, log_to_driver=False)
             else:
                 ray.init(address=self.address, log_to_driver=False)
         try:
@@ -172,6 +193,8 @@ class RayExecutor:
             # As many in flight as the cluster has CPUs: a run's clock starts when it is
             # submitted, and a killed driver loses only what was in flight.
             slots = max(1, int(ray.cluster_resources().get("CPU", self.workers)))
+            if items:
+                self.warm_up(slots)
             queue = deque(items)
             flying: dict[Any, tuple[str, float]] = {}
             while queue or flying:

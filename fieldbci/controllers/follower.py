@@ -164,7 +164,6 @@ class FollowerController:
         vel = self.fleet.keep_clear_neighbours(self.k, view.pos_ned_m, vel)  # and clear of the others
         await self.link.call("fallback setpoint", self.link.set_velocity_ned(vel, view.yaw_rad),
                              self.fleet.timeouts.command_s)
-        self.prev_action = vel
         self.fleet.log.setpoint(t, self.k, vel, yaw_rad=view.yaw_rad, mode="velocity")
         self.fleet.log.telemetry(t, self.k, self.link.tel.as_fields())
         return True
@@ -186,11 +185,11 @@ class FollowerController:
             speed = float(np.linalg.norm(action))
             if speed > MAX_ACTION_MPS:
                 action = action * (MAX_ACTION_MPS / speed)
-            vel = (float(action[0]), float(action[1]), float(action[2]))
+            own = (float(action[0]), float(action[1]), float(action[2]))
             assert view.pos_ned_m is not None
-            vel = fleet.keep_clear_velocity(self.k, view.pos_ned_m, vel)
+            vel = fleet.keep_clear_velocity(self.k, view.pos_ned_m, own)
             await link.call("velocity setpoint", link.set_velocity_ned(vel, yaw), fleet.timeouts.command_s)
-            self.prev_action = vel
+            self.prev_action = own  # the policy's own action, not the keep-clear push (`FollowerView`)
             age = view.broadcast_age_s if math.isfinite(view.broadcast_age_s) else None  # none yet
             fleet.log.setpoint(t, self.k, vel, yaw_rad=yaw, mode="velocity")
             fleet.log.policy(t, self.k, vel, obs_age_s=age, belief_norm=belief, compute_cycles=self.cycles)
@@ -212,7 +211,6 @@ class FollowerController:
         vel = fleet.keep_clear_velocity(self.k, link.tel.pos_ned_m, (float(v[0]), float(v[1]), float(v[2])))
         yaw = link.tel.yaw_rad
         await link.call("escape setpoint", link.set_velocity_ned(vel, yaw), fleet.timeouts.command_s)
-        self.prev_action = vel
         fleet.log.setpoint(t, self.k, vel, yaw_rad=yaw, mode="velocity")
         fleet.log.telemetry(t, self.k, link.tel.as_fields())
         return True

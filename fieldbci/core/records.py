@@ -68,6 +68,10 @@ class FollowerView:
     slot_offset_frd_m: tuple[float, float, float]
     last_broadcast: MasterBroadcast | None  # newest delivered, None before the first
     broadcast_age_s: float  # t_ns - last_broadcast.t_sent_ns in s; inf when none
+    # The policy's own previous action (after the runner's speed limit), not what flew instead of
+    # it: a keep-clear push, an escape or the link fallback are the harness's, and a recurrent
+    # policy fed commands it never chose (training has none) drifts off (spiral_8 seed 14004,
+    # gcs_link_loss: a follower pushed at a hover's end flew 17 m off its slot).
     prev_action_ned_mps: tuple[float, float, float]
     # The control step at which this follower saw the cruise start (its policy's first step):
     # the mission's "go". None where unknown (a policy tested on views alone).

@@ -157,21 +157,25 @@ def keep_clear_velocity(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.
 def neighbour_limit(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64],
                     others_ned_m: NDArray[np.float64] | None, others_vel_ned_mps: NDArray[np.float64] | None,
                     clear_m: float) -> NDArray[np.float64]:
-    """`_neighbour_limit` on its own, zone or none: for a vehicle flying outside the formation's
-    rules (the link fallback's catch-up toward its slot), which must not close on a neighbour
-    either. Returns a new array."""
+    """`_neighbour_limit` on its own, zone or none, for a vehicle flying outside the formation's
+    rules (the link fallback, toward a slot the flight plan only predicts): it must not close
+    on a neighbour either, and one closer than `clear_m` (a master still hovering where the
+    plan has it gone, drifting onto it) it backs away from at PUSH_GAIN_PER_S per metre short.
+    Returns a new array."""
     out = np.array(vel_ned_mps, dtype=np.float64)
     if others_ned_m is None or not len(others_ned_m) or clear_m <= 0.0:
         return out
     o = np.asarray(others_ned_m, dtype=np.float64).reshape(-1, 3)
     ov = np.zeros_like(o) if others_vel_ned_mps is None else np.asarray(others_vel_ned_mps, dtype=np.float64).reshape(-1, 3)
-    return _neighbour_limit(np.asarray(pos_ned_m, dtype=np.float64), out, o, ov, clear_m)
+    return _neighbour_limit(np.asarray(pos_ned_m, dtype=np.float64), out, o, ov, clear_m, PUSH_GAIN_PER_S)
 
 
 def _neighbour_limit(p: NDArray[np.float64], v: NDArray[np.float64], others: NDArray[np.float64],
-                     others_vel: NDArray[np.float64], clear_m: float) -> NDArray[np.float64]:
+                     others_vel: NDArray[np.float64], clear_m: float, open_gain_per_s: float = 0.0
+                     ) -> NDArray[np.float64]:
     # Closing speeds are relative: the formation flies together at up to 9 m/s, and a neighbour
-    # 3 m ahead is not in the way of a vehicle flying its speed.
+    # 3 m ahead is not in the way of a vehicle flying its speed. Within clear_m, with
+    # open_gain_per_s > 0, the gap must open at that rate per metre short (at most MAX_PUSH_MPS).
     for o, ov in zip(others, others_vel, strict=True):
         if abs(float(o[2] - p[2])) >= clear_m:
             continue  # another layer
@@ -183,6 +187,8 @@ def _neighbour_limit(p: NDArray[np.float64], v: NDArray[np.float64], others: NDA
         un, ue = dn / dist, de / dist
         closing = rel_n * un + rel_e * ue  # > 0: toward the neighbour
         most = max((dist - clear_m) / LOOKAHEAD_S, 0.0)
+        if dist < clear_m and open_gain_per_s > 0.0:
+            most = -min(open_gain_per_s * (clear_m - dist), MAX_PUSH_MPS)
         if closing > most:
             v[0] -= (closing - most) * un
             v[1] -= (closing - most) * ue

@@ -337,6 +337,9 @@ class _Trial:
 
             # Followers.
             actions, yaws = self.follower_actions(s, vel_cmd, yaw_cmd, prev_action, hold_pos)
+            # The policy's next previous action is its own, whatever the keep-clear rules, the
+            # escape or the link fallback fly instead (`FollowerView.prev_action_ned_mps`).
+            own_actions = actions
             holds: dict[int, NDArray[np.float64]] = {}
             fb_est = est
             if self.kind == "learned" and self.faults.fallbacks:
@@ -345,7 +348,7 @@ class _Trial:
             for i in range(self.nf):
                 keep.check_fix(i)  # each follower's controller looks at its fix type
             if keep.zones or holds or any(keep.departing(i) for i in range(self.nf)):
-                actions = actions.copy()  # the commands flown (and the next step's prev_action) differ
+                actions = actions.copy()  # the commands flown differ from the policy's
             for i in range(self.nf):
                 k = i + 1
                 if k in self.faults.out:
@@ -385,7 +388,7 @@ class _Trial:
                     age = None if latest is None else (t_ns - latest.t_sent_ns) * S_PER_NS
                     self.flog.policy(t_ns, k, actions[i], obs_age_s=age,
                                      belief_norm=self._belief_norm(i), compute_cycles=self.cycles)
-            prev_action = actions
+            prev_action = own_actions
             self.advance_control_period()
 
     def _belief_norm(self, i: int) -> float | None:

@@ -6,7 +6,7 @@
 
 Observations are built by `fieldbci.learning.obs.obs_from_views`, the same code the
 training env uses. A recurrent actor keeps one belief per follower between calls; its
-previous action is the view's `prev_action_ned_mps` (what was actually commanded).
+previous action is the view's `prev_action_ned_mps` (its own previous action).
 """
 
 from __future__ import annotations

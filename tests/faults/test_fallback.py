@@ -119,3 +119,15 @@ def test_the_catch_up_never_closes_on_a_neighbour_faster_than_it_could_stop_clea
     # On another layer, or with nobody about, the command is kept.
     assert np.allclose(neighbour_limit(pos, cmd, other + [0.0, 0.0, 2.5], np.zeros((1, 3)), clear_m), cmd)
     assert np.allclose(neighbour_limit(pos, cmd, None, None, clear_m), cmd)
+
+
+def test_within_the_clearance_the_fallback_backs_away_from_a_neighbour() -> None:
+    """A neighbour 1.5 m away (0.5 m inside a 2 m clearance) drifting onto it at 0.3 m/s: the
+    command is turned into an opening speed of 0.3 m/s + 1.5 /s x 0.5 m."""
+    from fieldbci.faults.keepclear import PUSH_GAIN_PER_S
+
+    pos = np.array([0.0, 0.0, -20.0])
+    other = np.array([[1.5, 0.0, -20.0]])
+    out = neighbour_limit(pos, np.array([1.0, 0.7, 0.0]), other, np.array([[-0.3, 0.0, 0.0]]), 2.0)
+    assert out[0] == pytest.approx(-0.3 - PUSH_GAIN_PER_S * 0.5)
+    assert out[1] == pytest.approx(0.7)  # across the line between them: kept

@@ -204,3 +204,48 @@ def test_a_follower_without_broadcasts_in_the_cruise_keeps_up_with_the_flight_pl
     after = (t_s > t_back + 2.0) & (t_s < t_back + 5.0)
     assert float(series.error_m[after, 0].max()) < 2.0  # back on its policy, on its slot
     assert score["separation_violations"] == 0 and score["min_separation_m"] >= 1.5
+
+
+def test_a_pushed_follower_s_policy_sees_its_own_previous_action(tmp_path: Path) -> None:
+    """Follower 3's link is cut at the first hover: the others' commands are pushed out of its
+    keep-clear column. Every view a policy gets carries, as its previous action, what that policy
+    returned the step before, never the pushed command that flew (training has no push)."""
+    from test_runner import BroadcastFollower
+
+    class Recorder(BroadcastFollower):
+        def __init__(self) -> None:
+            super().__init__()
+            self.out: list[np.ndarray] = []
+
+        def act(self, views: Any) -> Any:
+            a = super().act(views)
+            self.out.append(np.array(a))
+            return a
+
+    spec = yaml.safe_load((REPO / "missions" / "tiny.yaml").read_text())
+    spec["swarm"]["slot_spacing_m"] = 2.0  # neighbours inside the cut vehicle's 3 m column
+    spec["faults"] = [{"kind": "gcs_link_loss", "vehicle": 3, "at_hover": 0, "duration_s": 15.0}]
+    mission = parse_mission(yaml.safe_dump(spec), source="tiny + link cut")
+    path = tmp_path / "push.mcap"
+    policy = Recorder()
+    log = FlightLog.create(path, mission=mission, seed=0, speed=0.0, source="sim")
+    try:
+        assert run_headless(mission, follower_policy=policy, seed=0, log=log).completed
+    finally:
+        log.close()
+    data = read_log(path)
+    pushed = {int(m["vehicle"]) for m in data.topic("/events").messages if m["kind"] == "keep_clear"} - {0}
+    assert pushed, "no follower was pushed: the test shows nothing"
+    nf = mission.n_followers
+    prev = np.array([v.prev_action_ned_mps for v in policy.seen]).reshape(-1, nf, 3)
+    own = np.array(policy.out)
+    assert prev.shape == own.shape
+    assert np.array_equal(prev[1:], own[:-1])
+    # And the push was real: at some steps what flew for a pushed follower was not its policy's.
+    t_steps = np.array([v.t_ns for v in policy.seen[::nf]])
+    for k in pushed:
+        sp = data.topic(f"/uav{k}/setpoint")
+        by_t = {int(t): m["vel_ned_mps"] for t, m in zip(sp.t_ns, sp.messages, strict=True) if m["vel_ned_mps"] is not None}
+        diffs = [float(np.linalg.norm(np.array(by_t[int(t)]) - own[j, k - 1])) for j, t in enumerate(t_steps)
+                 if int(t) in by_t]
+        assert len(diffs) > 100 and max(diffs) > 0.1, (k, len(diffs), max(diffs, default=0.0))
