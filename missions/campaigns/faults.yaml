@@ -7,7 +7,7 @@
 # (expected: every follower holds, returns and lands). gps_loss also hits the `up` follower
 # (1, above the master and `down`) in the last hover: it lands in place there and through the
 # return (the case session 5 saw at 0.66 m). swarm.link_timeout_s turns on the
-# followers' own reaction to a silent link (hold the estimated slot, rejoin).
+# followers' own reaction to a silent link (fly to the flight plan's slot, rejoin).
 # Run from the repository root (headless, resumable):
 #   nice -n 10 fieldbci campaign run missions/campaigns/faults.yaml --out campaigns/faults --workers 1
 #   fieldbci campaign faults campaigns/faults          # the per-fault table (docs/results.md)
