@@ -74,7 +74,7 @@ def _startup_s(workers: int, ray: bool) -> float:
         import ray as ray_mod
 
         # As `RayExecutor.run` with work to do: the local instance and its warmed workers.
-        ray_mod.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        ex.init_local(workers)
         try:
             ex.warm_up(workers)
         finally:

@@ -167,6 +167,16 @@ class RayExecutor:
         self.timeout_s = timeout_s
 
     @staticmethod
+    def init_local(workers: int) -> None:
+        """A local Ray instance of `workers` CPUs, as campaigns use it."""
+        import ray
+
+        # The workers inherit the driver's environment: no job runtime_env, whose workers Ray
+        # starts apart from the ones it prestarts for the driver.
+        os.environ.setdefault("OMP_NUM_THREADS", "1")
+        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+
+    @staticmethod
     def warm_up(slots: int) -> None:
         """Import the stack in `slots` Ray workers before the first run, as the local pool's
         workers do at spawn: a run's wall time (and its time limit) is then the run's, not a
@@ -182,10 +192,7 @@ class RayExecutor:
         started_here = not ray.is_initialized()
         if started_here:
             if self.address is None:
-                # The workers inherit the driver's environment: no job runtime_env, whose
-                # workers Ray starts apart from the ones it prestarts for the driver.
-                os.environ.setdefault("OMP_NUM_THREADS", "1")
-                ray.init(num_cpus=self.workers, include_dashboard=False, log_to_driver=False)
+                self.init_local(self.workers)
             else:
                 ray.init(address=self.address, log_to_driver=False)
         try:

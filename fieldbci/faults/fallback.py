@@ -56,7 +56,7 @@ class SlotHoldFallback:
         """(master position, heading, heading rate, velocity) `age_s` after broadcast `b`, by the plan
         (held where it was without a plan or a plan point)."""
         pos = np.array(b.pos_ned_m, dtype=np.float64)
-        if self.plan is None or not math.isfinite(b.path_s_m):
+        if self.plan is None or not self._planned(b):
             return pos, float(b.yaw_rad), 0.0, np.zeros(3)
         ages = np.array([age_s, age_s + YAW_RATE_DT_S])
         n = len(ages)
@@ -67,6 +67,10 @@ class SlotHoldFallback:
             return p.pos_ned_m[0], float(p.yaw_rad[0]), 0.0, np.zeros(3)
         rate = float(wrap_pi(p.yaw_rad[1] - p.yaw_rad[0])) / YAW_RATE_DT_S
         return p.pos_ned_m[0], float(p.yaw_rad[0]), rate, p.vel_ned_mps[0]
+
+    def _planned(self, b: MasterBroadcast) -> bool:
+        """Whether `b` places the master along a plan this follower has."""
+        return self.plan is not None and math.isfinite(b.path_s_m)
 
     def step(self, age_s: float, newest: MasterBroadcast | None, own_pos_ned_m: NDArray[np.float64]) -> FallbackStep:
         if age_s <= self.timeout_s:
@@ -85,7 +89,6 @@ class SlotHoldFallback:
             return FallbackStep(vel, slot)
         self.active = True
         where = ", ".join(f"{x:.1f}" for x in slot)
-        how = "following the flight plan's estimate of it" if self.plan is not None and math.isfinite(
-            newest.path_s_m) else "holding it"
+        how = "following the flight plan's estimate of it" if self._planned(newest) else "holding it"
         return FallbackStep(vel, slot, "link_timeout", f"no broadcast for {age_s:.2f} s (swarm.link_timeout_s "
                             f"{self.timeout_s:g} s): estimated slot at NED ({where}) m, {how}")

@@ -79,9 +79,16 @@ def test_it_stops_at_the_next_hover_point_and_never_runs_past_the_cap() -> None:
         assert st.slot_ned_m is not None and st.vel_ned_mps is not None
         assert float(np.linalg.norm(st.slot_ned_m - at_hover)) < 0.05
         assert float(np.linalg.norm(st.vel_ned_mps)) < 0.05  # a hold: no speed on its slot
-    late = fb.step(MAX_PREDICT_S + 20.0, b, at_hover).slot_ned_m
-    capped = fb.step(MAX_PREDICT_S, b, at_hover).slot_ned_m
+    # The cap, on a leg longer than it: past the last hover point the carrot runs to the path's
+    # end (315 m from s = 0, about 36 s); the prediction stops where 30 s took it (s = 270 m).
+    last = _broadcast(plan, 0.0, plan.cruise_speed_mps, Phase.CRUISE, len(plan.hover_s_m))
+    fb2 = SlotHoldFallback(TIMEOUT_S, off, plan)
+    fb2.step(TIMEOUT_S + 0.05, last, np.zeros(3))
+    capped = fb2.step(MAX_PREDICT_S, last, np.zeros(3)).slot_ned_m
+    late = fb2.step(MAX_PREDICT_S + 20.0, last, np.zeros(3)).slot_ned_m
     assert late is not None and capped is not None and np.allclose(late, capped)
+    assert float(np.linalg.norm(capped - _slot_at(plan, off, plan.cruise_speed_mps * MAX_PREDICT_S))) < 0.05
+    assert float(np.linalg.norm(capped - _slot_at(plan, off, plan.path.length_m))) > 20.0
 
 
 def test_in_a_hover_it_holds_and_the_command_is_the_formation_law_toward_the_slot() -> None:
