@@ -46,6 +46,9 @@ class Reaction:
     kind: str
     prefix: str
     limit_s: float
+    # The swarm's own reaction, due only while the formation flies (a follower landing after the
+    # master's cruise ended flies no policy to leave).
+    formation_only: bool = False
 
 
 def expected(f: Any, link_timeout_s: float | None) -> list[Reaction]:
@@ -77,7 +80,7 @@ def expected(f: Any, link_timeout_s: float | None) -> list[Reaction]:
     if kind == "radio_blackout" and link_timeout_s is not None and (f.duration_s is None
                                                                     or f.duration_s > link_timeout_s + tol):
         return [Reaction(f"fly to its plan slot at swarm.link_timeout_s ({link_timeout_s:g} s)", "link_timeout", "",
-                         link_timeout_s + tol)]
+                         link_timeout_s + tol, formation_only=True)]
     return []  # gps_glitch, wind_gust, a short fault: no failsafe is due (PX4 has none)
 
 
@@ -125,10 +128,17 @@ def _row_json(row: dict[str, Any], key: str) -> Any:
     return json.loads(v) if isinstance(v, str) and v else None
 
 
-def _check_reactions(g: Group, mission: Mission, fault_rows: list[dict[str, Any]], seed: int) -> None:
+def _check_reactions(g: Group, mission: Mission, fault_rows: list[dict[str, Any]], seed: int,
+                     formation_end_s: float | None = None) -> None:
+    """Record whether each fault's expected reactions followed it in time. `formation_end_s`: when the
+    formation flight ended (the `cruise_end` record), after which the swarm's own reactions are not due."""
     for i, f in enumerate(mission.spec.faults):
         rep = fault_rows[i] if i < len(fault_rows) else None
+        start_s = None if rep is None else rep.get("start_s")
         for r in expected(f, mission.swarm.link_timeout_s):
+            if (r.formation_only and formation_end_s is not None and start_s is not None
+                    and float(start_s) + r.limit_s > formation_end_s):
+                continue
             key = f"#{i} {r.what}"
             ok = False
             if rep is not None and rep.get("started"):
@@ -204,7 +214,9 @@ def _run(g: Group, row: dict[str, Any]) -> None:
         g.flown += 1
     fault_rows: list[dict[str, Any]] = scores.get("faults") or []
     per_vehicle: list[dict[str, Any]] = scores.get("per_vehicle") or []
-    _check_reactions(g, mission, fault_rows, seed)
+    ends = [t / 1e9 for t, m in zip(data.topic("/mission").t_ns, data.topic("/mission").messages, strict=True)
+            if m.get("phase") == "cruise_end"]
+    _check_reactions(g, mission, fault_rows, seed, ends[0] if ends else None)
     hit = {k for f in mission.spec.faults if f.kind != "wind_gust" for k in f.vehicles(mission.n_vehicles)}
     master_hit = 0 in hit
     left = {int(r["vehicle"]) for r in per_vehicle if r.get("failed") and int(r["vehicle"]) > 0}

@@ -6,7 +6,11 @@ The fallback flies the hand-written formation law toward where the flight plan p
 follower's slot now (`mission.predict`): the newest broadcast's place along the plan, moved on
 over its age with the guidance's own speed profile, stopping at the next hover point and for
 its nominal time, and never more than `MAX_PREDICT_S` ahead. In a hover that is a hold at the
-slot; in the cruise the follower keeps up with a master it cannot hear, so it comes back into
+slot; a broadcast of a hover already past its nominal time (the master waits for the formation
+to settle, and nobody can tell for how long) holds until the settle timeout has run out too, the
+latest the master can leave: flying the plan on from a master that stayed took a follower to the
+next hover point 67 m away (fresh fault seeds, spiral_8 15007), while one that waits where the
+master was hears it again as it moves off; in the cruise the follower keeps up with a master it cannot hear, so it comes back into
 radio range instead of waiting where the master was (a slot frozen at the timeout left two
 followers 48 m behind for a whole 40 s hover in the fault campaign: the radio reaches about 6 m
 at slot distance). The prediction follows the plan, never a straight line: extrapolating the
@@ -62,11 +66,26 @@ class SlotHoldFallback:
         n = len(ages)
         p = self.plan.predict(np.tile(pos, (n, 1)), np.tile(np.array(b.vel_ned_mps), (n, 1)),
                               np.full(n, b.yaw_rad), np.full(n, b.path_s_m), np.full(n, b.path_speed_mps),
-                              np.full(n, b.hover_index), np.full(n, b.phase), ages, np.full(n, b.hover_elapsed_s))
+                              np.full(n, b.hover_index), np.full(n, b.phase), ages,
+                              np.full(n, self._hover_elapsed_s(b)))
         if int(p.phase[0]) != int(Phase.CRUISE):  # holding at a hover point: no speed to keep
             return p.pos_ned_m[0], float(p.yaw_rad[0]), 0.0, np.zeros(3)
         rate = float(wrap_pi(p.yaw_rad[1] - p.yaw_rad[0])) / YAW_RATE_DT_S
         return p.pos_ned_m[0], float(p.yaw_rad[0]), rate, p.vel_ned_mps[0]
+
+    def _overstaying(self, b: MasterBroadcast) -> bool:
+        """Whether `b` is of a hover already past its nominal time (waiting for the formation)."""
+        if self.plan is None or int(b.phase) != int(Phase.HOVER):
+            return False
+        nominal_s = float(self.plan.hover_s(np.array([b.hover_index], dtype=np.int64))[0])
+        return float(b.hover_elapsed_s) >= nominal_s
+
+    def _hover_elapsed_s(self, b: MasterBroadcast) -> float:
+        """The hover time to predict from: an overstaying hover's is moved back by the settle
+        timeout, so the prediction ends it at the latest time the guidance can."""
+        if self.plan is not None and self._overstaying(b):
+            return float(b.hover_elapsed_s) - self.plan.settle_timeout_s
+        return float(b.hover_elapsed_s)
 
     def _planned(self, b: MasterBroadcast) -> bool:
         """Whether `b` places the master along a plan this follower has."""
@@ -90,5 +109,8 @@ class SlotHoldFallback:
         self.active = True
         where = ", ".join(f"{x:.1f}" for x in slot)
         how = "following the flight plan's estimate of it" if self._planned(newest) else "holding it"
+        if self._planned(newest) and self._overstaying(newest):
+            how = (f"holding it: the master was past hover {newest.hover_index}'s nominal time, "
+                   "waiting for the formation, and may leave as late as the settle timeout")
         return FallbackStep(vel, slot, "link_timeout", f"no broadcast for {age_s:.2f} s (swarm.link_timeout_s "
                             f"{self.timeout_s:g} s): estimated slot at NED ({where}) m, {how}")

@@ -56,6 +56,9 @@ class FlightPlan:
     hover_dur_s: NDArray[np.float64]  # its nominal duration, and 0 for "past the last"
     cruise_speed_mps: float
     accel_mps2: float
+    # How long past its nominal time a hover may wait for the formation to settle (the
+    # guidance's `settle_timeout_s`); 0 when unknown.
+    settle_timeout_s: float = 0.0
 
     @classmethod
     def from_mission(cls, mission: Mission) -> FlightPlan:
@@ -63,7 +66,8 @@ class FlightPlan:
         points = mission.path.hover_points
         hover = np.array([sp.s_of_fraction(h.at) for h in points], dtype=np.float64)
         dur = np.array([h.hover_s for h in points] + [0.0], dtype=np.float64)
-        return cls(sp, hover, dur, float(mission.path.cruise_speed_mps), float(mission.path.accel_mps2))
+        return cls(sp, hover, dur, float(mission.path.cruise_speed_mps), float(mission.path.accel_mps2),
+                   float(mission.path.settle_timeout_s))
 
     def stop_s_m(self, hover_index: NDArray[np.int64]) -> NDArray[np.float64]:
         """Arc length where the carrot stops next: hover point `hover_index`, or the path's end."""

@@ -78,3 +78,31 @@ def test_the_shipped_fault_campaign_covers_every_kind_on_both_swarm_sizes(monkey
                 assert len({f.vehicle for f in faults}) == len(faults) >= 2, faults  # type: ignore[union-attr]
         crash = next(c for c in cells if c.mission.spec.faults[0].kind == "vehicle_crash")
         assert 0 in {f.vehicle for f in crash.mission.spec.faults}  # type: ignore[union-attr]
+
+
+def test_the_swarms_link_timeout_is_not_due_for_a_blackout_after_the_formation_flight() -> None:
+    import yaml
+
+    from fieldbci.campaign.faults import Group, _check_reactions
+    from fieldbci.mission.loader import parse_mission
+
+    doc = yaml.safe_load((REPO / "missions" / "tiny.yaml").read_text())
+    doc.setdefault("swarm", {})["link_timeout_s"] = 2.0
+    doc["faults"] = [{"kind": "radio_blackout", "vehicle": 1, "at_s": 50.0, "duration_s": 8.0}]
+    mission = parse_mission(yaml.safe_dump(doc))
+    key = "#0 fly to its plan slot at swarm.link_timeout_s (2 s)"
+    silent = [{"started": True, "start_s": 50.0, "vehicles": [1], "followed": []}]
+    # The cruise ended at 48.25 s: the follower is landing, no fallback is due and none is missing.
+    g = Group("radio_blackout", "tiny", "[]")
+    _check_reactions(g, mission, silent, 1, formation_end_s=48.25)
+    assert dict(g.reactions) == {}
+    # A blackout 1 s before the cruise ends is not due either (the timeout would fire after it); one
+    # 3 s before it is, and a run without the record is reported missing.
+    _check_reactions(g, mission, silent, 2, formation_end_s=51.0)
+    assert dict(g.reactions) == {}
+    _check_reactions(g, mission, silent, 3, formation_end_s=53.0)
+    assert dict(g.reactions) == {key: [False]} and g.late_seeds[key] == [3]
+    heard = [{**silent[0], "followed": [{"kind": "link_timeout", "message": "no broadcast", "after_s": 2.05,
+                                         "vehicle": 1}]}]
+    _check_reactions(g, mission, heard, 4, formation_end_s=53.0)
+    assert g.reactions[key] == [False, True]
