@@ -4,14 +4,16 @@ in the headless runner and SITL).
 
 The fallback flies the hand-written formation law toward where the flight plan puts the
 follower's slot now (`mission.predict`): the newest broadcast's place along the plan, moved on
-over its age with the guidance's own speed profile, stopping at the next hover point and for
-its nominal time, and never more than `MAX_PREDICT_S` ahead. In a hover that is a hold at the
-slot; a broadcast of a hover already past its nominal time (the master waits for the formation
-to settle, and nobody can tell for how long) holds until the settle timeout has run out too, the
-latest the master can leave: flying the plan on from a master that stayed took a follower to the
-next hover point 67 m away (fresh fault seeds, spiral_8 15007), while one that waits where the
-master was hears it again as it moves off; in the cruise the follower keeps up with a master it cannot hear, so it comes back into
-radio range instead of waiting where the master was (a slot frozen at the timeout left two
+over its age with the guidance's own speed profile, stopping at the next hover point, and never more than `MAX_PREDICT_S` ahead. In a hover that is a hold at the
+slot until the latest time the master can leave it (its nominal time and the settle timeout
+after it): the master leaves a hover only once every follower in the formation has settled, which
+a follower that hears nothing cannot know, and its own departure on the plan's clock unsettles
+the formation the master is waiting for. With bci_8 the hovers outlast their nominal time (the
+policy hovers near the 1 m settle tolerance): flying the plan on from a master that stayed took
+followers to the next hover point 67 m away (fresh fault seeds, spiral_8 15007) or back into the
+formation 2.5 m off (15003), while one that waits where the master was is at slot distance, where
+the radio is best, when it moves off. In the cruise the follower keeps up with a master it cannot
+hear, so it comes back into radio range instead of waiting where the master was (a slot frozen at the timeout left two
 followers 48 m behind for a whole 40 s hover in the fault campaign: the radio reaches about 6 m
 at slot distance). The prediction follows the plan, never a straight line: extrapolating the
 master's velocity is how a follower ends up hundreds of metres away. Without a plan point (a
@@ -73,17 +75,10 @@ class SlotHoldFallback:
         rate = float(wrap_pi(p.yaw_rad[1] - p.yaw_rad[0])) / YAW_RATE_DT_S
         return p.pos_ned_m[0], float(p.yaw_rad[0]), rate, p.vel_ned_mps[0]
 
-    def _overstaying(self, b: MasterBroadcast) -> bool:
-        """Whether `b` is of a hover already past its nominal time (waiting for the formation)."""
-        if self.plan is None or int(b.phase) != int(Phase.HOVER):
-            return False
-        nominal_s = float(self.plan.hover_s(np.array([b.hover_index], dtype=np.int64))[0])
-        return float(b.hover_elapsed_s) >= nominal_s
-
     def _hover_elapsed_s(self, b: MasterBroadcast) -> float:
-        """The hover time to predict from: an overstaying hover's is moved back by the settle
-        timeout, so the prediction ends it at the latest time the guidance can."""
-        if self.plan is not None and self._overstaying(b):
+        """The hover time to predict from: a hover's is moved back by the settle timeout, so the
+        prediction ends it at the latest time the guidance can."""
+        if self.plan is not None and int(b.phase) == int(Phase.HOVER):
             return float(b.hover_elapsed_s) - self.plan.settle_timeout_s
         return float(b.hover_elapsed_s)
 
@@ -109,8 +104,8 @@ class SlotHoldFallback:
         self.active = True
         where = ", ".join(f"{x:.1f}" for x in slot)
         how = "following the flight plan's estimate of it" if self._planned(newest) else "holding it"
-        if self._planned(newest) and self._overstaying(newest):
-            how = (f"holding it: the master was past hover {newest.hover_index}'s nominal time, "
-                   "waiting for the formation, and may leave as late as the settle timeout")
+        if self._planned(newest) and int(newest.phase) == int(Phase.HOVER):
+            how = (f"holding it: the master was in hover {newest.hover_index}, which it may leave as late as "
+                   "its settle timeout")
         return FallbackStep(vel, slot, "link_timeout", f"no broadcast for {age_s:.2f} s (swarm.link_timeout_s "
                             f"{self.timeout_s:g} s): estimated slot at NED ({where}) m, {how}")

@@ -140,28 +140,27 @@ def test_within_the_clearance_the_fallback_backs_away_from_a_neighbour() -> None
     assert out[1] == pytest.approx(0.7)  # across the line between them: kept
 
 
-def test_a_hover_past_its_nominal_time_is_held_until_the_settle_timeout_runs_out() -> None:
+def test_a_hover_is_held_until_the_latest_time_the_master_can_leave_it() -> None:
     plan, off = _setup()
     s_hover = float(plan.hover_s_m[0])
     nominal_s = float(plan.hover_dur_s[0])
     assert plan.settle_timeout_s == pytest.approx(30.0)
     slot = _slot_at(plan, off, s_hover)
-    # Heard 2 s past the hover's nominal time (the master waits for the formation to settle):
-    # it may stay up to 28 s more, so the follower holds its hover slot all that time ...
-    late = _broadcast(plan, s_hover, 0.0, Phase.HOVER, 0, hover_elapsed_s=nominal_s + 2.0)
-    fb = SlotHoldFallback(TIMEOUT_S, off, plan)
-    first = fb.step(TIMEOUT_S + 0.05, late, slot)
-    assert first.event == "link_timeout" and "settle timeout" in first.message
-    for age_s in (5.0, 15.0, 27.5):
-        st = fb.step(age_s, late, slot)
-        assert st.slot_ned_m is not None and float(np.linalg.norm(st.slot_ned_m - slot)) < 1e-6
-    # ... and moves on along the plan once the guidance must have left (28 s on), not before:
-    # from rest at 1.5 m/s^2 for the 2 s left before the 30 s cap, 3 m.
-    gone = fb.step(MAX_PREDICT_S, late, slot).slot_ned_m
-    assert gone is not None and float(np.linalg.norm(gone - slot)) == pytest.approx(0.5 * plan.accel_mps2 * 2.0**2, rel=0.1)
-    # A hover heard within its nominal time still ends at that time (the usual case).
-    early = _broadcast(plan, s_hover, 0.0, Phase.HOVER, 0, hover_elapsed_s=nominal_s - 1.0)
-    fb2 = SlotHoldFallback(TIMEOUT_S, off, plan)
-    fb2.step(TIMEOUT_S + 0.05, early, slot)
-    moved = fb2.step(6.0, early, slot).slot_ned_m
-    assert moved is not None and float(np.linalg.norm(moved - slot)) > 5.0
+    for elapsed_s in (nominal_s - 4.0, nominal_s + 2.0):  # within its nominal time, and past it
+        # The master leaves once the formation has settled, or 30 s after the nominal time: the
+        # follower holds its hover slot until then ...
+        b = _broadcast(plan, s_hover, 0.0, Phase.HOVER, 0, hover_elapsed_s=elapsed_s)
+        fb = SlotHoldFallback(TIMEOUT_S, off, plan)
+        first = fb.step(TIMEOUT_S + 0.05, b, slot)
+        assert first.event == "link_timeout" and "settle timeout" in first.message
+        left_s = nominal_s + plan.settle_timeout_s - elapsed_s
+        for age_s in (5.0, 15.0, min(left_s, MAX_PREDICT_S) - 0.5):
+            st = fb.step(age_s, b, slot)
+            assert st.slot_ned_m is not None and float(np.linalg.norm(st.slot_ned_m - slot)) < 1e-6
+            assert st.vel_ned_mps is not None and float(np.linalg.norm(st.vel_ned_mps)) < 1e-6
+        # ... and moves on along the plan once the guidance must have left, not before: from rest at
+        # 1.5 m/s^2 for what is left before the 30 s cap (2 s past it: 3 m; within: nothing).
+        gone = fb.step(MAX_PREDICT_S, b, slot).slot_ned_m
+        moved_s = max(MAX_PREDICT_S - left_s, 0.0)
+        assert gone is not None
+        assert float(np.linalg.norm(gone - slot)) == pytest.approx(0.5 * plan.accel_mps2 * moved_s**2, abs=0.05)
