@@ -154,7 +154,9 @@ class FollowerController:
     async def _hold_without_link(self, view: FollowerView, t: int) -> bool:
         """The link fallback's step; True when it flies this step (toward the plan's slot)."""
         assert self.fallback is not None and view.pos_ned_m is not None
-        step = self.fallback.step(view.broadcast_age_s, view.last_broadcast, np.asarray(view.pos_ned_m))
+        go_ns = view.cruise_start_ns
+        since_go_s = None if go_ns is None or t < go_ns else ns_to_s(t - go_ns)
+        step = self.fallback.step(view.broadcast_age_s, view.last_broadcast, np.asarray(view.pos_ned_m), since_go_s)
         if step.event is not None:
             self.fleet.log.event(t, self.k, step.event, step.message, "warning" if step.event == "link_timeout" else "info")
         if step.vel_ned_mps is None:
@@ -178,14 +180,17 @@ class FollowerController:
                 t = await ticker.tick()
                 continue
             view = self._view(t)
-            if self.fallback is not None and await self._hold_without_link(view, t):
-                t = await ticker.tick()
-                continue
+            # The policy steps even while the link fallback flies, as headless: its belief keeps
+            # up with the observations, and it rejoins with its own previous action.
             action, yaw, belief = self._act(view)
             speed = float(np.linalg.norm(action))
             if speed > MAX_ACTION_MPS:
                 action = action * (MAX_ACTION_MPS / speed)
             own = (float(action[0]), float(action[1]), float(action[2]))
+            if self.fallback is not None and await self._hold_without_link(view, t):
+                self.prev_action = own
+                t = await ticker.tick()
+                continue
             assert view.pos_ned_m is not None
             vel = fleet.keep_clear_velocity(self.k, view.pos_ned_m, own)
             await link.call("velocity setpoint", link.set_velocity_ned(vel, yaw), fleet.timeouts.command_s)

@@ -16,8 +16,11 @@ the radio is best, when it moves off. In the cruise the follower keeps up with a
 hear, so it comes back into radio range instead of waiting where the master was (a slot frozen at the timeout left two
 followers 48 m behind for a whole 40 s hover in the fault campaign: the radio reaches about 6 m
 at slot distance). The prediction follows the plan, never a straight line: extrapolating the
-master's velocity is how a follower ends up hundreds of metres away. Without a plan point (a
-broadcast from before the cruise) the slot is frozen where the newest broadcast put it.
+master's velocity is how a follower ends up hundreds of metres away. A broadcast without a plan
+point is from the hold before the cruise: once the follower knows the cruise has started (the go,
+`since_go_s`) the master left then from rest at the plan's start, as the plan observation
+predicts it (`learning.obs`); before the go, or without a plan, the slot is frozen where the
+newest broadcast put it.
 
 The command goes through the keep-clear rules like a policy's (`faults.keepclear`); the other
 followers keep their slots, which are `min_separation_m` apart by construction.
@@ -58,18 +61,25 @@ class SlotHoldFallback:
         self.plan = plan
         self.active = False
 
-    def estimate(self, b: MasterBroadcast, age_s: float) -> tuple[NDArray[np.float64], float, float, NDArray[np.float64]]:
+    def estimate(self, b: MasterBroadcast, age_s: float, since_go_s: float | None = None,
+                 ) -> tuple[NDArray[np.float64], float, float, NDArray[np.float64]]:
         """(master position, heading, heading rate, velocity) `age_s` after broadcast `b`, by the plan
-        (held where it was without a plan or a plan point)."""
+        (held where it was without a plan, or without a plan point before the go)."""
         pos = np.array(b.pos_ned_m, dtype=np.float64)
-        if self.plan is None or not self._planned(b):
+        if self.plan is None:
             return pos, float(b.yaw_rad), 0.0, np.zeros(3)
+        s_m, speed_mps, hover, phase, hover_t_s = (b.path_s_m, b.path_speed_mps, b.hover_index, int(b.phase),
+                                                   self._hover_elapsed_s(b))
+        if not self._planned(b):
+            if since_go_s is None:
+                return pos, float(b.yaw_rad), 0.0, np.zeros(3)
+            # The hold's broadcast after the go: the master left from rest at the plan's start then.
+            s_m, speed_mps, hover, phase, hover_t_s, age_s = 0.0, 0.0, 0, int(Phase.CRUISE), 0.0, since_go_s
         ages = np.array([age_s, age_s + YAW_RATE_DT_S])
         n = len(ages)
         p = self.plan.predict(np.tile(pos, (n, 1)), np.tile(np.array(b.vel_ned_mps), (n, 1)),
-                              np.full(n, b.yaw_rad), np.full(n, b.path_s_m), np.full(n, b.path_speed_mps),
-                              np.full(n, b.hover_index), np.full(n, b.phase), ages,
-                              np.full(n, self._hover_elapsed_s(b)))
+                              np.full(n, b.yaw_rad), np.full(n, s_m), np.full(n, speed_mps),
+                              np.full(n, hover), np.full(n, phase), ages, np.full(n, hover_t_s))
         if int(p.phase[0]) != int(Phase.CRUISE):  # holding at a hover point: no speed to keep
             return p.pos_ned_m[0], float(p.yaw_rad[0]), 0.0, np.zeros(3)
         rate = float(wrap_pi(p.yaw_rad[1] - p.yaw_rad[0])) / YAW_RATE_DT_S
@@ -86,7 +96,10 @@ class SlotHoldFallback:
         """Whether `b` places the master along a plan this follower has."""
         return self.plan is not None and math.isfinite(b.path_s_m)
 
-    def step(self, age_s: float, newest: MasterBroadcast | None, own_pos_ned_m: NDArray[np.float64]) -> FallbackStep:
+    def step(self, age_s: float, newest: MasterBroadcast | None, own_pos_ned_m: NDArray[np.float64],
+             since_go_s: float | None = None) -> FallbackStep:
+        """One control step: `age_s` of the newest broadcast `newest`, the follower's own position,
+        and the time since the go (the cruise's start, None before it)."""
         if age_s <= self.timeout_s:
             if not self.active:
                 return FallbackStep(None)
@@ -94,7 +107,7 @@ class SlotHoldFallback:
             return FallbackStep(None, None, "link_regained", f"broadcasts back (newest {age_s:.2f} s old): rejoining")
         if newest is None:  # never heard the master: nothing to go on but its own policy
             return FallbackStep(None)
-        m_pos, m_yaw, m_rate, m_vel = self.estimate(newest, age_s)
+        m_pos, m_yaw, m_rate, m_vel = self.estimate(newest, age_s, since_go_s)
         slot = slot_positions_ned(m_pos, m_yaw, self.offset_frd_m)[0]
         vel = expert_follower_velocity(m_pos[None], np.array([m_yaw]), np.array([m_rate]), m_vel[None],
                                        np.asarray(own_pos_ned_m, dtype=np.float64).reshape(1, 1, 3),
@@ -103,7 +116,8 @@ class SlotHoldFallback:
             return FallbackStep(vel, slot)
         self.active = True
         where = ", ".join(f"{x:.1f}" for x in slot)
-        how = "following the flight plan's estimate of it" if self._planned(newest) else "holding it"
+        planned = self.plan is not None and (self._planned(newest) or since_go_s is not None)
+        how = "following the flight plan's estimate of it" if planned else "holding it"
         if self._planned(newest) and int(newest.phase) == int(Phase.HOVER):
             how = (f"holding it: the master was in hover {newest.hover_index}, which it may leave as late as "
                    "its settle timeout")

@@ -106,12 +106,14 @@ class HeadlessFaults:
         swarm.link_timeout_s (the SITL follower controller's rule, `faults.fallback`), from each
         vehicle's estimate of its position `est_ned_m` (V, 3), logging each change."""
         holds: dict[int, Any] = {}
+        go_ns = self.trial.cruise_start_ns
+        since_go_s = None if go_ns is None or t_ns < go_ns else ns_to_s(t_ns - go_ns)
         for i, fb in enumerate(self.fallbacks):
             if i + 1 in self.out:  # out of the formation: its controller stopped (as SITL's does)
                 continue
             b = latest[i]
             age = float("inf") if b is None else ns_to_s(t_ns - b.t_sent_ns)
-            step = fb.step(age, b, est_ned_m[i + 1])
+            step = fb.step(age, b, est_ned_m[i + 1], since_go_s)
             if step.event is not None:
                 self.trial.event(i + 1, step.event, step.message, "warning" if step.event == "link_timeout" else "info")
             if step.vel_ned_mps is not None:

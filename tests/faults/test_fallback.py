@@ -164,3 +164,23 @@ def test_a_hover_is_held_until_the_latest_time_the_master_can_leave_it() -> None
         moved_s = max(MAX_PREDICT_S - left_s, 0.0)
         assert gone is not None
         assert float(np.linalg.norm(gone - slot)) == pytest.approx(0.5 * plan.accel_mps2 * moved_s**2, abs=0.05)
+
+
+def test_after_the_go_a_hold_broadcast_is_the_master_leaving_from_rest_at_the_plans_start() -> None:
+    plan, off = _setup()
+    hold = _broadcast(plan, 0.0, 0.0, Phase.CRUISE, 0)
+    hold = MasterBroadcast(hold.t_sent_ns, hold.pos_ned_m, (0.0, 0.0, 0.0), hold.yaw_rad, (0.0, 0.0, 0.0),
+                           int(Phase.HOVER))  # the hold before the cruise: at rest, no plan point
+    fb = SlotHoldFallback(TIMEOUT_S, off, plan)
+    # The link dropped 0.5 s before the go; 4 s after it the master is 0.5 x 1.5 x 4^2 = 12 m along.
+    first = fb.step(TIMEOUT_S + 0.05, hold, np.zeros(3), since_go_s=1.55)
+    assert first.event == "link_timeout" and "flight plan" in first.message
+    st = fb.step(4.5, hold, np.zeros(3), since_go_s=4.0)
+    assert st.slot_ned_m is not None
+    want = _slot_at(plan, off, 0.5 * plan.accel_mps2 * 4.0**2)
+    assert float(np.linalg.norm(st.slot_ned_m - want)) < 0.05
+    # Before the go the same broadcast is a master holding where it was.
+    fb2 = SlotHoldFallback(TIMEOUT_S, off, plan)
+    fb2.step(TIMEOUT_S + 0.05, hold, np.zeros(3))
+    still = fb2.step(4.5, hold, np.zeros(3)).slot_ned_m
+    assert still is not None and float(np.linalg.norm(still - _slot_at(plan, off, 0.0))) < 1e-6
