@@ -222,6 +222,13 @@ class Fleet:
         return (np.asarray([t.pos_ned_m for t in tels], dtype=np.float64),
                 np.asarray([t.vel_ned_mps for t in tels], dtype=np.float64))
 
+    def other_followers_velocities(self, k: int) -> NDArray[np.float64] | None:
+        """The last telemetry velocities of the followers other than k still in the formation (the
+        link fallback's departure cue: `faults.fallback`); None when none has telemetry."""
+        vels = [link.tel.vel_ned_mps for j, link in enumerate(self.links)
+                if j not in (0, k) and j not in self.failures and link.tel.pos_ned_m is not None]
+        return np.asarray(vels, dtype=np.float64) if vels else None
+
     def keep_clear_velocity(self, k: int, pos_ned_m: Any, vel: tuple[float, float, float]
                             ) -> tuple[float, float, float]:
         """Vehicle k's velocity command pushed out of the zones (unchanged without any)."""

@@ -156,7 +156,8 @@ class FollowerController:
         assert self.fallback is not None and view.pos_ned_m is not None
         go_ns = view.cruise_start_ns
         since_go_s = None if go_ns is None or t < go_ns else ns_to_s(t - go_ns)
-        step = self.fallback.step(view.broadcast_age_s, view.last_broadcast, np.asarray(view.pos_ned_m), since_go_s)
+        step = self.fallback.step(view.broadcast_age_s, view.last_broadcast, np.asarray(view.pos_ned_m), since_go_s,
+                                  self.fleet.other_followers_velocities(self.k))
         if step.event is not None:
             self.fleet.log.event(t, self.k, step.event, step.message, "warning" if step.event == "link_timeout" else "info")
         if step.vel_ned_mps is None:

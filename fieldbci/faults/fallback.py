@@ -5,10 +5,16 @@ in the headless runner and SITL).
 The fallback flies the hand-written formation law toward where the flight plan puts the
 follower's slot now (`mission.predict`): the newest broadcast's place along the plan, moved on
 over its age with the guidance's own speed profile, stopping at the next hover point, and never more than `MAX_PREDICT_S` ahead. In a hover that is a hold at the
-slot until the latest time the master can leave it (its nominal time and the settle timeout
-after it): the master leaves a hover only once every follower in the formation has settled, which
-a follower that hears nothing cannot know, and its own departure on the plan's clock unsettles
-the formation the master is waiting for. With bci_8 the hovers outlast their nominal time (the
+slot until the master is seen to leave it, or the latest time it can (its nominal time and the
+settle timeout after it): the master leaves a hover only once every follower in the formation has
+settled, which a follower that hears nothing cannot know, and its own departure on the plan's
+clock unsettles the formation the master is waiting for. What it can see is the formation: the
+other followers, which hear the master, fly off along the path within a second of it (the
+ground station's telemetry of them, which the keep-clear rules use too; never the master's own,
+which would be the radio it lost). Once their median speed along the hover's departure
+direction passes `DEPARTED_MPS` after the hover's nominal time, the hover is taken to have ended `CUE_LAG_S` before, and the
+plan runs on from there. Holding through a departure left 6 of 10 blacked-out followers of
+spiral_8 behind for good (fresh fault seeds, a 5 s blackout at 50 s). With bci_8 the hovers outlast their nominal time (the
 policy hovers near the 1 m settle tolerance): flying the plan on from a master that stayed took
 followers to the next hover point 67 m away (fresh fault seeds, spiral_8 15007) or back into the
 formation 2.5 m off (15003), while one that waits where the master was is at slot distance, where
@@ -42,6 +48,11 @@ from fieldbci.mission.predict import FlightPlan
 from fieldbci.mission.slots import slot_positions_ned
 
 YAW_RATE_DT_S = 0.1  # the predicted heading's rate, by a difference over this
+# The other followers' median speed along the hover's departure direction that says the master
+# has left (they hover within a few tenths of a m/s), and how long after the master's departure
+# they reach it (its 1.5 m/s^2 ramp and their lag behind it).
+DEPARTED_MPS = 1.0
+CUE_LAG_S = 0.7
 
 
 @dataclass(frozen=True)
@@ -60,6 +71,8 @@ class SlotHoldFallback:
         self.offset_frd_m = np.asarray(offset_frd_m, dtype=np.float64).reshape(1, 3)
         self.plan = plan
         self.active = False
+        # The newest broadcast's age when the other followers were seen leaving its hover.
+        self._left_age_s: float | None = None
 
     def estimate(self, b: MasterBroadcast, age_s: float, since_go_s: float | None = None,
                  ) -> tuple[NDArray[np.float64], float, float, NDArray[np.float64]]:
@@ -86,20 +99,38 @@ class SlotHoldFallback:
         return p.pos_ned_m[0], float(p.yaw_rad[0]), rate, p.vel_ned_mps[0]
 
     def _hover_elapsed_s(self, b: MasterBroadcast) -> float:
-        """The hover time to predict from: a hover's is moved back by the settle timeout, so the
-        prediction ends it at the latest time the guidance can."""
-        if self.plan is not None and int(b.phase) == int(Phase.HOVER):
-            return float(b.hover_elapsed_s) - self.plan.settle_timeout_s
-        return float(b.hover_elapsed_s)
+        """The hover time to predict from: one that ends the hover `CUE_LAG_S` before the other
+        followers were seen leaving it, or else at the latest time the guidance can end it."""
+        if self.plan is None or int(b.phase) != int(Phase.HOVER):
+            return float(b.hover_elapsed_s)
+        if self._left_age_s is not None:
+            nominal_s = float(self.plan.hover_s(np.array([b.hover_index], dtype=np.int64))[0])
+            return nominal_s - max(self._left_age_s - CUE_LAG_S, 0.0)
+        return float(b.hover_elapsed_s) - self.plan.settle_timeout_s
+
+    def _watch_departure(self, b: MasterBroadcast, age_s: float, others_vel_ned_mps: NDArray[np.float64] | None) -> None:
+        """Note when the other followers leave the hover of broadcast `b` along the path."""
+        if (self._left_age_s is not None or others_vel_ned_mps is None or len(others_vel_ned_mps) == 0
+                or not self._planned(b) or int(b.phase) != int(Phase.HOVER)):
+            return
+        assert self.plan is not None
+        nominal_s = float(self.plan.hover_s(np.array([b.hover_index], dtype=np.int64))[0])
+        if float(b.hover_elapsed_s) + age_s < nominal_s:  # the master cannot have left yet: the others
+            return  # may still be settling from the approach
+        tangent = np.asarray(self.plan.path.tangent_ned(np.array([b.path_s_m]))[0], dtype=np.float64)
+        along_mps = np.asarray(others_vel_ned_mps, dtype=np.float64).reshape(-1, 3) @ tangent
+        if float(np.median(along_mps)) > DEPARTED_MPS:
+            self._left_age_s = age_s
 
     def _planned(self, b: MasterBroadcast) -> bool:
         """Whether `b` places the master along a plan this follower has."""
         return self.plan is not None and math.isfinite(b.path_s_m)
 
     def step(self, age_s: float, newest: MasterBroadcast | None, own_pos_ned_m: NDArray[np.float64],
-             since_go_s: float | None = None) -> FallbackStep:
+             since_go_s: float | None = None, others_vel_ned_mps: NDArray[np.float64] | None = None) -> FallbackStep:
         """One control step: `age_s` of the newest broadcast `newest`, the follower's own position,
-        and the time since the go (the cruise's start, None before it)."""
+        the time since the go (the cruise's start, None before it), and the velocities of the other
+        followers still in the formation (the ground station's telemetry; None: not known)."""
         if age_s <= self.timeout_s:
             if not self.active:
                 return FallbackStep(None)
@@ -107,6 +138,9 @@ class SlotHoldFallback:
             return FallbackStep(None, None, "link_regained", f"broadcasts back (newest {age_s:.2f} s old): rejoining")
         if newest is None:  # never heard the master: nothing to go on but its own policy
             return FallbackStep(None)
+        if not self.active:
+            self._left_age_s = None
+        self._watch_departure(newest, age_s, others_vel_ned_mps)
         m_pos, m_yaw, m_rate, m_vel = self.estimate(newest, age_s, since_go_s)
         slot = slot_positions_ned(m_pos, m_yaw, self.offset_frd_m)[0]
         vel = expert_follower_velocity(m_pos[None], np.array([m_yaw]), np.array([m_rate]), m_vel[None],
@@ -119,7 +153,7 @@ class SlotHoldFallback:
         planned = self.plan is not None and (self._planned(newest) or since_go_s is not None)
         how = "following the flight plan's estimate of it" if planned else "holding it"
         if self._planned(newest) and int(newest.phase) == int(Phase.HOVER):
-            how = (f"holding it: the master was in hover {newest.hover_index}, which it may leave as late as "
-                   "its settle timeout")
+            how = (f"holding it: the master was in hover {newest.hover_index}, until the other followers "
+                   "leave it or its settle timeout runs out")
         return FallbackStep(vel, slot, "link_timeout", f"no broadcast for {age_s:.2f} s (swarm.link_timeout_s "
                             f"{self.timeout_s:g} s): estimated slot at NED ({where}) m, {how}")

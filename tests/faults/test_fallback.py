@@ -184,3 +184,34 @@ def test_after_the_go_a_hold_broadcast_is_the_master_leaving_from_rest_at_the_pl
     fb2.step(TIMEOUT_S + 0.05, hold, np.zeros(3))
     still = fb2.step(4.5, hold, np.zeros(3)).slot_ned_m
     assert still is not None and float(np.linalg.norm(still - _slot_at(plan, off, 0.0))) < 1e-6
+
+
+def test_in_a_hover_it_leaves_when_the_other_followers_do_and_not_before_the_nominal_time() -> None:
+    from fieldbci.faults.fallback import CUE_LAG_S, DEPARTED_MPS
+
+    plan, off = _setup()
+    s_hover = float(plan.hover_s_m[0])
+    nominal_s = float(plan.hover_dur_s[0])
+    slot = _slot_at(plan, off, s_hover)
+    tangent = plan.path.tangent_ned(np.array([s_hover]))[0]
+    side = np.cross(tangent, [0.0, 0.0, 1.0])
+    side /= np.linalg.norm(side)
+    b = _broadcast(plan, s_hover, 0.0, Phase.HOVER, 0, hover_elapsed_s=nominal_s - 4.0)
+    fb = SlotHoldFallback(TIMEOUT_S, off, plan)
+    still = np.zeros((4, 3))
+    assert fb.step(TIMEOUT_S + 0.05, b, slot, others_vel_ned_mps=still).event == "link_timeout"
+    # Before the hover's nominal time the others may still be settling from the approach: no cue.
+    early = fb.step(3.0, b, slot, others_vel_ned_mps=np.tile(3.0 * tangent, (4, 1))).slot_ned_m
+    assert early is not None and float(np.linalg.norm(early - slot)) < 1e-6
+    # Past it, the others drifting sideways, or one of four leaving alone, is no departure either.
+    for vel in (np.tile(3.0 * side, (4, 1)), np.vstack([3.0 * tangent, still[:3]])):
+        st = fb.step(5.0, b, slot, others_vel_ned_mps=vel).slot_ned_m
+        assert st is not None and float(np.linalg.norm(st - slot)) < 1e-6
+    # The formation flies off along the path at 6 s: the hover ended CUE_LAG_S before, and 2 s
+    # later the slot is where the plan's ramp from rest took it since then.
+    moving = np.tile((DEPARTED_MPS + 0.5) * tangent, (4, 1))
+    fb.step(6.0, b, slot, others_vel_ned_mps=moving)
+    later = fb.step(8.0, b, slot, others_vel_ned_mps=moving).slot_ned_m
+    ramp_m = 0.5 * plan.accel_mps2 * (8.0 - (6.0 - CUE_LAG_S)) ** 2
+    assert later is not None
+    assert float(np.linalg.norm(later - _slot_at(plan, off, s_hover + ramp_m))) < 0.05
