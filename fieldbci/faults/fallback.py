@@ -13,7 +13,8 @@ other followers, which hear the master, fly off along the path within a second o
 ground station's telemetry of them, which the keep-clear rules use too; never the master's own,
 which would be the radio it lost). Once their median speed along the hover's departure
 direction passes `DEPARTED_MPS` after the hover's nominal time, the hover is taken to have ended `CUE_LAG_S` before, and the
-plan runs on from there. Holding through a departure left 6 of 10 blacked-out followers of
+plan runs on from there. A cruise broadcast whose prediction has reached the next hover point is
+treated as a broadcast of that hover from the plan's arrival there. Holding through a departure left 6 of 10 blacked-out followers of
 spiral_8 behind for good (fresh fault seeds, a 5 s blackout at 50 s). With bci_8 the hovers outlast their nominal time (the
 policy hovers near the 1 m settle tolerance): flying the plan on from a master that stayed took
 followers to the next hover point 67 m away (fresh fault seeds, spiral_8 15007) or back into the
@@ -35,7 +36,7 @@ followers keep their slots, which are `min_separation_m` apart by construction.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -44,7 +45,7 @@ from fieldbci.core.frames import wrap_pi
 from fieldbci.core.records import MasterBroadcast
 from fieldbci.mission.formation import expert_follower_velocity
 from fieldbci.mission.guidance import Phase
-from fieldbci.mission.predict import FlightPlan
+from fieldbci.mission.predict import MAX_PREDICT_S, FlightPlan, PlanPrediction
 from fieldbci.mission.slots import slot_positions_ned
 
 YAW_RATE_DT_S = 0.1  # the predicted heading's rate, by a difference over this
@@ -64,35 +65,70 @@ class FallbackStep:
 
 
 class SlotHoldFallback:
-    """One follower's fallback: `step(age_s, newest broadcast, own position)` each control step."""
+    """One follower's fallback: `step(age_s, newest broadcast, own position, ...)` each control step."""
 
     def __init__(self, timeout_s: float, offset_frd_m: NDArray[np.float64], plan: FlightPlan | None = None) -> None:
         self.timeout_s = float(timeout_s)
         self.offset_frd_m = np.asarray(offset_frd_m, dtype=np.float64).reshape(1, 3)
         self.plan = plan
         self.active = False
-        # The newest broadcast's age when the other followers were seen leaving its hover.
+        # The hover the master is believed to be in: a broadcast of it (heard, or the plan's
+        # arrival at the next hover point, made up from a cruise broadcast), the newest broadcast's
+        # age at which that hover began, and the age at which the others were seen leaving it.
+        self._hover: tuple[int, MasterBroadcast, float] | None = None  # (for t_sent_ns, broadcast, from age)
         self._left_age_s: float | None = None
+
+    def _effective(self, b: MasterBroadcast, age_s: float, since_go_s: float | None
+                   ) -> tuple[MasterBroadcast, float] | None:
+        """The broadcast to predict from and its age, None for "no plan: hold where it was".
+
+        A hold broadcast after the go is the master leaving from rest at the plan's start then;
+        a cruise broadcast whose prediction has reached the next hover point becomes a broadcast
+        of that hover, sent on the plan's arrival there (so the hover rules apply to it)."""
+        if self.plan is None:
+            return None
+        if not self._planned(b):
+            if since_go_s is None:
+                return None
+            b = replace(b, vel_ned_mps=(0.0, 0.0, 0.0), phase=int(Phase.CRUISE), path_s_m=0.0, path_speed_mps=0.0,
+                        hover_index=0, hover_elapsed_s=0.0)
+            age_s = since_go_s
+        age_s = min(age_s, MAX_PREDICT_S)
+        if int(b.phase) != int(Phase.CRUISE):
+            return b, age_s
+        if self._hover is not None and self._hover[0] == b.t_sent_ns:
+            _, hb, from_s = self._hover
+            return (hb, age_s - from_s) if age_s >= from_s else (b, age_s)
+        stop_m = float(self.plan.stop_s_m(np.array([b.hover_index], dtype=np.int64))[0])
+        arrive_s = float(self.plan.time_to_stop_s(b.path_s_m, min(max(b.path_speed_mps, 0.0),
+                                                                  self.plan.cruise_speed_mps), stop_m))
+        if age_s < arrive_s:
+            return b, age_s
+        p = self._predict(b, arrive_s)
+        hb = MasterBroadcast(b.t_sent_ns, tuple(float(x) for x in p.pos_ned_m[0]), (0.0, 0.0, 0.0),  # type: ignore[arg-type]
+                             float(p.yaw_rad[0]), (0.0, 0.0, 0.0), int(Phase.HOVER), path_s_m=stop_m,
+                             path_speed_mps=0.0, hover_index=b.hover_index, hover_elapsed_s=0.0)
+        self._hover = (b.t_sent_ns, hb, arrive_s)
+        return hb, age_s - arrive_s
+
+    def _predict(self, b: MasterBroadcast, age_s: float) -> PlanPrediction:
+        """The plan's prediction `age_s` and `age_s + YAW_RATE_DT_S` after broadcast `b`."""
+        assert self.plan is not None
+        ages = np.array([age_s, age_s + YAW_RATE_DT_S])
+        n = len(ages)
+        return self.plan.predict(np.tile(np.array(b.pos_ned_m), (n, 1)), np.tile(np.array(b.vel_ned_mps), (n, 1)),
+                                 np.full(n, b.yaw_rad), np.full(n, b.path_s_m), np.full(n, b.path_speed_mps),
+                                 np.full(n, b.hover_index), np.full(n, b.phase), ages,
+                                 np.full(n, self._hover_elapsed_s(b)))
 
     def estimate(self, b: MasterBroadcast, age_s: float, since_go_s: float | None = None,
                  ) -> tuple[NDArray[np.float64], float, float, NDArray[np.float64]]:
         """(master position, heading, heading rate, velocity) `age_s` after broadcast `b`, by the plan
         (held where it was without a plan, or without a plan point before the go)."""
-        pos = np.array(b.pos_ned_m, dtype=np.float64)
-        if self.plan is None:
-            return pos, float(b.yaw_rad), 0.0, np.zeros(3)
-        s_m, speed_mps, hover, phase, hover_t_s = (b.path_s_m, b.path_speed_mps, b.hover_index, int(b.phase),
-                                                   self._hover_elapsed_s(b))
-        if not self._planned(b):
-            if since_go_s is None:
-                return pos, float(b.yaw_rad), 0.0, np.zeros(3)
-            # The hold's broadcast after the go: the master left from rest at the plan's start then.
-            s_m, speed_mps, hover, phase, hover_t_s, age_s = 0.0, 0.0, 0, int(Phase.CRUISE), 0.0, since_go_s
-        ages = np.array([age_s, age_s + YAW_RATE_DT_S])
-        n = len(ages)
-        p = self.plan.predict(np.tile(pos, (n, 1)), np.tile(np.array(b.vel_ned_mps), (n, 1)),
-                              np.full(n, b.yaw_rad), np.full(n, s_m), np.full(n, speed_mps),
-                              np.full(n, hover), np.full(n, phase), ages, np.full(n, hover_t_s))
+        eff = self._effective(b, age_s, since_go_s)
+        if eff is None:
+            return np.array(b.pos_ned_m, dtype=np.float64), float(b.yaw_rad), 0.0, np.zeros(3)
+        p = self._predict(*eff)
         if int(p.phase[0]) != int(Phase.CRUISE):  # holding at a hover point: no speed to keep
             return p.pos_ned_m[0], float(p.yaw_rad[0]), 0.0, np.zeros(3)
         rate = float(wrap_pi(p.yaw_rad[1] - p.yaw_rad[0])) / YAW_RATE_DT_S
@@ -109,11 +145,10 @@ class SlotHoldFallback:
         return float(b.hover_elapsed_s) - self.plan.settle_timeout_s
 
     def _watch_departure(self, b: MasterBroadcast, age_s: float, others_vel_ned_mps: NDArray[np.float64] | None) -> None:
-        """Note when the other followers leave the hover of broadcast `b` along the path."""
+        """Note when the other followers leave the hover of (effective) broadcast `b` along the path."""
         if (self._left_age_s is not None or others_vel_ned_mps is None or len(others_vel_ned_mps) == 0
-                or not self._planned(b) or int(b.phase) != int(Phase.HOVER)):
+                or self.plan is None or int(b.phase) != int(Phase.HOVER)):
             return
-        assert self.plan is not None
         nominal_s = float(self.plan.hover_s(np.array([b.hover_index], dtype=np.int64))[0])
         if float(b.hover_elapsed_s) + age_s < nominal_s:  # the master cannot have left yet: the others
             return  # may still be settling from the approach
@@ -139,8 +174,10 @@ class SlotHoldFallback:
         if newest is None:  # never heard the master: nothing to go on but its own policy
             return FallbackStep(None)
         if not self.active:
-            self._left_age_s = None
-        self._watch_departure(newest, age_s, others_vel_ned_mps)
+            self._hover, self._left_age_s = None, None
+        eff = self._effective(newest, age_s, since_go_s)
+        if eff is not None:
+            self._watch_departure(eff[0], eff[1], others_vel_ned_mps)
         m_pos, m_yaw, m_rate, m_vel = self.estimate(newest, age_s, since_go_s)
         slot = slot_positions_ned(m_pos, m_yaw, self.offset_frd_m)[0]
         vel = expert_follower_velocity(m_pos[None], np.array([m_yaw]), np.array([m_rate]), m_vel[None],
@@ -150,10 +187,9 @@ class SlotHoldFallback:
             return FallbackStep(vel, slot)
         self.active = True
         where = ", ".join(f"{x:.1f}" for x in slot)
-        planned = self.plan is not None and (self._planned(newest) or since_go_s is not None)
-        how = "following the flight plan's estimate of it" if planned else "holding it"
-        if self._planned(newest) and int(newest.phase) == int(Phase.HOVER):
-            how = (f"holding it: the master was in hover {newest.hover_index}, until the other followers "
+        how = "following the flight plan's estimate of it" if eff is not None else "holding it"
+        if eff is not None and int(eff[0].phase) == int(Phase.HOVER):
+            how = (f"holding it: the master was in hover {eff[0].hover_index}, until the other followers "
                    "leave it or its settle timeout runs out")
         return FallbackStep(vel, slot, "link_timeout", f"no broadcast for {age_s:.2f} s (swarm.link_timeout_s "
                             f"{self.timeout_s:g} s): estimated slot at NED ({where}) m, {how}")

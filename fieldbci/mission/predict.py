@@ -81,10 +81,10 @@ class FlightPlan:
         """Nominal duration (s) of hover point `hover_index` (0 past the last)."""
         return self.hover_dur_s[np.clip(hover_index, 0, len(self.hover_s_m))]
 
-    def carrot(self, s0_m: NDArray[np.float64], v0_mps: NDArray[np.float64], stop_m: NDArray[np.float64],
-               t_s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """Arc length and speed of the guidance's carrot `t_s` after (s0, v0), stopping at
-        `stop_m`: speed up at accel to the cruise speed, cruise, brake at accel to the stop."""
+    def _profile(self, s0_m: NDArray[np.float64], v0_mps: NDArray[np.float64], stop_m: NDArray[np.float64],
+                 ) -> tuple[NDArray[np.float64], ...]:
+        """The carrot's speed profile from (s0, v0) to `stop_m`: (v0, peak speed, braking rate, and
+        the times spent speeding up, cruising and braking)."""
         a, vc = max(self.accel_mps2, 1e-6), self.cruise_speed_mps
         dist = np.maximum(stop_m - s0_m, 0.0)
         v0 = np.minimum(v0_mps, vc)
@@ -100,6 +100,20 @@ class FlightPlan:
         t3 = v_peak / a_brake
         d2 = np.maximum(dist - d1 - d3, 0.0)
         t2 = d2 / np.maximum(v_peak, 1e-9)
+        return v0, v_peak, a_brake, t1, t2, t3
+
+    def time_to_stop_s(self, s0_m: ArrayLike, v0_mps: ArrayLike, stop_m: ArrayLike) -> NDArray[np.float64]:
+        """How long the carrot takes from (s0, v0) to rest at `stop_m`."""
+        *_, t1, t2, t3 = self._profile(np.asarray(s0_m, dtype=np.float64), np.asarray(v0_mps, dtype=np.float64),
+                                       np.asarray(stop_m, dtype=np.float64))
+        return np.asarray(t1 + t2 + t3, dtype=np.float64)
+
+    def carrot(self, s0_m: NDArray[np.float64], v0_mps: NDArray[np.float64], stop_m: NDArray[np.float64],
+               t_s: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Arc length and speed of the guidance's carrot `t_s` after (s0, v0), stopping at
+        `stop_m`: speed up at accel to the cruise speed, cruise, brake at accel to the stop."""
+        a = max(self.accel_mps2, 1e-6)
+        v0, v_peak, a_brake, t1, t2, t3 = self._profile(s0_m, v0_mps, stop_m)
         ta = np.minimum(t_s, t1)
         tb = np.clip(t_s - t1, 0.0, t2)
         tc = np.clip(t_s - t1 - t2, 0.0, t3)

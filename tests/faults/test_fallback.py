@@ -215,3 +215,28 @@ def test_in_a_hover_it_leaves_when_the_other_followers_do_and_not_before_the_nom
     ramp_m = 0.5 * plan.accel_mps2 * (8.0 - (6.0 - CUE_LAG_S)) ** 2
     assert later is not None
     assert float(np.linalg.norm(later - _slot_at(plan, off, s_hover + ramp_m))) < 0.05
+
+
+def test_a_cruise_broadcast_becomes_the_hover_it_arrives_at_and_leaves_with_the_others() -> None:
+    from fieldbci.faults.fallback import CUE_LAG_S
+
+    plan, off = _setup()
+    s_hover = float(plan.hover_s_m[0])
+    nominal_s = float(plan.hover_dur_s[0])
+    b = _broadcast(plan, s_hover - 30.0, plan.cruise_speed_mps, Phase.CRUISE, 0)
+    arrive_s = float(plan.time_to_stop_s(s_hover - 30.0, plan.cruise_speed_mps, s_hover))
+    assert 5.0 < arrive_s < 8.0
+    tangent = plan.path.tangent_ned(np.array([s_hover]))[0]
+    moving = np.tile(2.0 * tangent, (3, 1))
+    fb = SlotHoldFallback(TIMEOUT_S, off, plan)
+    fb.step(TIMEOUT_S + 0.05, b, np.zeros(3), others_vel_ned_mps=np.zeros((3, 3)))
+    at_hover = _slot_at(plan, off, s_hover)
+    # In the hover's nominal time the others' motion is no cue (they settle from the approach).
+    st = fb.step(arrive_s + nominal_s - 1.0, b, at_hover, others_vel_ned_mps=moving).slot_ned_m
+    assert st is not None and float(np.linalg.norm(st - at_hover)) < 0.05
+    # After it, it is: the hover ended CUE_LAG_S before, and the plan runs on from rest.
+    cue_s = arrive_s + nominal_s + 1.0
+    fb.step(cue_s, b, at_hover, others_vel_ned_mps=moving)
+    later = fb.step(cue_s + 2.0, b, at_hover, others_vel_ned_mps=moving).slot_ned_m
+    ramp_m = 0.5 * plan.accel_mps2 * (2.0 + CUE_LAG_S) ** 2
+    assert later is not None and float(np.linalg.norm(later - _slot_at(plan, off, s_hover + ramp_m))) < 0.1
