@@ -11,7 +11,9 @@ A channel is advertised with its first message. Like a latched ROS topic, a clie
 subscribes later gets the newest message of the channel at once (and, for the 3D scene,
 also its first one, the only one that holds the planned path), so a client that connects
 mid-trial still sees the current mission phase, the last event and the whole scene. The
-server also broadcasts the sim time (the protocol's `time` capability), the clock the app
+scene's first message is also sent again every `FIRST_REPEAT_NS` of sim time: a client that
+fell behind early (a busy machine, a backlog over its bound) lost it with the oldest messages,
+and without it the app has no path to draw. The server also broadcasts the sim time (the protocol's `time` capability), the clock the app
 then shows.
 """
 
@@ -37,6 +39,7 @@ DEFAULT_PORT = 8765  # the Foxglove app's default for a WebSocket connection
 DEFAULT_ADDRESS = f"{DEFAULT_HOST}:{DEFAULT_PORT}"
 KEEP_FIRST_TOPICS = frozenset({"/formation"})  # first scene: the planned path, sent once
 TIME_PERIOD_NS = s_to_ns(0.05)  # sim time between two `time` broadcasts
+FIRST_REPEAT_NS = s_to_ns(2.0)  # sim time between two repeats of the latched first scene
 BACKLOG_MESSAGES = 1024  # per client; the oldest are dropped beyond it
 STOP_WAIT_S = 2.0
 
@@ -111,6 +114,7 @@ class LiveStream:
         self._first: dict[int, tuple[int, bytes]] = {}
         self._replay: queue.SimpleQueue[int] = queue.SimpleQueue()
         self._next_time_ns = 0
+        self._next_first_ns = 0
         self.published = 0
         self.replayed = 0
 
@@ -197,6 +201,12 @@ class LiveStream:
         if t_ns >= self._next_time_ns:
             self._server.broadcast_time(t_ns)
             self._next_time_ns = t_ns + TIME_PERIOD_NS
+        if t_ns >= self._next_first_ns:
+            for fcid, (t0_ns, first) in self._first.items():
+                if fcid != cid:  # the first scene itself was just sent
+                    self._channels[fcid].log(first, log_time=t0_ns)
+                    self.replayed += 1
+            self._next_first_ns = t_ns + FIRST_REPEAT_NS
 
     def subscribed(self, foxglove_channel_id: int) -> None:
         """A client subscribed (server thread): replay that channel's latched messages soon."""

@@ -194,8 +194,9 @@ def test_live_stream_carries_every_advertised_topic_as_logged(live_trial: LiveTr
     assert len(truth_times) > 100 and truth_times == sorted(truth_times)
     # The 3D scene: one entity per vehicle and per follower's slot, and the planned path
     # (sent once, at the start) replayed to this client that subscribed later.
-    scenes = [json.loads(d) for _, d in seen.messages[topics["/formation"]]]
-    ids = [{e["id"] for e in s["entities"]} for s in scenes]
+    # (sent at the start, and again every 2 s of sim time for a client that fell behind)
+    scenes = sorted(seen.messages[topics["/formation"]])  # by log time: the repeats are of the first
+    ids = [{e["id"] for e in json.loads(d)["entities"]} for _, d in scenes]
     assert any("planned_path" in i for i in ids)
     assert {f"uav{k}" for k in range(n)} | {f"slot{k}" for k in range(1, n)} <= ids[-1]
     # Sim time as the server's clock: increasing, within the trial's log time.

@@ -28,6 +28,7 @@ from fieldbci.headless.runner import run_headless
 from fieldbci.mission import Mission, parse_mission
 from fieldbci.scoring import score_log
 from fieldbci.scoring.faults import fault_event_sequence
+from fieldbci.scoring.trial import score_data
 from fieldbci.telemetry import FlightLog, read_log
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
@@ -358,3 +359,50 @@ def test_a_dead_master_sends_every_follower_home(tmp_path: Path) -> None:
         score = score_log(path)
         assert not score["complete"] and score["separation_violations"] == 0 and score["min_separation_m"] >= 1.5
         assert score["faults"][0]["outcome"] == {"0": "crashed"}
+
+
+def test_a_follower_deaf_through_a_hovers_end_leaves_it_with_the_formation_in_sitl(tmp_path: Path) -> None:
+    """The headless test of the same name, through the real stack: follower 1 deaf for 8 s from
+    the start of hover 0 (swarm.link_timeout_s 1 s) holds its hover slot while the master hovers,
+    sees the other followers (their telemetry) leave with the master and flies the plan on with
+    them; headless and SITL give the same event sequence."""
+    spec = yaml.safe_load((MISSIONS / "tiny.yaml").read_text())
+    spec["path"]["spiral"]["turns"] = 1.0
+    spec["swarm"]["link_timeout_s"] = 1.0
+    spec["faults"] = [{"kind": "radio_blackout", "vehicle": 1, "at_hover": 0, "duration_s": 8.0}]
+    mission = parse_mission(yaml.safe_dump(spec), source="tiny, one turn + blackout over hover 0's end")
+    sitl_log, hl_log = tmp_path / "sitl.mcap", tmp_path / "headless.mcap"
+
+    async def main() -> TrialResult:
+        async with Trial(mission, policy=BroadcastFollower(), speed=math.inf, seed=0, base_port=0,
+                         log_path=sitl_log) as trial:
+            return await trial.run()
+
+    result = asyncio.run(main())
+    assert result.completed and result.failures == [], result.summary()
+    log = FlightLog.create(hl_log, mission=mission, seed=0, speed=0.0, source="sim")
+    try:
+        assert run_headless(mission, follower_policy=BroadcastFollower(), seed=0, log=log).completed
+    finally:
+        log.close()
+    seqs = []
+    for path in (sitl_log, hl_log):
+        data = read_log(path)
+        head = fault_event_sequence(data)[:4]
+        assert [(k, kind) for _, k, kind in head] == [(1, "fault_start"), (1, "link_timeout"), (1, "fault_end"),
+                                                      (1, "link_regained")], head
+        t0, t_hold, t_end, _ = (t for t, _, _ in head)
+        seqs.append([round(t - t0, 3) for t, _, _ in head])
+        score = score_log(path)
+        hover_end_s = score["phases_s"]["hovers"][0][1]
+        assert t_hold < hover_end_s < t_end - 2.0  # the master left while follower 1 was deaf
+        _, series = score_data(data, with_series=True)
+        assert series is not None
+        t_s = series.t_ns / 1e9
+        gone = (t_s > hover_end_s) & (t_s <= t_end)
+        assert gone.sum() > 20
+        # It kept up with its slot, which ran about 8 m on from the hover by the blackout's end at
+        # the plan's 1.5 m/s^2 (a follower holding at the hover point would be that far off it).
+        assert float(series.error_m[gone, 0].max()) < 3.0
+        assert score["separation_violations"] == 0 and score["min_separation_m"] >= 1.5
+    assert seqs[0] == pytest.approx(seqs[1], abs=0.3), seqs
