@@ -45,12 +45,18 @@ class Client:
     channels: dict[int, dict[str, Any]] = field(default_factory=dict)
     messages: dict[int, list[tuple[int, bytes]]] = field(default_factory=dict)
     times_ns: list[int] = field(default_factory=list)
+    status: list[dict[str, Any]] = field(default_factory=list)  # the server's status messages (errors)
     error: str = ""
 
 
-def _subscribe(ws: ClientConnection, channels: list[dict[str, Any]]) -> None:
-    subs = [{"id": ch["id"], "channelId": ch["id"]} for ch in channels]  # subscription id = channel id
-    ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+def _subscribe(ws: ClientConnection, channels: list[dict[str, Any]], done: set[int]) -> None:
+    """Subscribe to the channels not subscribed yet: a channel advertised again (a client that
+    connects while channels are being created may be told of one twice) must not be subscribed
+    twice, which the server refuses (a subscription id in use), as the Foxglove app does not."""
+    subs = [{"id": ch["id"], "channelId": ch["id"]} for ch in channels if ch["id"] not in done]  # id = channel id
+    done.update(ch["id"] for ch in channels)
+    if subs:
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
 
 
 def _read_all(url: str, seen: Client) -> None:
@@ -58,6 +64,7 @@ def _read_all(url: str, seen: Client) -> None:
     try:
         with connect(url, subprotocols=SUBPROTOCOLS, open_timeout=20) as ws:  # type: ignore[arg-type]
             seen.subprotocol = ws.subprotocol
+            subscribed: set[int] = set()
             deadline = time.monotonic() + TRIAL_TIMEOUT_S
             while time.monotonic() < deadline:
                 try:
@@ -68,10 +75,12 @@ def _read_all(url: str, seen: Client) -> None:
                     msg = json.loads(frame)
                     if msg["op"] == "serverInfo":
                         seen.server_info = msg
+                    elif msg["op"] == "status":
+                        seen.status.append(msg)
                     elif msg["op"] == "advertise":
                         for ch in msg["channels"]:
                             seen.channels[ch["id"]] = ch
-                        _subscribe(ws, msg["channels"])
+                        _subscribe(ws, msg["channels"], subscribed)
                 elif frame[0] == 1:  # message data: subscription id, log time, payload
                     sub, t_ns = struct.unpack_from("<IQ", frame, 1)
                     seen.messages.setdefault(sub, []).append((t_ns, bytes(frame[13:])))
@@ -87,11 +96,12 @@ def _stall(url: str, stop: threading.Event, subscribed: list[str]) -> None:
     # close_timeout: the server is gone by the time this closes, no need to wait for its answer
     with connect(url, subprotocols=SUBPROTOCOLS, open_timeout=20, close_timeout=1) as ws:  # type: ignore[arg-type]
         deadline = time.monotonic() + 120
+        done: set[int] = set()
         while not {"/uav0/truth", "/uav3/setpoint", "/radio"} <= set(subscribed) and time.monotonic() < deadline:
             frame = ws.recv(timeout=30)
             if isinstance(frame, str) and json.loads(frame)["op"] == "advertise":
                 channels = json.loads(frame)["channels"]
-                _subscribe(ws, channels)
+                _subscribe(ws, channels, done)
                 subscribed.extend(ch["topic"] for ch in channels)
         stop.wait(TRIAL_TIMEOUT_S)
 
@@ -182,7 +192,7 @@ def test_live_stream_carries_every_advertised_topic_as_logged(live_trial: LiveTr
     assert expected <= set(topics), expected - set(topics)
     # At least one message of each advertised topic, each under the schema the log declares.
     empty = sorted(ch["topic"] for cid, ch in seen.channels.items() if not seen.messages.get(cid))
-    assert empty == [], empty
+    assert empty == [], (empty, seen.status[:5])
     for cid, ch in seen.channels.items():
         assert ch["encoding"] == "json" and ch["schemaEncoding"] == "jsonschema"
         assert ch["schemaName"] == t.log_schemas[ch["topic"]], ch["topic"]
