@@ -65,6 +65,8 @@ def _read_all(url: str, seen: Client) -> None:
         with connect(url, subprotocols=SUBPROTOCOLS, open_timeout=20) as ws:  # type: ignore[arg-type]
             seen.subprotocol = ws.subprotocol
             subscribed: set[int] = set()
+            retries: dict[int, int] = {}
+            due: dict[int, float] = {}  # channel id -> when to subscribe to it again
             deadline = time.monotonic() + TRIAL_TIMEOUT_S
             while time.monotonic() < deadline:
                 try:
@@ -77,6 +79,15 @@ def _read_all(url: str, seen: Client) -> None:
                         seen.server_info = msg
                     elif msg["op"] == "status":
                         seen.status.append(msg)
+                        # "Unknown channel ID: N" for a channel it had just advertised (seen under
+                        # load, a client connecting while channels are created): ask again shortly,
+                        # as a client that wants the channel would.
+                        m = re.match(r"Unknown channel ID: (\d+)", str(msg.get("message", "")))
+                        if m and int(m.group(1)) in seen.channels and retries.get(int(m.group(1)), 0) < 5:
+                            cid = int(m.group(1))
+                            retries[cid] = retries.get(cid, 0) + 1
+                            subscribed.discard(cid)
+                            due[cid] = time.monotonic() + 0.2
                     elif msg["op"] == "advertise":
                         for ch in msg["channels"]:
                             seen.channels[ch["id"]] = ch
@@ -86,6 +97,9 @@ def _read_all(url: str, seen: Client) -> None:
                     seen.messages.setdefault(sub, []).append((t_ns, bytes(frame[13:])))
                 elif frame[0] == 2:  # time
                     seen.times_ns.append(struct.unpack_from("<Q", frame, 1)[0])
+                for cid in [c for c, t in due.items() if t <= time.monotonic()]:
+                    del due[cid]
+                    _subscribe(ws, [seen.channels[cid]], subscribed)
     except Exception as exc:  # reported by the test, not lost in the thread
         seen.error = repr(exc)
 

@@ -70,7 +70,10 @@ def test_same_seed_same_trial(tmp_path: Path) -> None:
 def test_without_lockstep_the_world_keeps_the_wall_clock(tmp_path: Path) -> None:
     """`--no-lockstep`: the path before lockstep still flies the mission, at the speed asked."""
     result, score = _fly(tmp_path, 0, "thread", lockstep=False, speed=5.0)
-    assert score["complete"] and 4.0 < result.realtime_factor <= 5.1, result.realtime_factor
+    # The wall clock paces it: never faster than asked. How close to 5x it gets depends on the
+    # machine's load (4.9x idle, 3.8x beside the rest of the suite): that is `bench trial`'s
+    # figure, not a test's; here only that it ran sped up at all.
+    assert score["complete"] and 1.0 < result.realtime_factor <= 5.1, result.realtime_factor
     assert read_log(tmp_path / "seed0-thread.mcap").info["lockstep"] == "false"
 
 
