@@ -156,8 +156,11 @@ class FollowerController:
         assert self.fallback is not None and view.pos_ned_m is not None
         go_ns = view.cruise_start_ns
         since_go_s = None if go_ns is None or t < go_ns else ns_to_s(t - go_ns)
+        # The others' velocities only where the fallback flies (its departure cue in a hover).
+        others = (self.fleet.other_followers_velocities(self.k) if view.broadcast_age_s > self.fallback.timeout_s
+                  else None)
         step = self.fallback.step(view.broadcast_age_s, view.last_broadcast, np.asarray(view.pos_ned_m), since_go_s,
-                                  self.fleet.other_followers_velocities(self.k))
+                                  others)
         if step.event is not None:
             self.fleet.log.event(t, self.k, step.event, step.message, "warning" if step.event == "link_timeout" else "info")
         if step.vel_ned_mps is None:

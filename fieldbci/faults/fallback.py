@@ -125,7 +125,11 @@ class SlotHoldFallback:
                  ) -> tuple[NDArray[np.float64], float, float, NDArray[np.float64]]:
         """(master position, heading, heading rate, velocity) `age_s` after broadcast `b`, by the plan
         (held where it was without a plan, or without a plan point before the go)."""
-        eff = self._effective(b, age_s, since_go_s)
+        return self._estimate(b, self._effective(b, age_s, since_go_s))
+
+    def _estimate(self, b: MasterBroadcast, eff: tuple[MasterBroadcast, float] | None,
+                  ) -> tuple[NDArray[np.float64], float, float, NDArray[np.float64]]:
+        """`estimate` from `_effective`'s answer `eff` for broadcast `b`."""
         if eff is None:
             return np.array(b.pos_ned_m, dtype=np.float64), float(b.yaw_rad), 0.0, np.zeros(3)
         p = self._predict(*eff)
@@ -178,7 +182,7 @@ class SlotHoldFallback:
         eff = self._effective(newest, age_s, since_go_s)
         if eff is not None:
             self._watch_departure(eff[0], eff[1], others_vel_ned_mps)
-        m_pos, m_yaw, m_rate, m_vel = self.estimate(newest, age_s, since_go_s)
+        m_pos, m_yaw, m_rate, m_vel = self._estimate(newest, eff)
         slot = slot_positions_ned(m_pos, m_yaw, self.offset_frd_m)[0]
         vel = expert_follower_velocity(m_pos[None], np.array([m_yaw]), np.array([m_rate]), m_vel[None],
                                        np.asarray(own_pos_ned_m, dtype=np.float64).reshape(1, 1, 3),

@@ -108,17 +108,21 @@ class HeadlessFaults:
         holds: dict[int, Any] = {}
         go_ns = self.trial.cruise_start_ns
         since_go_s = None if go_ns is None or t_ns < go_ns else ns_to_s(t_ns - go_ns)
-        # What the ground station's telemetry says of the followers' velocities (the fallback's
-        # departure cue in a hover; never the master's, which would be the radio it lost).
-        vel_est = self.trial.nav.velocity(self.trial.state.vel_ned_mps) if self.fallbacks else None
+        vel_est: NDArray[np.float64] | None = None
         for i, fb in enumerate(self.fallbacks):
             if i + 1 in self.out:  # out of the formation: its controller stopped (as SITL's does)
                 continue
             b = latest[i]
             age = float("inf") if b is None else ns_to_s(t_ns - b.t_sent_ns)
-            others = [j for j in range(1, len(self.fallbacks) + 1) if j != i + 1 and j not in self.out]
-            assert vel_est is not None
-            step = fb.step(age, b, est_ned_m[i + 1], since_go_s, vel_est[others])
+            others_vel = None
+            if age > fb.timeout_s:  # the fallback flies: it needs the others' velocities
+                # What the ground station's telemetry says of the other followers (the departure
+                # cue in a hover; never the master's, which would be the radio it lost).
+                if vel_est is None:
+                    vel_est = self.trial.nav.velocity(self.trial.state.vel_ned_mps)
+                others = [j for j in range(1, len(self.fallbacks) + 1) if j != i + 1 and j not in self.out]
+                others_vel = vel_est[others]
+            step = fb.step(age, b, est_ned_m[i + 1], since_go_s, others_vel)
             if step.event is not None:
                 self.trial.event(i + 1, step.event, step.message, "warning" if step.event == "link_timeout" else "info")
             if step.vel_ned_mps is not None:

@@ -165,20 +165,14 @@ def test_a_wind_gust_pushes_every_vehicle_and_the_controllers_recover(tmp_path: 
         assert 0.05 < during.max() < 1.0, (k, during.max())  # blown downwind, held against it
 
 
-def test_a_follower_without_broadcasts_in_the_cruise_keeps_up_with_the_flight_plan(tmp_path: Path) -> None:
-    """Follower 1 hears nothing for 5 s from 1.5 s into the cruise (swarm.link_timeout_s 1 s): the
-    fallback flies it to where the flight plan puts its slot, so it keeps up with the master
-    (about 30 m on by the end) instead of waiting where the slot was at the timeout, and rejoins
-    when broadcasts return; nobody comes within the minimum separation."""
+def _fly_deaf_follower_1(tmp_path: Path, spec: dict[str, Any], source: str) -> tuple[Any, list[float]]:
+    """Fly `spec` (a tiny variant with follower 1 blacked out, swarm.link_timeout_s 1 s) headless with
+    the broadcast-fed law; (its log, the times of the fault's start, the hold, its end and the
+    rejoin), checking that those four records come first, in that order."""
     from test_runner import BroadcastFollower
 
-    spec = yaml.safe_load((REPO / "missions" / "tiny.yaml").read_text())
-    spec["path"]["spiral"]["turns"] = 1.0  # a first leg of about 14 s
-    spec["path"]["hover_points"] = [{"at": 0.5, "hover_s": 2.0}, {"at": 1.0, "hover_s": 2.0}]
-    spec["swarm"]["link_timeout_s"] = 1.0
-    spec["faults"] = [{"kind": "radio_blackout", "vehicle": 1, "at_s": 18.0, "duration_s": 5.0}]
-    mission = parse_mission(yaml.safe_dump(spec), source="tiny, one turn + blackout in the cruise")
-    path = tmp_path / "cruise_blackout.mcap"
+    mission = parse_mission(yaml.safe_dump(spec), source=source)
+    path = tmp_path / "blackout.mcap"
     log = FlightLog.create(path, mission=mission, seed=0, speed=0.0, source="sim")
     try:
         assert run_headless(mission, follower_policy=BroadcastFollower(), seed=0, log=log).completed
@@ -188,7 +182,20 @@ def test_a_follower_without_broadcasts_in_the_cruise_keeps_up_with_the_flight_pl
     seq = fault_event_sequence(data)
     assert [(k, kind) for _, k, kind in seq[:4]] == [(1, "fault_start"), (1, "link_timeout"), (1, "fault_end"),
                                                      (1, "link_regained")], seq
-    t_start, t_hold, t_end, t_back = (t for t, _, _ in seq[:4])
+    return data, [t for t, _, _ in seq[:4]]
+
+
+def test_a_follower_without_broadcasts_in_the_cruise_keeps_up_with_the_flight_plan(tmp_path: Path) -> None:
+    """Follower 1 hears nothing for 5 s from 1.5 s into the cruise (swarm.link_timeout_s 1 s): the
+    fallback flies it to where the flight plan puts its slot, so it keeps up with the master
+    (about 30 m on by the end) instead of waiting where the slot was at the timeout, and rejoins
+    when broadcasts return; nobody comes within the minimum separation."""
+    spec = yaml.safe_load((REPO / "missions" / "tiny.yaml").read_text())
+    spec["path"]["spiral"]["turns"] = 1.0  # a first leg of about 14 s
+    spec["path"]["hover_points"] = [{"at": 0.5, "hover_s": 2.0}, {"at": 1.0, "hover_s": 2.0}]
+    spec["swarm"]["link_timeout_s"] = 1.0
+    spec["faults"] = [{"kind": "radio_blackout", "vehicle": 1, "at_s": 18.0, "duration_s": 5.0}]
+    data, (t_start, t_hold, t_end, t_back) = _fly_deaf_follower_1(tmp_path, spec, "tiny, one turn + blackout in the cruise")
     score, series = score_data(data, with_series=True)
     assert series is not None and t_start > score["phases_s"]["cruise_start"] + 1.0  # in the cruise
     assert score["phases_s"]["hovers"][0][0] > t_end + 2.0  # and the whole outage before hover 0
@@ -256,24 +263,11 @@ def test_a_follower_deaf_through_a_hovers_end_leaves_it_with_the_formation(tmp_p
     fallback holds its hover slot while the master hovers, and when the master leaves (heard by the
     others, whose departure along the path it sees) it flies the plan on with them, instead of
     holding until the settle timeout (10 s here) while the master flies off."""
-    from test_runner import BroadcastFollower
-
     spec = yaml.safe_load((REPO / "missions" / "tiny.yaml").read_text())
     spec["path"]["spiral"]["turns"] = 1.0
     spec["swarm"]["link_timeout_s"] = 1.0
     spec["faults"] = [{"kind": "radio_blackout", "vehicle": 1, "at_hover": 0, "duration_s": 8.0}]
-    mission = parse_mission(yaml.safe_dump(spec), source="tiny, one turn + blackout over hover 0's end")
-    path = tmp_path / "hover_blackout.mcap"
-    log = FlightLog.create(path, mission=mission, seed=0, speed=0.0, source="sim")
-    try:
-        assert run_headless(mission, follower_policy=BroadcastFollower(), seed=0, log=log).completed
-    finally:
-        log.close()
-    data = read_log(path)
-    seq = fault_event_sequence(data)
-    assert [(k, kind) for _, k, kind in seq[:4]] == [(1, "fault_start"), (1, "link_timeout"), (1, "fault_end"),
-                                                     (1, "link_regained")], seq
-    _, t_hold, t_end, _ = (t for t, _, _ in seq[:4])
+    data, (_, t_hold, t_end, _) = _fly_deaf_follower_1(tmp_path, spec, "tiny, one turn + blackout over hover 0's end")
     score, series = score_data(data, with_series=True)
     assert series is not None
     hover_end_s = score["phases_s"]["hovers"][0][1]
