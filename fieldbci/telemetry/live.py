@@ -7,7 +7,11 @@ foxglove-sdk's (Rust, its own threads); `publish()` only hands bytes to it, and 
 has a bounded backlog whose oldest messages are dropped when the client does not keep up,
 so a slow or dead client loses messages, never the trial its time.
 
-A channel is advertised with its first message. Like a latched ROS topic, a client that
+Every channel of the log is advertised when the stream is teed to it, before the server's
+address is announced, as the MCAP file declares every channel in its summary: a client never
+connects while channels are still being created (foxglove-sdk answered such a client's
+subscription to a channel it had just advertised with "Unknown channel ID"), and a topic with no
+message yet is still listed. Like a latched ROS topic, a client that
 subscribes later gets the newest message of the channel at once (and, for the 3D scene,
 also its first one, the only one that holds the planned path), so a client that connects
 mid-trial still sees the current mission phase, the last event and the whole scene. The
@@ -148,7 +152,7 @@ class LiveStream:
             reason = str(exc).removeprefix("FoxgloveError: ")
             raise FieldbciError(f"--live: cannot listen on {self.host}:{self.requested_port}: {reason}") from None
         self._port = int(self._server.port)
-        log.info("live: Foxglove WebSocket server on %s", self.url)
+        log.debug("live: bound %s; its address is announced once the log's channels are advertised", self.url)
         return self
 
     def stop(self) -> None:
@@ -166,7 +170,8 @@ class LiveStream:
 
     # ---- the flight log's side (its writer thread) ------------------------------------------
     def declare(self, channels: dict[str, int]) -> None:
-        """The log's channel id of each topic; a topic is advertised with its first message."""
+        """The log's channel id of each topic: every one is advertised now, then the address is
+        announced (a client that reads it finds the whole channel list at once)."""
         for topic, cid in channels.items():
             parts = topic.split("/")  # "/uav{k}/<name>" or a trial topic
             if topic in TRIAL_TOPICS:
@@ -174,6 +179,12 @@ class LiveStream:
             else:
                 (schema_name, schema), meta = VEHICLE_TOPICS[parts[2]], {"vehicle": parts[1].removeprefix("uav")}
             self._topics[cid] = _Topic(topic, schema_name, schema_bytes(schema), meta)
+        if self._server is None:
+            return
+        for cid in self._topics:
+            if cid not in self._channels:
+                self._advertise(cid)
+        log.info("live: %d channels advertised on %s", len(self._channels), self.url)
 
     def publish(self, cid: int, t_ns: int, data: bytes) -> None:
         """One message as the log wrote it: `data` its JSON bytes, `t_ns` its log time. Never
@@ -189,10 +200,10 @@ class LiveStream:
     def _publish(self, cid: int, t_ns: int, data: bytes) -> None:
         assert self._server is not None
         ch = self._channels.get(cid)
-        if ch is None:
+        if ch is None:  # declared while the server was not started: advertised with its first message
             ch = self._advertise(cid)
-            if self._topics[cid].name in KEEP_FIRST_TOPICS:
-                self._first[cid] = (t_ns, data)
+        if cid not in self._newest and self._topics[cid].name in KEEP_FIRST_TOPICS:
+            self._first[cid] = (t_ns, data)
         while not self._replay.empty():  # before this message: a replay is of older ones
             self._replay_channel(self._replay.get_nowait())
         ch.log(data, log_time=t_ns)

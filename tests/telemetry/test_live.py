@@ -204,8 +204,13 @@ def test_live_stream_carries_every_advertised_topic_as_logged(live_trial: LiveTr
     n = 4  # tiny: the master and 3 followers
     expected = {*TRIAL_TOPICS, *(f"/uav{k}/{name}" for k in range(n) for name in ("truth", "location", "setpoint"))}
     assert expected <= set(topics), expected - set(topics)
-    # At least one message of each advertised topic, each under the schema the log declares.
-    empty = sorted(ch["topic"] for cid, ch in seen.channels.items() if not seen.messages.get(cid))
+    # Every channel of the log is advertised (at once, before the address is printed), as the
+    # MCAP summary declares them, including topics with no message in this trial.
+    assert set(topics) == set(t.log_schemas), set(topics) ^ set(t.log_schemas)
+    assert all(t.log_messages[name] for name in expected), [n for n in expected if not t.log_messages[n]]
+    # At least one message of each topic the log holds messages of, under the schema the log declares.
+    empty = sorted(ch["topic"] for cid, ch in seen.channels.items()
+                   if t.log_messages.get(ch["topic"]) and not seen.messages.get(cid))
     assert empty == [], (empty, seen.status[:5])
     for cid, ch in seen.channels.items():
         assert ch["encoding"] == "json" and ch["schemaEncoding"] == "jsonschema"
