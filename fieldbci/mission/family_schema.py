@@ -5,11 +5,13 @@ mission. Every numeric field takes a fixed value, `{min, max}` (uniform; `log: t
 log-uniform) or `{choice: [...]}` (see `fieldbci.mission.dist`). Defaults are the mission
 defaults (DESIGN.md), fixed. What is not a mission field: `swarm.slots` (the slot set a
 formation is drawn from), `path.hover_points` (how many, where, how long), the wind as speed
-and direction, `radio.loss_at_slot` (a constraint, not a draw) and `generator`.
+and direction, `radio.loss_at_slot` (a constraint, not a draw), `generator`, and
+`swarm.link_timeout_s` (a setting of how the swarm is flown: a plain number, copied, never drawn).
 """
 
 from __future__ import annotations
 
+import math
 from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, PlainValidator, model_validator
@@ -30,6 +32,17 @@ Real = Annotated[Dist, PlainValidator(number())]
 Bool = Annotated[Dist, PlainValidator(options((True, False), "true/false"))]
 
 
+def _setting_s(value: object) -> float | None:
+    """A setting of how the swarm flies (seconds > 0), never a distribution."""
+    if value is None:
+        return None
+    if isinstance(value, dict | list):
+        raise ValueError("a plain number of seconds (a setting copied into every mission, not drawn)")
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+        raise ValueError(f"must be a number of seconds > 0, got {value!r}")
+    return float(value)
+
+
 class FStrict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
 
@@ -40,6 +53,9 @@ class FSwarm(FStrict):
     slots: tuple[SlotName, ...] = tuple(SLOT_OFFSETS_FRD)  # type: ignore[arg-type]
     slot_spacing_m: Pos = Dist.fixed(3.0)
     min_separation_m: Pos = Dist.fixed(1.5)
+    # How the swarm is flown, not a condition drawn: a plain number copied into every mission
+    # (the followers' link-loss fallback, `swarm.link_timeout_s`); None: missions have none.
+    link_timeout_s: Annotated[float | None, PlainValidator(_setting_s)] = None
 
     @model_validator(mode="after")
     def _slot_set(self) -> FSwarm:

@@ -3,9 +3,9 @@
 - Offboard setpoint loss: in OFFBOARD, no valid setpoint for COM_OF_LOSS_T of wall time (of
   sim time in lockstep, as PX4's clock is then) -> COM_OBL_RC_ACT (hold by default).
 - Ground-station heartbeat loss: once a GCS was heard, none for COM_DL_LOSS_T wall seconds
-  while flying -> NAV_DLL_ACT (RTL by default). A scripted `gcs_link_loss` fault is also timed
-  on the vehicle's own clock (sim time), so a lockstep trial reacts at the same sim time in
-  every run, as PX4 SITL in lockstep does.
+  while flying -> NAV_DLL_ACT (RTL by default). A scripted `gcs_link_loss` fault is timed on
+  the vehicle's own clock (sim time) only, so a lockstep trial reacts at the same sim time in
+  every run, however slow the machine, as PX4 SITL in lockstep does.
 - Geofence: farther than GF_MAX_HOR_DIST from home or higher than GF_MAX_VER_DIST ->
   GF_ACTION (the mission's `geofence.action`: hold or RTL).
 - Battery: at BAT_LOW_THR -> RTL, at BAT_CRIT_THR -> land (COM_LOW_BAT_ACT = 1).
@@ -55,7 +55,10 @@ def check_wall(v: VehicleState, out: Outbox) -> None:
     if not v.sim_clock_failsafes:
         _offboard_loss(v, out)
         _preflight_disarm(v, out, now - v.armed_wall_s)
-    if v.gcs_heartbeat_wall_s is not None:
+    # A scripted link cut is timed on the sim clock alone (`check_sim`): on a machine slower than
+    # the world's speed the wall clock would run ahead of it and fire the failsafe early (9.1 s
+    # of sim time after the cut instead of 10 seen in lockstep under load), a different run.
+    if v.gcs_heartbeat_wall_s is not None and v.link_cut_t_ns is None:
         _link_loss(v, out, now - v.gcs_heartbeat_wall_s)
 
 

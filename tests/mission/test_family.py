@@ -79,6 +79,25 @@ def test_same_seed_same_bytes_other_seed_other_bytes(tmp_path: Path) -> None:
     assert "name: spiral_5-s21-000\n" in a[0] and "seed 21" in a[0]
 
 
+def test_a_family_link_timeout_is_copied_into_every_mission_and_draws_nothing(tmp_path: Path) -> None:
+    """`swarm.link_timeout_s` in a family is how the swarm is flown (the link-loss fallback), not a
+    condition: every mission carries it, and the same seed draws the very same missions with or
+    without it (no random draw is spent on it)."""
+    data = yaml.safe_load((FAMILIES / "spiral_8.yaml").read_text())
+    with_lt = {**data, "swarm": {**data["swarm"], "link_timeout_s": 1.5}}
+    without = {**data, "swarm": {k: v for k, v in data["swarm"].items() if k != "link_timeout_s"}}
+    (tmp_path / "with.yaml").write_text(yaml.safe_dump(with_lt))
+    (tmp_path / "without.yaml").write_text(yaml.safe_dump(without))
+    a = list(generate_missions(tmp_path / "with.yaml", 6, 5))
+    b = list(generate_missions(tmp_path / "without.yaml", 6, 5))
+    assert [m.swarm.link_timeout_s for m in a] == [1.5] * 6
+    assert [m.swarm.link_timeout_s for m in b] == [None] * 6
+    assert "link_timeout_s" not in b[0].yaml_text and "link_timeout_s: 1.5" in a[0].yaml_text
+    for x, y in zip(a, b, strict=True):
+        cleared = x.spec.model_copy(update={"swarm": x.swarm.model_copy(update={"link_timeout_s": None})})
+        assert cleared == y.spec
+
+
 def test_cli_writes_the_same_bytes_as_the_api(tmp_path: Path) -> None:
     assert main(["missions", "generate", str(TINY), "--n", "4", "--seed", "9", "--out", str(tmp_path)]) == 0
     texts = [m.yaml_text for m in generate_missions(TINY, 4, 9)]
@@ -163,6 +182,8 @@ BAD = [
     ("loss range upside down", "radio.loss_at_slot", {"min": 0.7, "max": 0.2}, "radio.loss_at_slot.min: 0.7 is above max 0.2"),
     ("bad placement", "path.hover_points", {"count": 2, "placement": "clustered"}, "path.hover_points.placement: must be one of"),
     ("empty slot set", "swarm.slots", [], "swarm.slots: empty slot set"),
+    ("drawn link timeout", "swarm.link_timeout_s", {"min": 1.0, "max": 3.0}, "swarm.link_timeout_s: a plain number"),
+    ("negative link timeout", "swarm.link_timeout_s", -2.0, "swarm.link_timeout_s: must be a number of seconds > 0"),
 ]
 
 

@@ -64,6 +64,39 @@ def test_offboard_loss_and_preflight_disarm_count_sim_time_in_lockstep() -> None
     assert not s2.armed
 
 
+def test_a_scripted_link_cut_is_timed_on_sim_time_even_when_the_wall_clock_runs_ahead() -> None:
+    """A gcs_link_loss fault on a machine slower than the world: 11 s of wall time pass while
+    only 9.9 s of sim time do; the failsafe fires at COM_DL_LOSS_T (10 s) of sim time, not early
+    on the wall clock (seen in the full suite: 9.1 s of sim time after the cut)."""
+    b = Bench()
+    s = b.v.state
+    s.sim_clock_failsafes = True
+    assert b.cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == M.MAV_RESULT_ACCEPTED
+    s.has_taken_off = True
+    s.gcs_heartbeat_wall_s = b.now  # a ground station was heard, then the link is cut
+    cut_ns = s.t_ns
+    s.link_cut_t_ns = cut_ns
+    s.now_wall_s = b.now + 11.0
+    failsafe.check_wall(s, b.v.out)
+    s.t_ns = cut_ns + s_to_ns(9.9)
+    failsafe.check_sim(s, b.v.out)
+    assert not s.failsafe.dll and not any("GCS link loss" in m for _, m in b.events)
+    s.t_ns = cut_ns + s_to_ns(10.1)
+    failsafe.check_sim(s, b.v.out)
+    assert s.failsafe.dll and s.mode is FlightMode.AUTO_RTL
+    assert [m for k, m in b.events if k == "failsafe" and "GCS link loss" in m] == \
+        ["GCS link loss: no ground-station heartbeat for 10.1 s -> AUTO_RTL"]
+    # Without a scripted cut the heartbeat timer is the wall clock's, as before.
+    b2 = Bench()
+    s2 = b2.v.state
+    assert b2.cmd(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == M.MAV_RESULT_ACCEPTED
+    s2.has_taken_off = True
+    s2.gcs_heartbeat_wall_s = b2.now
+    s2.now_wall_s = b2.now + 10.5
+    failsafe.check_wall(s2, b2.v.out)
+    assert s2.failsafe.dll
+
+
 def _messages(conn: mavutil.mavfile, until: float, stop: object) -> list[object]:
     out: list[object] = []
     while time.monotonic() < until:
