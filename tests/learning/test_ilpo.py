@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import numpy as np
+import pytest
 import torch
 
+from fieldbci.errors import FieldbciError
 from fieldbci.learning.algos import TRAINERS
 from fieldbci.learning.algos.ilpo import IlpoActor, IlpoTrainer
 from fieldbci.learning.demos import generate_demos
@@ -58,6 +61,23 @@ def test_continuous_remap_round_trips_and_old_specs_keep_primitives() -> None:
     old = IlpoActor(25, n_latent=5, hidden=16).spec()
     old.pop("remap")  # a checkpoint written before the continuous remap
     assert build_actor(old).remap_kind == "primitives"
+
+
+@pytest.mark.parametrize("obs", ["plan_cmd", "raw"])
+def test_ilpo_takes_every_layout_with_the_master_command_and_refuses_raw(obs: str) -> None:
+    """Its primitives are offsets from the master command: plan_cmd (the command predicted along
+    the flight plan, same features) trains; raw (no command) is a clear error naming the layouts."""
+    mission = load_mission("missions/tiny.yaml")
+    cfg = EnvConfig(n_envs=4, horizon_steps=40, seed=1, obs=obs)
+    demos = generate_demos(mission, 4, env_config=cfg, seed=1)
+    env = FormationEnv(mission, cfg)
+    if obs == "raw":
+        with pytest.raises(FieldbciError, match="master command .*engineered, plan, plan_cmd.*not 'raw'"):
+            IlpoTrainer(env=env, demos=demos, config={"latent_steps": 5}, seed=0)
+        return
+    tr = IlpoTrainer(env=env, demos=demos, config={"latent_steps": 20}, seed=0)
+    hist = tr.train(160)
+    assert hist[-1]["env_steps"] >= 160 and np.isfinite(hist[0]["latent_min_loss"])
 
 
 def test_ilpo_actor_round_trips_through_its_spec() -> None:

@@ -37,7 +37,7 @@ from fieldbci.errors import FieldbciError
 from fieldbci.learning.algos import register_trainer
 from fieldbci.learning.config import LearnerConfig, parse_config
 from fieldbci.learning.nets import ObsNormalizer, register_actor
-from fieldbci.learning.obs import OBS_LAYOUT
+from fieldbci.learning.obs import OBS_LAYOUT, obs_layout
 
 logger = logging.getLogger(__name__)
 
@@ -213,10 +213,12 @@ class IlpoTrainer:
         self.env = env
         self.config = parse_config(IlpoConfig, config, name="ilpo config")
         cfg = self.config
-        if getattr(env.config, "obs", "engineered") not in ("engineered", "plan"):
-            # Its primitives are offsets from the broadcast master command, which only the
-            # engineered layout and its plan variant carry.
-            raise FieldbciError(f"ilpo needs the engineered or plan observation layout, not {env.config.obs!r}")
+        kind = getattr(env.config, "obs", "engineered")
+        if obs_layout(kind) != OBS_LAYOUT:
+            # Its primitives are offsets from the master command at the layout's command
+            # features (broadcast, or predicted along the plan for plan_cmd); `raw` has none.
+            raise FieldbciError(f"ilpo needs an observation layout with the master command "
+                                f"(engineered, plan, plan_cmd), not {kind!r}")
         torch.manual_seed(seed)
         self.gen = torch.Generator().manual_seed(seed)
         self.np_rng = np.random.default_rng(seed)
