@@ -11,6 +11,9 @@ swarm:
           front_right, back_left_down, back_right_down, back_left_up, back_right_up]
   slot_spacing_m: {min: 3.0, max: 4.0}
   min_separation_m: 1.5
+  # How the swarm is flown, copied into every mission (not drawn): a follower that hears no
+  # broadcast for 2 s flies to its slot by the flight plan until broadcasts return (docs/faults.md).
+  link_timeout_s: 2.0
 path:
   spiral:
     center_ned_m: [0.0, 0.0]

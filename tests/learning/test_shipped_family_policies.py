@@ -4,8 +4,8 @@ Their headers say what they were trained for (the shipped family, 50 missions of
 0, every slot name of the family) and how (one demonstration set, link and budget for every
 algorithm); the BCI policies fly the shipped missions headless on JSBSim, scored from the MCAP
 log. On unseen family missions (generated with a family seed training never used) the BCI
-policy for 5 followers keeps every follower, crowds none and stays within 1.25x of the
-telemetry-fed law: one mission of that 20-mission table (docs/results.md) is flown here.
+policies for 5 and 8 followers keep every follower, crowd none and stay within 1.25x of the
+telemetry-fed law: one mission of each 20-mission table (docs/results.md) is flown here.
 """
 
 from __future__ import annotations
@@ -34,8 +34,10 @@ def test_shipped_family_policy_headers(algo: str, n: int) -> None:
     path = POLICIES / f"{algo}_{n}.pt"
     header, _actor = load_checkpoint(path)
     assert header["algorithm"] == algo
-    # Every shipped family policy sees the master predicted along the flight plan.
-    assert header["obs"] == "plan", header.get("obs")
+    # Every shipped family policy sees the master predicted along the flight plan; the
+    # 8-follower ones its command too (plan_cmd), from the telemetry-fed expert's demonstrations
+    # with a quarter of the followers starting far off their slots.
+    assert header["obs"] == ("plan" if n == 5 else "plan_cmd"), header.get("obs")
     env = header["envelope"]
     assert env["n_followers"] == n and env["n_missions"] == 50
     family_slots = set(load_family(FAMILIES / f"spiral_{n}.yaml").spec.swarm.slots)
@@ -44,7 +46,13 @@ def test_shipped_family_policy_headers(algo: str, n: int) -> None:
     # Every algorithm had the same demonstrations, link and env-step budget.
     cfg = header["config"]
     assert cfg["total_env_steps"] == 32000 and cfg["seed"] == 0, cfg
-    assert cfg["env"]["extra_loss_prob"] == 0.3 and cfg["demo_sequences"] == 128 * n, cfg
+    episodes = 128 if n == 5 else 256
+    assert cfg["env"]["extra_loss_prob"] == 0.3 and cfg["demo_sequences"] == episodes * n, cfg
+    demos = cfg["demos_meta"]
+    assert demos["n_episodes"] == episodes and demos["obs"] == header["obs"], demos
+    assert demos["noise_std_mps"] == (0.0 if algo == "ilpo" else 1.0), demos  # ILPO: the same episodes, clean
+    if n == 8:
+        assert cfg["env"]["expert_source"] == "telemetry" and cfg["env"]["far_start_fraction"] == 0.25, cfg["env"]
 
 
 def _lost(log_path: Path) -> int:
@@ -56,8 +64,8 @@ def _lost(log_path: Path) -> int:
 @pytest.mark.parametrize("n", [5])
 def test_shipped_family_bci_flies_the_shipped_mission(n: int, tmp_path: Path) -> None:
     """What `make demo` flies (spiral_5.yaml with bci_5.pt): headless, seed 0, every follower in
-    formation. bci_8.pt on spiral_8.yaml is not held to this: it crowds two followers below
-    1.5 m once per run (seeds 0 and 1; docs/results.md), which this test would call a failure."""
+    formation. bci_8.pt on spiral_8.yaml is not held to this (the shipped mission has no link
+    timeout; the bar for 8 followers is on the family's missions, below)."""
     mission = load_mission(ROOT / "missions" / f"spiral_{n}.yaml")
     policy = load_policy(POLICIES / f"bci_{n}.pt")
     log_path = tmp_path / "flight.mcap"
@@ -89,8 +97,9 @@ def _assert_the_bar(mission: Mission, ckpt: Path, tmp_path: Path) -> None:
 def test_shipped_bci_5_on_an_unseen_mission(tmp_path: Path) -> None:
     """Issue 11's bar on mission 000 of family seed 9001 (the first one, not a pick; training
     used family seed 0): no follower lost, no separation violation, slot error within 1.25x of
-    `expert-telemetry` on the same mission and run seed. Measured: 0.794 / 0.700 m = 1.13x (0.844 m
-    before the master broadcast during the hold before the cruise)."""
+    `expert-telemetry` on the same mission and run seed, with the family's link timeout (2 s).
+    Measured: 0.788 / 0.700 m = 1.13x (0.794 m without the link timeout, 0.844 m before the master
+    broadcast during the hold before the cruise)."""
     from fieldbci.api import generate_missions
 
     mission = list(generate_missions(FAMILIES / "spiral_5.yaml", 1, 9001))[0]
@@ -98,14 +107,13 @@ def test_shipped_bci_5_on_an_unseen_mission(tmp_path: Path) -> None:
     _assert_the_bar(mission, POLICIES / "bci_5.pt", tmp_path)
 
 
-def test_candidate_bci_8_plan_cmd_on_an_unseen_mission(tmp_path: Path) -> None:
-    """The session-6 8-follower candidate (`candidates/bci_8_plan_cmd.pt`: the plan_cmd
-    observation, recovery starts, telemetry-expert demonstrations; not shipped as bci_8.pt,
-    its baselines were not retrained) flies the real runner with its layout: mission 000 of
-    family seed 9001, run seed 9001, against the bar. Measured in the campaign: 0.678 / 0.620 m = 1.09x."""
+def test_shipped_bci_8_on_an_unseen_mission(tmp_path: Path) -> None:
+    """The same bar for `bci_8.pt` (session 6's recipe: plan_cmd, recovery starts, the
+    telemetry-fed expert's demonstrations) on mission 000 of family seed 9001, run seed 9001,
+    with the family's link-loss fallback (swarm.link_timeout_s 2 s). Measured: 0.678 / 0.620 m
+    = 1.09x (the 20-mission table: 1.24x, docs/results.md "Issue 11 (session 11)")."""
     from fieldbci.api import generate_missions
 
-    header, _ = load_checkpoint(POLICIES / "candidates" / "bci_8_plan_cmd.pt")
-    assert header["obs"] == "plan_cmd" and header["config"]["env"]["expert_source"] == "telemetry"
     mission = list(generate_missions(FAMILIES / "spiral_8.yaml", 1, 9001))[0]
-    _assert_the_bar(mission, POLICIES / "candidates" / "bci_8_plan_cmd.pt", tmp_path)
+    assert mission.swarm.link_timeout_s == 2.0
+    _assert_the_bar(mission, POLICIES / "bci_8.pt", tmp_path)
