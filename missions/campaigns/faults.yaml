@@ -1,5 +1,5 @@
 # Issue 14's fault campaign: every fault kind on spiral_5 and spiral_8, 20 seeds each, with the
-# shipped plan-observation BCI policies (each flies only the swarm size it was trained for).
+# plan-observation BCI policies (each flies only the swarm size it was trained for; see `policy:`).
 # Each `faults` script is one kind, twice: in a hover (`at_hover`) and at a time (`at_s`, sim
 # seconds after takeoff; on spiral_5 the cruise starts at ~20 s, hover 0 is ~35-45 s, hover 1
 # from ~60 s, so at_s 28/50/52 fall in the cruise; spiral_8 assembles longer: cruise from ~27 s,
@@ -18,7 +18,10 @@ seed: 14000
 timeout_s: 1800
 grid:
   mission: [missions/spiral_5.yaml, missions/spiral_8.yaml]
-  policy: [missions/policies/bci_5.pt, missions/policies/bci_8.pt]
+  # The 8-follower figures of docs/results.md (sessions 8-10) were flown with session 5's bci_8,
+  # kept as previous/bci_8_plan.pt so that a rerun reproduces them; the shipped bci_8.pt (session
+  # 11) has not flown this campaign yet.
+  policy: [missions/policies/bci_5.pt, missions/policies/previous/bci_8_plan.pt]
   vary:
     swarm.link_timeout_s: [2.0]
     faults:
