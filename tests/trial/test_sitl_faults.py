@@ -29,7 +29,7 @@ from fieldbci.mission import Mission, parse_mission
 from fieldbci.scoring import score_log
 from fieldbci.scoring.faults import fault_event_sequence
 from fieldbci.scoring.trial import score_data
-from fieldbci.telemetry import FlightLog, read_log
+from fieldbci.telemetry import FlightLog, FlightLogData, read_log
 
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 SCRIPT_A = [
@@ -276,17 +276,9 @@ class BroadcastFollower:
         return out
 
 
-def test_a_follower_without_broadcasts_holds_its_slot_and_rejoins(tmp_path: Path) -> None:
-    """swarm.link_timeout_s = 1 s; follower 1 hears nothing for 4 s from the first hover (made
-    6 s long here, so the whole outage falls in it): 1 s later it holds its slot where the flight
-    plan puts it (in a hover: where the master hovers), the broadcasts return and it rejoins.
-    Headless and SITL alike. (In the cruise the plan's slot moves on: `tests/faults/test_fallback.py`
-    and the headless test of a blackout in the cruise.)"""
-    spec = yaml.safe_load((MISSIONS / "tiny.yaml").read_text())
-    spec["path"]["hover_points"][0]["hover_s"] = 6.0
-    spec["swarm"]["link_timeout_s"] = 1.0
-    spec["faults"] = [{"kind": "radio_blackout", "vehicle": 1, "at_hover": 0, "duration_s": 4.0}]
-    mission = parse_mission(yaml.safe_dump(spec), source="tiny + blackout")
+def _fly_sitl_and_headless(mission: Mission, tmp_path: Path) -> tuple[Path, Path]:
+    """The broadcast-fed law on `mission` through the whole SITL stack and headless, seed 0, each
+    completed without a failure: (SITL log, headless log)."""
     sitl_log, hl_log = tmp_path / "sitl.mcap", tmp_path / "headless.mcap"
 
     async def main() -> TrialResult:
@@ -301,15 +293,34 @@ def test_a_follower_without_broadcasts_holds_its_slot_and_rejoins(tmp_path: Path
         assert run_headless(mission, follower_policy=BroadcastFollower(), seed=0, log=log).completed
     finally:
         log.close()
+    return sitl_log, hl_log
+
+
+def _fallback_head(data: FlightLogData) -> list[tuple[float, int | None, str]]:
+    """The fault's own records and follower 1's first hold and rejoin (a natural outage of more
+    than the timeout later may hold it again: the radio is not the same draw on both sides)."""
+    seq = fault_event_sequence(data)
+    head = seq[:4]
+    assert [(k, kind) for _, k, kind in head] == [(1, "fault_start"), (1, "link_timeout"), (1, "fault_end"),
+                                                  (1, "link_regained")], seq
+    return head
+
+
+def test_a_follower_without_broadcasts_holds_its_slot_and_rejoins(tmp_path: Path) -> None:
+    """swarm.link_timeout_s = 1 s; follower 1 hears nothing for 4 s from the first hover (made
+    6 s long here, so the whole outage falls in it): 1 s later it holds its slot where the flight
+    plan puts it (in a hover: where the master hovers), the broadcasts return and it rejoins.
+    Headless and SITL alike. (In the cruise the plan's slot moves on: `tests/faults/test_fallback.py`
+    and the headless test of a blackout in the cruise.)"""
+    spec = yaml.safe_load((MISSIONS / "tiny.yaml").read_text())
+    spec["path"]["hover_points"][0]["hover_s"] = 6.0
+    spec["swarm"]["link_timeout_s"] = 1.0
+    spec["faults"] = [{"kind": "radio_blackout", "vehicle": 1, "at_hover": 0, "duration_s": 4.0}]
+    mission = parse_mission(yaml.safe_dump(spec), source="tiny + blackout")
     seqs = []
-    for path in (sitl_log, hl_log):
+    for path in _fly_sitl_and_headless(mission, tmp_path):
         data = read_log(path)
-        seq = fault_event_sequence(data)
-        # The fault's own records and the fallback's first hold and rejoin (a natural outage of
-        # more than 1 s later may hold it again: the radio is not the same draw on both sides).
-        head = seq[:4]
-        assert [(k, kind) for _, k, kind in head] == [(1, "fault_start"), (1, "link_timeout"), (1, "fault_end"),
-                                                      (1, "link_regained")], seq
+        head = _fallback_head(data)
         t0, t_hold, t_end, t_back = (t for t, _, _ in head)
         # The newest broadcast was sent at most a step before the blackout; the hold comes once it is
         # older than 1 s, checked each control step.
@@ -371,26 +382,10 @@ def test_a_follower_deaf_through_a_hovers_end_leaves_it_with_the_formation_in_si
     spec["swarm"]["link_timeout_s"] = 1.0
     spec["faults"] = [{"kind": "radio_blackout", "vehicle": 1, "at_hover": 0, "duration_s": 8.0}]
     mission = parse_mission(yaml.safe_dump(spec), source="tiny, one turn + blackout over hover 0's end")
-    sitl_log, hl_log = tmp_path / "sitl.mcap", tmp_path / "headless.mcap"
-
-    async def main() -> TrialResult:
-        async with Trial(mission, policy=BroadcastFollower(), speed=math.inf, seed=0, base_port=0,
-                         log_path=sitl_log) as trial:
-            return await trial.run()
-
-    result = asyncio.run(main())
-    assert result.completed and result.failures == [], result.summary()
-    log = FlightLog.create(hl_log, mission=mission, seed=0, speed=0.0, source="sim")
-    try:
-        assert run_headless(mission, follower_policy=BroadcastFollower(), seed=0, log=log).completed
-    finally:
-        log.close()
     seqs = []
-    for path in (sitl_log, hl_log):
+    for path in _fly_sitl_and_headless(mission, tmp_path):
         data = read_log(path)
-        head = fault_event_sequence(data)[:4]
-        assert [(k, kind) for _, k, kind in head] == [(1, "fault_start"), (1, "link_timeout"), (1, "fault_end"),
-                                                      (1, "link_regained")], head
+        head = _fallback_head(data)
         t0, t_hold, t_end, _ = (t for t, _, _ in head)
         seqs.append([round(t - t0, 3) for t, _, _ in head])
         score = score_log(path)
