@@ -7,9 +7,10 @@ foxglove-sdk's (Rust, its own threads); `publish()` only hands bytes to it, and 
 has a bounded backlog whose oldest messages are dropped when the client does not keep up,
 so a slow or dead client loses messages, never the trial its time.
 
-Every channel of the log is advertised when the stream is teed to it, before the server's
-address is announced, as the MCAP file declares every channel in its summary: a client never
-connects while channels are still being created (foxglove-sdk answered such a client's
+Every channel of the log is advertised when the stream is teed to it (milliseconds after the
+bind, before the trial prints the address), as the MCAP file declares every channel in its
+summary: a client that connects on the printed address finds them all in its first
+advertisement, rather than racing their creation (foxglove-sdk answered such a client's
 subscription to a channel it had just advertised with "Unknown channel ID"), and a topic with no
 message yet is still listed. Like a latched ROS topic, a client that
 subscribes later gets the newest message of the channel at once (and, for the 3D scene,
