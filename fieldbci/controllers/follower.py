@@ -168,6 +168,7 @@ class FollowerController:
         v = step.vel_ned_mps
         vel = self.fleet.keep_clear_velocity(self.k, view.pos_ned_m, (float(v[0]), float(v[1]), float(v[2])))
         vel = self.fleet.keep_clear_neighbours(self.k, view.pos_ned_m, vel)  # and clear of the others
+        vel = self.fleet.collision_prevention(self.k, t, view.pos_ned_m, vel)
         await self.link.call("fallback setpoint", self.link.set_velocity_ned(vel, view.yaw_rad),
                              self.fleet.timeouts.command_s)
         self.fleet.log.setpoint(t, self.k, vel, yaw_rad=view.yaw_rad, mode="velocity")
@@ -197,6 +198,7 @@ class FollowerController:
                 continue
             assert view.pos_ned_m is not None
             vel = fleet.keep_clear_velocity(self.k, view.pos_ned_m, own)
+            vel = fleet.collision_prevention(self.k, t, view.pos_ned_m, vel)
             await link.call("velocity setpoint", link.set_velocity_ned(vel, yaw), fleet.timeouts.command_s)
             self.prev_action = own  # the policy's own action, not the keep-clear push (`FollowerView`)
             age = view.broadcast_age_s if math.isfinite(view.broadcast_age_s) else None  # none yet

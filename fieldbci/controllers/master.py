@@ -150,6 +150,7 @@ class MasterController:
                     break
         fleet.log.mission(fleet.now_ns(), "cruise_end")
         fleet.master_cmd.cruising = False
+        fleet.finish_collision_prevention()
         fleet.cruise_done.set()
 
     async def _broadcast_loop(self) -> None:

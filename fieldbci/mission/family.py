@@ -239,6 +239,7 @@ def _draw(f: FamilyModel, rng: np.random.Generator, name: str) -> dict[str, Any]
             "compute": {"master": "tx2", "followers": ["nano" if i % 2 == 0 else "tx2" for i in range(nf)]},
             # Copied, not drawn (no rng draw): the other fields keep their streams with or without it.
             **({} if sw.link_timeout_s is None else {"link_timeout_s": sw.link_timeout_s}),
+            **({} if sw.collision_prevention_m is None else {"collision_prevention_m": sw.collision_prevention_m}),
         },
         "path": path,
         "radio": radio,
@@ -321,8 +322,9 @@ def _to_yaml(family: Family, seed: int, index: int, model: MissionModel) -> str:
     # Families draw no faults, and a link timeout only when the family sets one: leave them out
     # otherwise, so generated files read as before.
     skip: dict[str, Any] = {} if model.faults else {"faults": True}
-    if model.swarm.link_timeout_s is None:
-        skip["swarm"] = {"link_timeout_s"}
+    unset = {n for n in ("link_timeout_s", "collision_prevention_m") if getattr(model.swarm, n) is None}
+    if unset:
+        skip["swarm"] = unset
     dump = model.model_dump(mode="json", exclude=skip)
     body = yaml.safe_dump(dump, sort_keys=False, default_flow_style=None, width=100)
     return head + body

@@ -6,7 +6,8 @@ log-uniform) or `{choice: [...]}` (see `fieldbci.mission.dist`). Defaults are th
 defaults (DESIGN.md), fixed. What is not a mission field: `swarm.slots` (the slot set a
 formation is drawn from), `path.hover_points` (how many, where, how long), the wind as speed
 and direction, `radio.loss_at_slot` (a constraint, not a draw), `generator`, and
-`swarm.link_timeout_s` (a setting of how the swarm is flown: a plain number, copied, never drawn).
+`swarm.link_timeout_s` and `swarm.collision_prevention_m` (settings of how the swarm is flown:
+plain numbers, copied, never drawn).
 """
 
 from __future__ import annotations
@@ -43,6 +44,17 @@ def _setting_s(value: object) -> float | None:
     return float(value)
 
 
+def _setting_m(value: object) -> float | None:
+    """A setting of how the swarm flies (metres > 0), never a distribution."""
+    if value is None:
+        return None
+    if isinstance(value, dict | list):
+        raise ValueError("a plain number of metres (a setting copied into every mission, not drawn)")
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+        raise ValueError(f"must be a number of metres > 0, got {value!r}")
+    return float(value)
+
+
 class FStrict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
 
@@ -56,6 +68,8 @@ class FSwarm(FStrict):
     # How the swarm is flown, not a condition drawn: a plain number copied into every mission
     # (the followers' link-loss fallback, `swarm.link_timeout_s`); None: missions have none.
     link_timeout_s: Annotated[float | None, PlainValidator(_setting_s)] = None
+    # The followers' collision prevention (`swarm.collision_prevention_m`), copied the same way.
+    collision_prevention_m: Annotated[float | None, PlainValidator(_setting_m)] = None
 
     @model_validator(mode="after")
     def _slot_set(self) -> FSwarm:

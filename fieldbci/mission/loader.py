@@ -39,7 +39,7 @@ G_MPS2 = 9.80665
 # Schema fields added after checkpoints and logs were first hashed (section -> field names).
 HASH_LATER_FIELDS: dict[str, tuple[str, ...]] = {
     "radio": ("extra_loss", "burst", "latency_s", "jitter_s"),
-    "swarm": ("link_timeout_s",),
+    "swarm": ("link_timeout_s", "collision_prevention_m"),
 }
 
 
@@ -217,6 +217,13 @@ def geometry_errors(m: Mission) -> list[str]:
         errs.append(
             f"swarm.slot_spacing_m: slots come {dmin:.2f} m apart, closer than "
             f"swarm.min_separation_m ({sw.min_separation_m:g} m)"
+        )
+    cp = sw.collision_prevention_m
+    if cp is not None and cp >= dmin:
+        # The guard would keep every pair of neighbours further apart than their slots are.
+        errs.append(
+            f"swarm.collision_prevention_m: {cp:g} m is not below the distance between the closest "
+            f"slots ({dmin:.2f} m): the followers could not hold their slots"
         )
     v = m.path.cruise_speed_mps
     r_min = m.spiral.min_radius_of_curvature_m()

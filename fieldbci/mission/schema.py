@@ -76,6 +76,9 @@ class Swarm(Strict):
     # A follower hearing no broadcast this long flies to its slot by the flight plan until they
     # return (fieldbci/faults/fallback.py); None: it flies its policy whatever it hears (as before).
     link_timeout_s: Pos | None = None
+    # Every follower's velocity command keeps it able to stop this far from each other vehicle
+    # (PX4's collision prevention, CP_DIST; fieldbci/core/collision.py); None: no such guard.
+    collision_prevention_m: Pos | None = None
 
     @model_validator(mode="after")
     def _formation_length(self) -> Swarm:

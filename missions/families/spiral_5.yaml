@@ -14,6 +14,9 @@ swarm:
   # How the swarm is flown, copied into every mission (not drawn): a follower that hears no
   # broadcast for 2 s flies to its slot by the flight plan until broadcasts return (docs/faults.md).
   link_timeout_s: 2.0
+  # ...and every follower command keeps it able to stop 2 m from each other vehicle (PX4-style
+  # collision prevention on the ground station's estimates; docs/collision.md).
+  collision_prevention_m: 2.0
 path:
   spiral:
     center_ned_m: [0.0, 0.0]

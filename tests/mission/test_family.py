@@ -98,6 +98,24 @@ def test_a_family_link_timeout_is_copied_into_every_mission_and_draws_nothing(tm
         assert cleared == y.spec
 
 
+def test_a_family_collision_prevention_is_copied_into_every_mission_and_draws_nothing() -> None:
+    """`swarm.collision_prevention_m` is how the swarm is flown, as the link timeout: the shipped
+    families set it, and without it the same seed draws the very same missions."""
+    text = (FAMILIES / "spiral_5.yaml").read_text()
+    data = yaml.safe_load(text)
+    cp = data["swarm"]["collision_prevention_m"]
+    assert isinstance(cp, float) and cp > data["swarm"]["min_separation_m"]
+    without = yaml.safe_dump({**data, "swarm": {k: v for k, v in data["swarm"].items() if k != "collision_prevention_m"}})
+    a = generate(parse_family(text), 4, 5).missions
+    b = generate(parse_family(without), 4, 5).missions
+    assert [m.swarm.collision_prevention_m for m in a] == [cp] * 4
+    assert [m.swarm.collision_prevention_m for m in b] == [None] * 4
+    assert "collision_prevention_m" not in b[0].yaml_text and f"collision_prevention_m: {cp}" in a[0].yaml_text
+    for x, y in zip(a, b, strict=True):
+        cleared = x.spec.model_copy(update={"swarm": x.swarm.model_copy(update={"collision_prevention_m": None})})
+        assert cleared == y.spec
+
+
 def test_cli_writes_the_same_bytes_as_the_api(tmp_path: Path) -> None:
     assert main(["missions", "generate", str(TINY), "--n", "4", "--seed", "9", "--out", str(tmp_path)]) == 0
     texts = [m.yaml_text for m in generate_missions(TINY, 4, 9)]
@@ -184,6 +202,9 @@ BAD = [
     ("empty slot set", "swarm.slots", [], "swarm.slots: empty slot set"),
     ("drawn link timeout", "swarm.link_timeout_s", {"min": 1.0, "max": 3.0}, "swarm.link_timeout_s: a plain number"),
     ("negative link timeout", "swarm.link_timeout_s", -2.0, "swarm.link_timeout_s: must be a number of seconds > 0"),
+    ("drawn collision prevention", "swarm.collision_prevention_m", {"min": 1.0, "max": 2.0},
+     "swarm.collision_prevention_m: a plain number of metres"),
+    ("zero collision prevention", "swarm.collision_prevention_m", 0, "swarm.collision_prevention_m: must be a number of metres > 0"),
 ]
 
 

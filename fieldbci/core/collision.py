@@ -1,0 +1,133 @@
+"""Collision prevention on a follower's velocity command (`swarm.collision_prevention_m`).
+
+PX4's collision prevention (parameter CP_DIST) limits a velocity setpoint so that the vehicle
+can stop before it comes closer than CP_DIST to an obstacle. Here the obstacles are the other
+vehicles of the swarm, as the ground station knows them (their own position and velocity
+estimates): whatever a follower's policy, law or link fallback commands, its closing speed on
+each other vehicle is limited so that it could stop `distance_m` from it within
+STOP_HORIZON_S, and a vehicle already closer than `distance_m` is backed away from. Closing
+speeds are relative (the formation flies together at up to 10 m/s: a neighbour 3 m ahead
+flying the same speed is not in the way). In three dimensions: a vehicle stacked above another
+is kept clear as one beside it.
+
+It is a setting of how the swarm is flown (off unless a mission sets it), applied to every
+kind of follower alike, so a comparison of policies flown with it stays a fair one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from fieldbci.core.units import S_PER_NS
+
+STOP_HORIZON_S = 1.0  # a vehicle may close on the distance at most (gap / STOP_HORIZON_S)
+BACK_AWAY_GAIN_PER_S = 1.5  # inside the distance: opening speed per metre short
+MAX_BACK_AWAY_MPS = 3.0
+# A guard episode ends after this long without acting (its end event says how long it acted):
+# estimate noise makes it act on and off within one close pass.
+EPISODE_GAP_S = 1.0
+
+
+def limit_closing(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64],
+                  others_ned_m: NDArray[np.float64], others_vel_ned_mps: NDArray[np.float64],
+                  distance_m: float) -> tuple[NDArray[np.float64], list[int]]:
+    """The velocity command (3,) with its closing speed on each of `others_ned_m` (M, 3, flying
+    `others_vel_ned_mps`) limited; and the indices of the others it was limited for. Returns a
+    new array; unchanged where no other is within reach of the stop horizon."""
+    v = np.array(vel_ned_mps, dtype=np.float64)
+    p = np.asarray(pos_ned_m, dtype=np.float64)
+    acted: list[int] = []
+    for j, (o, ov) in enumerate(zip(np.asarray(others_ned_m, dtype=np.float64).reshape(-1, 3),
+                                     np.asarray(others_vel_ned_mps, dtype=np.float64).reshape(-1, 3),
+                                     strict=True)):
+        d = o - p
+        dist = float(np.linalg.norm(d))
+        rel = v - ov
+        if dist < 1e-6 or dist >= distance_m + float(np.linalg.norm(rel)) * STOP_HORIZON_S:
+            continue
+        u = d / dist
+        closing = float(rel @ u)  # > 0: toward the other vehicle
+        most = max((dist - distance_m) / STOP_HORIZON_S, 0.0)
+        if dist < distance_m:
+            most = -min(BACK_AWAY_GAIN_PER_S * (distance_m - dist), MAX_BACK_AWAY_MPS)
+        if closing > most:
+            v -= (closing - most) * u
+            acted.append(j)
+    return v, acted
+
+
+@dataclass
+class _Episode:
+    start_ns: int
+    last_ns: int
+    nearest_m: float
+    steps: int = 1
+    names: set[str] = field(default_factory=set)
+
+
+@dataclass(frozen=True)
+class GuardEvent:
+    """An event for the trial's log: `kind` is "collision_prevention" (an episode starts) or
+    "collision_prevention_end" (it ended: how long, how close)."""
+
+    k: int
+    kind: str
+    message: str
+
+
+class CollisionGuard:
+    """`limit_closing` for every follower of a trial at `distance_m`, with its episodes as events.
+    `names[k]` is vehicle k's name for the events (the master, then the slots)."""
+
+    def __init__(self, distance_m: float, names: Sequence[str], control_dt_s: float) -> None:
+        self.distance_m = float(distance_m)
+        self.names = list(names)
+        self.control_dt_s = float(control_dt_s)
+        self.acted_steps = [0] * len(self.names)  # per vehicle, for a trial's summary
+        self._open: dict[int, _Episode] = {}
+
+    def limit(self, k: int, t_ns: int, pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64],
+              others: Sequence[int], others_ned_m: NDArray[np.float64], others_vel_ned_mps: NDArray[np.float64]
+              ) -> tuple[NDArray[np.float64], list[GuardEvent]]:
+        """Vehicle k's command limited against the vehicles `others` (their indices; positions and
+        velocities in the same order); the events of this step."""
+        events = self._close_stale(k, t_ns)
+        if not len(others):
+            return np.array(vel_ned_mps, dtype=np.float64), events
+        out, acted = limit_closing(pos_ned_m, vel_ned_mps, others_ned_m, others_vel_ned_mps, self.distance_m)
+        if not acted:
+            return out, events
+        self.acted_steps[k] += 1
+        near = min(float(np.linalg.norm(np.asarray(others_ned_m)[j] - pos_ned_m)) for j in acted)
+        who = {self.names[others[j]] for j in acted}
+        ep = self._open.get(k)
+        if ep is None:
+            self._open[k] = _Episode(t_ns, t_ns, near, names=who)
+            events.append(GuardEvent(k, "collision_prevention",
+                                     f"command limited toward {', '.join(sorted(who))} at {near:.2f} m "
+                                     f"(swarm.collision_prevention_m {self.distance_m:g} m)"))
+        else:
+            ep.last_ns, ep.steps = t_ns, ep.steps + 1
+            ep.nearest_m = min(ep.nearest_m, near)
+            ep.names |= who
+        return out, events
+
+    def finish(self, t_ns: int) -> list[GuardEvent]:
+        """The end events of the episodes still open (the trial's end)."""
+        return [e for k in sorted(self._open) for e in self._close_stale(k, t_ns, force=True)]
+
+    def _close_stale(self, k: int, t_ns: int, force: bool = False) -> list[GuardEvent]:
+        ep = self._open.get(k)
+        if ep is None or not (force or (t_ns - ep.last_ns) * S_PER_NS > EPISODE_GAP_S):
+            return []
+        del self._open[k]
+        span_s = (ep.last_ns - ep.start_ns) * S_PER_NS + self.control_dt_s
+        acted_s = ep.steps * self.control_dt_s
+        return [GuardEvent(k, "collision_prevention_end",
+                           f"limited {acted_s:.1f} s within {span_s:.1f} s toward "
+                           f"{', '.join(sorted(ep.names))}, nearest {ep.nearest_m:.2f} m")]
+
