@@ -4,56 +4,19 @@ are in the log, and a mission without the setting flies exactly as before."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-import yaml
-from numpy.typing import NDArray
+from collision_helpers import RamsTheMaster, tiny_mission  # tests/collision_helpers.py
 
-from fieldbci.core.records import FollowerView
 from fieldbci.headless.result import HeadlessResult
 from fieldbci.headless.runner import run_headless
 from fieldbci.mission import Mission, parse_mission
-from fieldbci.mission.formation import expert_follower_velocity
 from fieldbci.telemetry import FlightLog, read_log
 
 REPO = Path(__file__).resolve().parents[2]
-
-
-class RamsTheMaster:
-    """The formation law on the views (noisy own GPS, the newest broadcast dead-reckoned over its
-    age), except that follower 0's slot is the master's own place: it flies into the master."""
-
-    algo = "rams-the-master"
-
-    def reset(self, n_followers: int) -> None:
-        self.n = n_followers
-
-    def act(self, views: Sequence[FollowerView]) -> NDArray[np.float64]:
-        out = np.zeros((len(views), 3))
-        for i, v in enumerate(views):
-            b = v.last_broadcast
-            if b is None:
-                continue
-            mpos = np.array(b.pos_ned_m) + np.array(b.vel_ned_mps) * v.broadcast_age_s
-            slot = np.zeros(3) if v.follower_index == 0 else np.array(v.slot_offset_frd_m)
-            out[i] = expert_follower_velocity(
-                mpos[None], np.array([b.yaw_rad]), np.zeros(1), np.array([b.vel_cmd_ned_mps]),
-                np.array([[v.pos_ned_m]]), slot[None],
-            )[0, 0]
-        return out
-
-
-def _tiny(cp_m: float | None, gps_noise_m: float | None = None) -> Mission:
-    spec = yaml.safe_load((REPO / "missions" / "tiny.yaml").read_text())
-    if cp_m is not None:
-        spec["swarm"]["collision_prevention_m"] = cp_m
-    if gps_noise_m is not None:
-        spec.setdefault("sensors", {})["gps_noise_m"] = gps_noise_m
-    return parse_mission(yaml.safe_dump(spec), source=f"tiny, collision_prevention_m {cp_m}")
 
 
 def _fly(mission: Mission, path: Path, policy: Any) -> tuple[HeadlessResult, Any]:
@@ -71,8 +34,8 @@ def rammed(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Headless
     # the guard itself; with 0.3 m errors per axis on each vehicle the estimated distance is off
     # by 0.7 m (one sigma) and a guard needs that much more margin (docs/collision.md).
     d = tmp_path_factory.mktemp("cp")
-    return {"off": _fly(_tiny(None, 0.05), d / "off.mcap", RamsTheMaster()),
-            "on": _fly(_tiny(2.0, 0.05), d / "on.mcap", RamsTheMaster())}
+    return {"off": _fly(tiny_mission(None, 0.05), d / "off.mcap", RamsTheMaster()),
+            "on": _fly(tiny_mission(2.0, 0.05), d / "on.mcap", RamsTheMaster())}
 
 
 def test_without_the_guard_the_rammer_flies_into_the_master(rammed: dict[str, tuple[HeadlessResult, Any]]) -> None:
@@ -80,6 +43,7 @@ def test_without_the_guard_the_rammer_flies_into_the_master(rammed: dict[str, tu
     assert r.completed
     assert r.min_separation_m < 1.0, r.summary_lines()
     assert r.separation_violation_s > 5.0
+    assert float(r.slot_error_mean_cruise_m[0]) > 2.5, r.slot_error_mean_cruise_m
 
 
 def test_the_guard_keeps_every_pair_apart(rammed: dict[str, tuple[HeadlessResult, Any]]) -> None:
@@ -87,9 +51,9 @@ def test_the_guard_keeps_every_pair_apart(rammed: dict[str, tuple[HeadlessResult
     assert r.completed
     assert r.min_separation_m >= 1.5, r.summary_lines()
     assert r.separation_violation_s == 0.0
-    # The rammer ends up about the guard's distance from the master (estimates on both sides):
-    # its slot error is that distance, give or take the GPS error of the two estimates.
-    assert 1.5 < float(r.slot_error_mean_cruise_m[0]) < 3.0, r.slot_error_mean_cruise_m
+    # The rammer's slot is 3 m from the master: flown into the master it is 3 m off its slot
+    # (below); held off about the guard's 2 m, about 1 m off it.
+    assert 0.7 < float(r.slot_error_mean_cruise_m[0]) < 1.8, r.slot_error_mean_cruise_m
     # The others fly their slots as without the guard (3 m from the master and each other).
     assert float(np.max(r.slot_error_mean_cruise_m[1:])) < 1.2, r.slot_error_mean_cruise_m
     ev = [m for m in data.topic("/events").messages if str(m["kind"]).startswith("collision_prevention")]
@@ -102,11 +66,11 @@ def test_the_guard_keeps_every_pair_apart(rammed: dict[str, tuple[HeadlessResult
 
 def test_a_mission_without_the_setting_hashes_as_before_and_an_idle_guard_changes_nothing() -> None:
     plain = parse_mission((REPO / "missions" / "tiny.yaml").read_text(), source="tiny")
-    assert _tiny(None).sha256 == plain.sha256  # checkpoints and logs made before still match
-    assert _tiny(2.0).sha256 != plain.sha256
+    assert tiny_mission(None).sha256 == plain.sha256  # checkpoints and logs made before still match
+    assert tiny_mission(2.0).sha256 != plain.sha256
     # A guard that never acts (0.1 m: no pair comes within reach of it) leaves the flight bit
     # for bit as without one.
     a = run_headless(plain, follower_policy="expert-telemetry", seed=1, max_sim_s=40.0)
-    b = run_headless(_tiny(0.1), follower_policy="expert-telemetry", seed=1, max_sim_s=40.0)
+    b = run_headless(tiny_mission(0.1), follower_policy="expert-telemetry", seed=1, max_sim_s=40.0)
     assert a.min_separation_m == b.min_separation_m
     assert np.array_equal(a.slot_error_mean_cruise_m, b.slot_error_mean_cruise_m)
