@@ -23,7 +23,7 @@ test: $(STAMP)
 	$(BIN)/ruff check fieldbci tests
 	$(BIN)/mypy
 	# Both cores: pytest-xdist, tests spread over two workers (ports are the OS's, so they cannot clash).
-	$(BIN)/python -m pytest -q -n 2 tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
+	$(BIN)/python -m pytest -q -n 2 --durations=25 tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
 
 lint: $(STAMP)
 	$(BIN)/ruff check fieldbci tests
