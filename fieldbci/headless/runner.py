@@ -34,7 +34,6 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from fieldbci.core.collision import CollisionGuard, GuardEvent
 from fieldbci.core.rates import CONTROL_DT_NS, PHYSICS_DT_NS
 from fieldbci.core.records import FollowerView, MasterBroadcast
 from fieldbci.core.units import S_PER_NS, ns_to_s, period_ns, s_to_ns
@@ -44,6 +43,7 @@ from fieldbci.dynamics.sensors import NavErrorModel
 from fieldbci.dynamics.state import SwarmState
 from fieldbci.dynamics.swarm import JSBSimSwarm
 from fieldbci.errors import FieldbciError
+from fieldbci.headless.collision import HeadlessGuard
 from fieldbci.headless.faults import HeadlessFaults
 from fieldbci.headless.result import HeadlessResult, MetricsRecorder
 from fieldbci.headless.settle import GpsSettleJudge
@@ -130,8 +130,7 @@ class _Trial:
             raise FieldbciError("faults: the headless runner flies scripted faults with workers=1 only")
         self.faults = HeadlessFaults(self, seed)  # the mission's `faults:` (headless/faults.py)
         cp_m = mission.swarm.collision_prevention_m  # every follower's command, as SITL's controllers
-        self.guard = None if cp_m is None else CollisionGuard(cp_m, ["master", *mission.swarm.slots],
-                                                               ns_to_s(CONTROL_DT_NS))
+        self.guard = None if cp_m is None else HeadlessGuard(self, cp_m)
         self.phase = -1  # guidance phase during cruise; -1 outside it
         self.cruise_start_ns: int | None = None  # the followers' go (FollowerView.cruise_start_ns)
         self._steps = 0
@@ -242,7 +241,7 @@ class _Trial:
 
         finished = self.cruise()
         if self.guard is not None:
-            self._log_guard(self.guard.finish(self.swarm.t_ns))
+            self.guard.finish(self.swarm.t_ns)
 
         self.phase_log("land")
         cur = self.state.pos_ned_m
@@ -355,10 +354,9 @@ class _Trial:
                 keep.check_fix(i)  # each follower's controller looks at its fix type
             if keep.zones or holds or self.guard is not None or any(keep.departing(i) for i in range(self.nf)):
                 actions = actions.copy()  # the commands flown differ from the policy's
-            g_est = g_vel = None
-            if self.guard is not None and self.kind != "hover":  # what the ground station knows
-                g_est = est if est is not None else self.nav.position(s.pos_ned_m)
-                g_vel = self.nav.velocity(s.vel_ned_mps)
+            guard = self.guard if self.kind != "hover" else None
+            if guard is not None:  # what the ground station knows of every vehicle
+                guard.see(est if est is not None else self.nav.position(s.pos_ned_m), self.nav.velocity(s.vel_ned_mps))
             for i in range(self.nf):
                 k = i + 1
                 if k in self.faults.out:
@@ -381,14 +379,14 @@ class _Trial:
                 if i in holds:  # and clear of the others, zone or none
                     assert fb_est is not None
                     actions[i] = keep.neighbours(k, fb_est[k], actions[i], fb_est)
-                    if g_est is not None and g_vel is not None:
-                        actions[i] = self._guarded(k, t_ns, actions[i], g_est, g_vel)
+                    if guard is not None:
+                        actions[i] = guard.limit(k, t_ns, actions[i])
                     self.ctl.set_velocity(k, actions[i], float(s.rpy_rad[k, 2]))
                     if self.flog is not None:
                         self.flog.setpoint(t_ns, k, actions[i], yaw_rad=float(s.rpy_rad[k, 2]), mode="velocity")
                     continue
-                if g_est is not None and g_vel is not None:
-                    actions[i] = self._guarded(k, t_ns, actions[i], g_est, g_vel)
+                if guard is not None:
+                    actions[i] = guard.limit(k, t_ns, actions[i])
                 if self.kind == "hover":
                     self.ctl.set_position(k, hold_pos[i])
                 else:
@@ -404,21 +402,6 @@ class _Trial:
                                      belief_norm=self._belief_norm(i), compute_cycles=self.cycles)
             prev_action = own_actions
             self.advance_control_period()
-
-    def _guarded(self, k: int, t_ns: int, vel_ned_mps: NDArray[np.float64], est_ned_m: NDArray[np.float64],
-                 est_vel_ned_mps: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Follower k's command under `swarm.collision_prevention_m` (`core.collision`), against
-        every other vehicle still in the formation, from their estimates (the ground station's)."""
-        assert self.guard is not None
-        others = [j for j in range(self.n) if j != k and j not in self.faults.out]
-        out, events = self.guard.limit(k, t_ns, est_ned_m[k], vel_ned_mps, others, est_ned_m[others],
-                                       est_vel_ned_mps[others])
-        self._log_guard(events)
-        return out
-
-    def _log_guard(self, events: list[GuardEvent]) -> None:
-        for e in events:
-            self.event(e.k, e.kind, e.message, "warning" if e.kind == "collision_prevention" else "info")
 
     def _belief_norm(self, i: int) -> float | None:
         fn = getattr(self.policy, "belief_norm", None)

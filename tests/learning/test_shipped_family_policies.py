@@ -97,9 +97,10 @@ def _assert_the_bar(mission: Mission, ckpt: Path, tmp_path: Path) -> None:
 def test_shipped_bci_5_on_an_unseen_mission(tmp_path: Path) -> None:
     """Issue 11's bar on mission 000 of family seed 9001 (the first one, not a pick; training
     used family seed 0): no follower lost, no separation violation, slot error within 1.25x of
-    `expert-telemetry` on the same mission and run seed, with the family's link timeout (2 s).
-    Measured: 0.788 / 0.700 m = 1.13x (0.794 m without the link timeout, 0.844 m before the master
-    broadcast during the hold before the cruise)."""
+    `expert-telemetry` on the same mission and run seed, with the family's link timeout (2 s)
+    and collision prevention (2 m, session 12). Measured in session 11, before the collision
+    prevention: 0.788 / 0.700 m = 1.13x (0.794 m without the link timeout, 0.844 m before the
+    master broadcast during the hold before the cruise)."""
     from fieldbci.api import generate_missions
 
     mission = list(generate_missions(FAMILIES / "spiral_5.yaml", 1, 9001))[0]
@@ -110,10 +111,11 @@ def test_shipped_bci_5_on_an_unseen_mission(tmp_path: Path) -> None:
 def test_shipped_bci_8_on_an_unseen_mission(tmp_path: Path) -> None:
     """The same bar for `bci_8.pt` (session 6's recipe: plan_cmd, recovery starts, the
     telemetry-fed expert's demonstrations) on mission 000 of family seed 9001, run seed 9001,
-    with the family's link-loss fallback (swarm.link_timeout_s 2 s). Measured: 0.678 / 0.620 m
-    = 1.09x (the 20-mission table: 1.24x, docs/results.md "Issue 11 (session 11)")."""
+    with the family's link-loss fallback (swarm.link_timeout_s 2 s) and collision prevention
+    (2 m). Measured in session 11, before the collision prevention: 0.678 / 0.620 m = 1.09x
+    (the 20-mission table: 1.24x, docs/results.md "Issue 11 (session 11)")."""
     from fieldbci.api import generate_missions
 
     mission = list(generate_missions(FAMILIES / "spiral_8.yaml", 1, 9001))[0]
-    assert mission.swarm.link_timeout_s == 2.0
+    assert mission.swarm.link_timeout_s == 2.0 and mission.swarm.collision_prevention_m == 2.0
     _assert_the_bar(mission, POLICIES / "bci_8.pt", tmp_path)
