@@ -23,9 +23,8 @@ from fieldbci.controllers.clock import SimClock, Ticker
 from fieldbci.controllers.lockstep import Lockstep
 from fieldbci.controllers.vehicle import VehicleLink
 from fieldbci.core.collision import CollisionGuard
-from fieldbci.core.rates import CONTROL_DT_NS
 from fieldbci.core.records import MasterBroadcast
-from fieldbci.core.units import ns_to_s, s_to_ns
+from fieldbci.core.units import s_to_ns
 from fieldbci.faults.keepclear import (
     Zone,
     keep_clear_position,
@@ -163,9 +162,7 @@ class Fleet:
         self.zone_radius_m = zone_radius_m(mission.swarm.min_separation_m)
         self.neighbour_clear_m = neighbour_clear_m(mission.swarm.min_separation_m)
         self._keep_clear_logged: set[tuple[int, int]] = set()
-        cp_m = mission.swarm.collision_prevention_m
-        self.guard = None if cp_m is None else CollisionGuard(cp_m, ["master", *mission.swarm.slots],
-                                                               ns_to_s(CONTROL_DT_NS))
+        self.guard = CollisionGuard.for_mission(mission)
         self.master_cmd = MasterCommand()
         self.cruise_started = asyncio.Event()
         self.cruise_done = asyncio.Event()
@@ -217,11 +214,15 @@ class Fleet:
             zones.append(make_zone(j, pos, self.links[j].tel.flight_mode == FlightMode.LAND, self.zone_radius_m))
         return zones
 
+    def _other_indices(self, k: int) -> list[int]:
+        """The vehicles other than k still in the formation that have telemetry."""
+        return [j for j, link in enumerate(self.links)
+                if j != k and j not in self.failures and link.tel.pos_ned_m is not None]
+
     def _others(self, k: int) -> tuple[NDArray[np.float64] | None, NDArray[np.float64] | None]:
         """The last telemetry (positions, velocities) of the vehicles other than k still in the
         formation."""
-        tels = [link.tel for j, link in enumerate(self.links)
-                if j != k and j not in self.failures and link.tel.pos_ned_m is not None]
+        tels = [self.links[j].tel for j in self._other_indices(k)]
         if not tels:
             return None, None
         return (np.asarray([t.pos_ned_m for t in tels], dtype=np.float64),
@@ -259,14 +260,13 @@ class Fleet:
         without it), against the last telemetry of every other vehicle still in the formation."""
         if self.guard is None:
             return vel
-        idx = [j for j, link in enumerate(self.links)
-               if j != k and j not in self.failures and link.tel.pos_ned_m is not None]
+        idx = self._other_indices(k)
         pos = np.asarray([self.links[j].tel.pos_ned_m for j in idx], dtype=np.float64).reshape(-1, 3)
         vels = np.asarray([self.links[j].tel.vel_ned_mps for j in idx], dtype=np.float64).reshape(-1, 3)
         out, events = self.guard.limit(k, t_ns, np.asarray(pos_ned_m, dtype=np.float64),
                                        np.asarray(vel, dtype=np.float64), idx, pos, vels)
         for e in events:
-            self.log.event(t_ns, e.k, e.kind, e.message, "warning" if e.kind == "collision_prevention" else "info")
+            self.log.event(t_ns, e.k, e.kind, e.message, e.severity)
         return (float(out[0]), float(out[1]), float(out[2]))
 
     def finish_collision_prevention(self) -> None:
@@ -274,7 +274,7 @@ class Fleet:
         if self.guard is not None:
             t = self.now_ns()
             for e in self.guard.finish(t):
-                self.log.event(t, e.k, e.kind, e.message)
+                self.log.event(t, e.k, e.kind, e.message, e.severity)
 
     def keep_clear_position(self, k: int, pos: tuple[float, float, float]) -> tuple[float, float, float]:
         zones = self.keep_clear_zones(k) if self.failures else []

@@ -18,11 +18,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
-from fieldbci.core.units import S_PER_NS
+if TYPE_CHECKING:
+    from fieldbci.mission.loader import Mission
+
+from fieldbci.core.rates import CONTROL_DT_NS
+from fieldbci.core.units import S_PER_NS, ns_to_s
 
 STOP_HORIZON_S = 1.0  # a vehicle may close on the distance at most (gap / STOP_HORIZON_S)
 BACK_AWAY_GAIN_PER_S = 1.5  # inside the distance: opening speed per metre short
@@ -78,6 +83,10 @@ class GuardEvent:
     kind: str
     message: str
 
+    @property
+    def severity(self) -> str:
+        return "warning" if self.kind == "collision_prevention" else "info"
+
 
 class CollisionGuard:
     """`limit_closing` for every follower of a trial at `distance_m`, with its episodes as events.
@@ -87,8 +96,13 @@ class CollisionGuard:
         self.distance_m = float(distance_m)
         self.names = list(names)
         self.control_dt_s = float(control_dt_s)
-        self.acted_steps = [0] * len(self.names)  # per vehicle, for a trial's summary
         self._open: dict[int, _Episode] = {}
+
+    @classmethod
+    def for_mission(cls, mission: Mission) -> CollisionGuard | None:
+        """The guard of `mission`'s `swarm.collision_prevention_m` at the control rate; None when unset."""
+        cp_m = mission.swarm.collision_prevention_m
+        return None if cp_m is None else cls(cp_m, ["master", *mission.swarm.slots], ns_to_s(CONTROL_DT_NS))
 
     def limit(self, k: int, t_ns: int, pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64],
               others: Sequence[int], others_ned_m: NDArray[np.float64], others_vel_ned_mps: NDArray[np.float64]
@@ -101,7 +115,6 @@ class CollisionGuard:
         out, acted = limit_closing(pos_ned_m, vel_ned_mps, others_ned_m, others_vel_ned_mps, self.distance_m)
         if not acted:
             return out, events
-        self.acted_steps[k] += 1
         near = min(float(np.linalg.norm(np.asarray(others_ned_m)[j] - pos_ned_m)) for j in acted)
         who = {self.names[others[j]] for j in acted}
         ep = self._open.get(k)

@@ -10,16 +10,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from fieldbci.core.collision import CollisionGuard, GuardEvent
-from fieldbci.core.rates import CONTROL_DT_NS
-from fieldbci.core.units import ns_to_s
 
 
 class HeadlessGuard:
     """`trial` is the runner's `_Trial` (its `n`, `faults.out` and `event`)."""
 
-    def __init__(self, trial: Any, distance_m: float) -> None:
+    def __init__(self, trial: Any, guard: CollisionGuard) -> None:
         self.trial = trial
-        self.guard = CollisionGuard(distance_m, ["master", *trial.mission.swarm.slots], ns_to_s(CONTROL_DT_NS))
+        self.guard = guard
         self.est_ned_m = np.zeros((trial.n, 3))
         self.est_vel_ned_mps = np.zeros((trial.n, 3))
 
@@ -40,4 +38,4 @@ class HeadlessGuard:
 
     def _log(self, events: list[GuardEvent]) -> None:
         for e in events:
-            self.trial.event(e.k, e.kind, e.message, "warning" if e.kind == "collision_prevention" else "info")
+            self.trial.event(e.k, e.kind, e.message, e.severity)

@@ -13,6 +13,7 @@ plain numbers, copied, never drawn).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, PlainValidator, model_validator
@@ -33,26 +34,17 @@ Real = Annotated[Dist, PlainValidator(number())]
 Bool = Annotated[Dist, PlainValidator(options((True, False), "true/false"))]
 
 
-def _setting_s(value: object) -> float | None:
-    """A setting of how the swarm flies (seconds > 0), never a distribution."""
-    if value is None:
-        return None
-    if isinstance(value, dict | list):
-        raise ValueError("a plain number of seconds (a setting copied into every mission, not drawn)")
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"must be a number of seconds > 0, got {value!r}")
-    return float(value)
-
-
-def _setting_m(value: object) -> float | None:
-    """A setting of how the swarm flies (metres > 0), never a distribution."""
-    if value is None:
-        return None
-    if isinstance(value, dict | list):
-        raise ValueError("a plain number of metres (a setting copied into every mission, not drawn)")
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"must be a number of metres > 0, got {value!r}")
-    return float(value)
+def _setting(unit: str) -> Callable[[object], float | None]:
+    """A validator for a setting of how the swarm flies (a number of `unit` > 0), never a distribution."""
+    def check(value: object) -> float | None:
+        if value is None:
+            return None
+        if isinstance(value, dict | list):
+            raise ValueError(f"a plain number of {unit} (a setting copied into every mission, not drawn)")
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+            raise ValueError(f"must be a number of {unit} > 0, got {value!r}")
+        return float(value)
+    return check
 
 
 class FStrict(BaseModel):
@@ -67,9 +59,9 @@ class FSwarm(FStrict):
     min_separation_m: Pos = Dist.fixed(1.5)
     # How the swarm is flown, not a condition drawn: a plain number copied into every mission
     # (the followers' link-loss fallback, `swarm.link_timeout_s`); None: missions have none.
-    link_timeout_s: Annotated[float | None, PlainValidator(_setting_s)] = None
+    link_timeout_s: Annotated[float | None, PlainValidator(_setting("seconds"))] = None
     # The followers' collision prevention (`swarm.collision_prevention_m`), copied the same way.
-    collision_prevention_m: Annotated[float | None, PlainValidator(_setting_m)] = None
+    collision_prevention_m: Annotated[float | None, PlainValidator(_setting("metres"))] = None
 
     @model_validator(mode="after")
     def _slot_set(self) -> FSwarm:

@@ -66,7 +66,6 @@ def test_the_guard_reports_each_episode_once_with_how_long_and_how_close() -> No
     _, ev = g.limit(1, 2_500_000_000, p, np.array([1.0, 0, 0]), [2], np.array([[30.0, 0, 0]]), np.zeros((1, 3)))
     assert [e.kind for e in ev] == ["collision_prevention_end"]
     assert "limited 0.5 s" in ev[0].message and "nearest 1.80 m" in ev[0].message
-    assert g.acted_steps == [0, 10, 0]
     assert g.finish(3_000_000_000) == []  # nothing left open
 
 
