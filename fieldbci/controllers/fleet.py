@@ -263,8 +263,9 @@ class Fleet:
         idx = self._other_indices(k)
         pos = np.asarray([self.links[j].tel.pos_ned_m for j in idx], dtype=np.float64).reshape(-1, 3)
         vels = np.asarray([self.links[j].tel.vel_ned_mps for j in idx], dtype=np.float64).reshape(-1, 3)
+        own = np.asarray(self.links[k].tel.vel_ned_mps, dtype=np.float64)
         out, events = self.guard.limit(k, t_ns, np.asarray(pos_ned_m, dtype=np.float64),
-                                       np.asarray(vel, dtype=np.float64), idx, pos, vels)
+                                       np.asarray(vel, dtype=np.float64), idx, pos, vels, own_vel_ned_mps=own)
         for e in events:
             self.log.event(t_ns, e.k, e.kind, e.message, e.severity)
         return (float(out[0]), float(out[1]), float(out[2]))

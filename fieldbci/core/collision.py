@@ -10,12 +10,21 @@ speeds are relative (the formation flies together at up to 10 m/s: a neighbour 3
 flying the same speed is not in the way). In three dimensions: a vehicle stacked above another
 is kept clear as one beside it.
 
+Two things stand between a limited command and the distance actually kept, and the guard
+allows for both (measured on the 20-mission family flights, docs/collision.md):
+- a vehicle follows a new velocity command only after RESPONSE_LAG_S (its velocity and
+  attitude loops): the gap it will close meanwhile at its current closing speed is taken off;
+- the estimates are off: each vehicle's GPS error has std `gps_noise_m` per axis, so the
+  estimated distance between two is off by about sqrt(2) gps_noise_m, which is added to the
+  distance kept (`margin_m`).
+
 It is a setting of how the swarm is flown (off unless a mission sets it), applied to every
 kind of follower alike, so a comparison of policies flown with it stays a fair one.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -30,6 +39,10 @@ from fieldbci.core.rates import CONTROL_DT_NS
 from fieldbci.core.units import S_PER_NS, ns_to_s
 
 STOP_HORIZON_S = 1.0  # a vehicle may close on the distance at most (gap / STOP_HORIZON_S)
+# The JSBSim F450's velocity loop (4 /s) behind its attitude loop (7 /s) and one control step:
+# a follower braking behind a decelerating master still closed at 1.2 m/s half a second after
+# its command asked for 0.5 m/s (spiral_5-s77003-016, docs/collision.md).
+RESPONSE_LAG_S = 0.5
 BACK_AWAY_GAIN_PER_S = 1.5  # inside the distance: opening speed per metre short
 MAX_BACK_AWAY_MPS = 3.0
 # A guard episode ends after this long without acting (its end event says how long it acted):
@@ -39,30 +52,46 @@ EPISODE_GAP_S = 1.0
 
 def limit_closing(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64],
                   others_ned_m: NDArray[np.float64], others_vel_ned_mps: NDArray[np.float64],
-                  distance_m: float) -> tuple[NDArray[np.float64], list[int]]:
-    """The velocity command (3,) with its closing speed on each of `others_ned_m` (M, 3, flying
-    `others_vel_ned_mps`) limited; and the indices of the others it was limited for. Returns a
-    new array; unchanged where no other is within reach of the stop horizon."""
+                  distance_m: float, *, own_vel_ned_mps: NDArray[np.float64] | None = None,
+                  margin_m: float = 0.0) -> tuple[NDArray[np.float64], list[int]]:
+    """The velocity command `vel_ned_mps` (3,) with its closing speed on each of `others_ned_m`
+    (M, 3, flying `others_vel_ned_mps`) limited; and the indices of the others it was limited
+    for. `own_vel_ned_mps` is the vehicle's present velocity (the closing it cannot shed within
+    RESPONSE_LAG_S; None: the command is flown at once), `margin_m` the estimates' error kept
+    on top of `distance_m`. Returns a new array; unchanged where no other is within reach."""
     v = np.array(vel_ned_mps, dtype=np.float64)
     p = np.asarray(pos_ned_m, dtype=np.float64)
+    keep_m = distance_m + margin_m
+    for_lag = None if own_vel_ned_mps is None else np.asarray(own_vel_ned_mps, dtype=np.float64)
     acted: list[int] = []
     for j, (o, ov) in enumerate(zip(np.asarray(others_ned_m, dtype=np.float64).reshape(-1, 3),
                                      np.asarray(others_vel_ned_mps, dtype=np.float64).reshape(-1, 3),
                                      strict=True)):
         d = o - p
         dist = float(np.linalg.norm(d))
-        rel = v - ov
-        if dist < 1e-6 or dist >= distance_m + float(np.linalg.norm(rel)) * STOP_HORIZON_S:
+        if dist < 1e-6:
             continue
         u = d / dist
+        rel = v - ov
+        # The gap left once the vehicle has taken up a new command: what it closes meanwhile
+        # at its present closing speed is gone already.
+        gap_m = dist - keep_m
+        if for_lag is not None:
+            gap_m -= max(float((for_lag - ov) @ u), 0.0) * RESPONSE_LAG_S
+        if gap_m >= float(np.linalg.norm(rel)) * STOP_HORIZON_S:
+            continue  # out of reach of this command within the stop horizon
         closing = float(rel @ u)  # > 0: toward the other vehicle
-        most = max((dist - distance_m) / STOP_HORIZON_S, 0.0)
-        if dist < distance_m:
-            most = -min(BACK_AWAY_GAIN_PER_S * (distance_m - dist), MAX_BACK_AWAY_MPS)
+        most = gap_m / STOP_HORIZON_S if gap_m >= 0.0 else -min(BACK_AWAY_GAIN_PER_S * -gap_m, MAX_BACK_AWAY_MPS)
         if closing > most:
             v -= (closing - most) * u
             acted.append(j)
     return v, acted
+
+
+def estimate_margin_m(mission: Mission) -> float:
+    """The error of an estimated distance between two vehicles: sqrt(2) `sensors.gps_noise_m`
+    (each has its own GPS error of that std per axis)."""
+    return math.sqrt(2.0) * mission.sensors.gps_noise_m
 
 
 @dataclass
@@ -92,8 +121,9 @@ class CollisionGuard:
     """`limit_closing` for every follower of a trial at `distance_m`, with its episodes as events.
     `names[k]` is vehicle k's name for the events (the master, then the slots)."""
 
-    def __init__(self, distance_m: float, names: Sequence[str], control_dt_s: float) -> None:
+    def __init__(self, distance_m: float, names: Sequence[str], control_dt_s: float, margin_m: float = 0.0) -> None:
         self.distance_m = float(distance_m)
+        self.margin_m = float(margin_m)
         self.names = list(names)
         self.control_dt_s = float(control_dt_s)
         self._open: dict[int, _Episode] = {}
@@ -102,17 +132,21 @@ class CollisionGuard:
     def for_mission(cls, mission: Mission) -> CollisionGuard | None:
         """The guard of `mission`'s `swarm.collision_prevention_m` at the control rate; None when unset."""
         cp_m = mission.swarm.collision_prevention_m
-        return None if cp_m is None else cls(cp_m, ["master", *mission.swarm.slots], ns_to_s(CONTROL_DT_NS))
+        if cp_m is None:
+            return None
+        return cls(cp_m, ["master", *mission.swarm.slots], ns_to_s(CONTROL_DT_NS), estimate_margin_m(mission))
 
     def limit(self, k: int, t_ns: int, pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64],
-              others: Sequence[int], others_ned_m: NDArray[np.float64], others_vel_ned_mps: NDArray[np.float64]
-              ) -> tuple[NDArray[np.float64], list[GuardEvent]]:
-        """Vehicle k's command limited against the vehicles `others` (their indices; positions and
-        velocities in the same order); the events of this step."""
+              others: Sequence[int], others_ned_m: NDArray[np.float64], others_vel_ned_mps: NDArray[np.float64],
+              own_vel_ned_mps: NDArray[np.float64] | None = None) -> tuple[NDArray[np.float64], list[GuardEvent]]:
+        """Vehicle k's command `vel_ned_mps` limited against the vehicles `others` (their indices;
+        positions and velocities in the same order), k flying `own_vel_ned_mps` now; the events
+        of this step."""
         events = self._close_stale(k, t_ns)
         if not len(others):
             return np.array(vel_ned_mps, dtype=np.float64), events
-        out, acted = limit_closing(pos_ned_m, vel_ned_mps, others_ned_m, others_vel_ned_mps, self.distance_m)
+        out, acted = limit_closing(pos_ned_m, vel_ned_mps, others_ned_m, others_vel_ned_mps, self.distance_m,
+                                   own_vel_ned_mps=own_vel_ned_mps, margin_m=self.margin_m)
         if not acted:
             return out, events
         near = min(float(np.linalg.norm(np.asarray(others_ned_m)[j] - pos_ned_m)) for j in acted)
@@ -122,12 +156,16 @@ class CollisionGuard:
             self._open[k] = _Episode(t_ns, t_ns, near, names=who)
             events.append(GuardEvent(k, "collision_prevention",
                                      f"command limited toward {', '.join(sorted(who))} at {near:.2f} m "
-                                     f"(swarm.collision_prevention_m {self.distance_m:g} m)"))
+                                     f"(swarm.collision_prevention_m {self.distance_m:g} m{self._margin_text})"))
         else:
             ep.last_ns, ep.steps = t_ns, ep.steps + 1
             ep.nearest_m = min(ep.nearest_m, near)
             ep.names |= who
         return out, events
+
+    @property
+    def _margin_text(self) -> str:
+        return f" + {self.margin_m:.2f} m for the estimates" if self.margin_m > 0 else ""
 
     def finish(self, t_ns: int) -> list[GuardEvent]:
         """The end events of the episodes still open (the trial's end)."""

@@ -29,7 +29,8 @@ class HeadlessGuard:
         """Follower k's command limited against every other vehicle still in the formation."""
         others = [j for j in range(self.trial.n) if j != k and j not in self.trial.faults.out]
         est, vel = self.est_ned_m, self.est_vel_ned_mps
-        out, events = self.guard.limit(k, t_ns, est[k], vel_ned_mps, others, est[others], vel[others])
+        out, events = self.guard.limit(k, t_ns, est[k], vel_ned_mps, others, est[others], vel[others],
+                                      own_vel_ned_mps=vel[k])
         self._log(events)
         return out
 

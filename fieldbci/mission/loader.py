@@ -219,10 +219,13 @@ def geometry_errors(m: Mission) -> list[str]:
             f"swarm.min_separation_m ({sw.min_separation_m:g} m)"
         )
     cp = sw.collision_prevention_m
-    if cp is not None and cp >= dmin:
+    # The guard keeps its distance plus the estimates' error (core.collision.estimate_margin_m).
+    cp_margin_m = math.sqrt(2.0) * m.sensors.gps_noise_m
+    if cp is not None and cp + cp_margin_m >= dmin:
         # The guard would keep every pair of neighbours further apart than their slots are.
         errs.append(
-            f"swarm.collision_prevention_m: {cp:g} m is not below the distance between the closest "
+            f"swarm.collision_prevention_m: {cp:g} m plus the estimates' error ({cp_margin_m:.2f} m, "
+            f"sqrt(2) sensors.gps_noise_m) is not below the distance between the closest "
             f"slots ({dmin:.2f} m): the followers could not hold their slots"
         )
     v = m.path.cruise_speed_mps

@@ -48,6 +48,35 @@ def test_a_vehicle_stacked_above_is_kept_clear_too() -> None:
     assert acted == [0] and out == pytest.approx([0.0, 0.0, -1.0])
 
 
+def test_the_closing_it_cannot_shed_within_the_response_lag_counts_against_the_gap() -> None:
+    # 3 m from a vehicle at rest, asking 1 m/s toward it: allowed without knowing how fast we fly.
+    out, acted = _lim([0, 0, 0], [1, 0, 0], [[3, 0, 0]], [[0, 0, 0]])
+    assert acted == [] and out == pytest.approx([1.0, 0.0, 0.0])
+    # Flying 1.6 m/s at it now: 0.8 m of the 1 m gap goes before a new command takes hold,
+    # so the command may close at 0.2 m/s only.
+    out, acted = limit_closing(np.zeros(3), np.array([1.0, 0, 0]), np.array([[3.0, 0, 0]]), np.zeros((1, 3)), 2.0,
+                               own_vel_ned_mps=np.array([1.6, 0, 0]))
+    assert acted == [0] and out == pytest.approx([0.2, 0.0, 0.0])
+    # Faster still (3 m/s now: 1.5 m would go): the gap is used up, it backs away (0.5 m short).
+    out, _ = limit_closing(np.zeros(3), np.array([1.0, 0, 0]), np.array([[3.0, 0, 0]]), np.zeros((1, 3)), 2.0,
+                           own_vel_ned_mps=np.array([3.0, 0, 0]))
+    assert out == pytest.approx([-0.75, 0.0, 0.0])
+    # Opening now (flying away) gives no credit: the plain limit.
+    out, _ = limit_closing(np.zeros(3), np.array([5.0, 0, 0]), np.array([[3.0, 0, 0]]), np.zeros((1, 3)), 2.0,
+                           own_vel_ned_mps=np.array([-2.0, 0, 0]))
+    assert out == pytest.approx([1.0, 0.0, 0.0])
+
+
+def test_the_estimate_margin_is_kept_on_top_of_the_distance() -> None:
+    # margin 0.4 m: 3 m away, the command may close at (3 - 2.4) / 1 s.
+    out, acted = limit_closing(np.zeros(3), np.array([5.0, 0, 0]), np.array([[3.0, 0, 0]]), np.zeros((1, 3)), 2.0,
+                               margin_m=0.4)
+    assert acted == [0] and out == pytest.approx([0.6, 0.0, 0.0])
+    # and the guard of a mission takes sqrt(2) gps_noise_m (tiny.yaml's default 0.3 m: 0.42 m)
+    g = CollisionGuard.for_mission(parse_mission(_tiny(collision_prevention_m=2.0), source="tiny"))
+    assert g is not None and g.margin_m == pytest.approx(0.3 * 2 ** 0.5)
+
+
 def test_far_vehicles_and_opening_commands_are_left_alone() -> None:
     out, acted = _lim([0, 0, 0], [5, 0, 0], [[20, 0, 0], [-1.0, 0, 0]], [[0, 0, 0], [0, 0, 0]], d=0.5)
     assert acted == [] and out == pytest.approx([5.0, 0.0, 0.0])
@@ -78,7 +107,10 @@ def _tiny(**swarm: object) -> str:
 def test_a_guard_wider_than_the_slots_is_refused_naming_the_field() -> None:
     with pytest.raises(MissionError) as err:
         parse_mission(_tiny(collision_prevention_m=3.0), source="tiny")  # slots 3 m apart
-    assert any(d.startswith("swarm.collision_prevention_m: 3 m is not below") for d in err.value.details), err.value.details
+    assert any(d.startswith("swarm.collision_prevention_m: 3 m plus the estimates' error (0.42 m")
+               and "not below the distance between the closest slots (3.00 m)" in d for d in err.value.details), err.value.details
+    with pytest.raises(MissionError) as err:  # 2.7 m + 0.42 m does not fit between slots 3 m apart
+        parse_mission(_tiny(collision_prevention_m=2.7), source="tiny")
     with pytest.raises(MissionError) as err:
         parse_mission(_tiny(collision_prevention_m=-1.0), source="tiny")
     assert any("swarm.collision_prevention_m" in d for d in err.value.details), err.value.details
