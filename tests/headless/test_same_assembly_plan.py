@@ -7,6 +7,7 @@ On tiny.yaml the SITL side is also flown for real and its log compared the same 
 from __future__ import annotations
 
 import asyncio
+import math
 from pathlib import Path
 
 import numpy as np
@@ -114,7 +115,7 @@ def test_tiny_headless_and_sitl_logs_command_the_same_assembly(tmp_path: Path) -
     head = _headless_log(mission, tmp_path / "headless.mcap")
 
     async def fly() -> None:
-        async with Trial(mission, policy="expert", speed=5.0, seed=0, log_path=tmp_path / "sitl.mcap",
+        async with Trial(mission, policy="expert", speed=math.inf, seed=0, log_path=tmp_path / "sitl.mcap",
                          base_port=0, score=False) as trial:
             await trial.run()
 

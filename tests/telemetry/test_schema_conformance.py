@@ -51,7 +51,7 @@ def check_log(scan: Scan) -> tuple[dict[str, int], list[str]]:
 
 def test_every_message_of_a_real_trial_matches_its_channel_schema(tmp_path: Path) -> None:
     log = tmp_path / "tiny.mcap"
-    r = subprocess.run([sys.executable, "-m", "fieldbci", "fly", "missions/tiny.yaml", "--speed", "5",
+    r = subprocess.run([sys.executable, "-m", "fieldbci", "fly", "missions/tiny.yaml", "--speed", "max",
                         "--base-port", "0", "--log", str(log)], cwd=ROOT, capture_output=True, text=True,
                        timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]

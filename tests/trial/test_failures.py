@@ -6,6 +6,7 @@ vehicle 4's policy raises. Vehicles 2 and 5 fly the whole mission in formation."
 from __future__ import annotations
 
 import asyncio
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -75,7 +76,7 @@ def test_failsafe_silence_and_crashed_policy_are_reported_and_the_rest_finish(tm
 
     async def main() -> TrialResult:
         mission = _short_spiral5()
-        async with Trial(mission, policy=BroadcastFollower(), speed=5.0, log_path=log_path,
+        async with Trial(mission, policy=BroadcastFollower(), speed=math.inf, log_path=log_path,
                          base_port=0) as trial:
             fleet = trial.fleet
             assert fleet is not None
@@ -136,7 +137,7 @@ def test_master_lost_mid_cruise_lands_every_follower(tmp_path: Path) -> None:
     log_path = tmp_path / "master_lost.mcap"
 
     async def main() -> TrialResult:
-        async with Trial(MISSIONS / "tiny.yaml", policy="expert", speed=5.0, log_path=log_path,
+        async with Trial(MISSIONS / "tiny.yaml", policy="expert", speed=math.inf, log_path=log_path,
                          base_port=0) as trial:
             fleet = trial.fleet
             assert fleet is not None

@@ -11,6 +11,7 @@ rigid-slot rule (`normalized_reward`) as right (0.995 headless, 1.000 SITL).
 from __future__ import annotations
 
 import asyncio
+import math
 import socket
 from pathlib import Path
 
@@ -63,10 +64,10 @@ def test_expert_on_a_tight_spiral_headless(tmp_path: Path) -> None:
 
 def test_expert_on_a_tight_spiral_through_sitl(tmp_path: Path) -> None:
     mission = load_mission(ROOT / "missions" / "tight_2.yaml")
-    # 2x real time (27 s of wall time): at 5x a machine busy with other work misses control
-    # ticks and the followers fall behind their slots (measured under a load of 10 on 2 cores:
-    # 0.8-1.0 at 5x, 1.0 at 2x); this test is about the scoring rule, not the clock.
-    score = asyncio.run(fly_sitl(mission, "expert", seed=0, log_path=tmp_path / "tight-sitl.mcap", speed=2.0,
+    # In lockstep (the default) as fast as the machine allows: the world waits for the
+    # controllers, so a busy machine gives a slower trial, not another one (before lockstep
+    # this flew at 2x: at 5x a loaded machine missed control ticks).
+    score = asyncio.run(fly_sitl(mission, "expert", seed=0, log_path=tmp_path / "tight-sitl.mcap", speed=math.inf,
                                  base_port=_free_udp_base_port(mission.n_vehicles)))
     print("tight_2 SITL:", score["normalized_reward"], score["normalized_reward_master_cmd"])
     _check_tight(score, old_below=0.92)

@@ -4,14 +4,15 @@ This is the issue's sim-to-SITL figure on one seed (the note reports five with
 `fieldbci bench gap`, means within 5 %). One flight is one draw of GPS error and radio
 fading: per seed the position errors were measured 0-13 % apart, rewards under 1 % and
 completion times under 3 %, so the bounds here sit above one draw's spread while still
-catching a stack or a checkpoint that flies differently through SITL. Flown at 3x, not 5x:
-with the suite on both cores (pytest -n 2) a 5x trial shares its core with another test, and
-until the world runs in lockstep with its controllers a stalled controller trips PX4's
-wall-clock offboard-loss failsafe (seen: followers left offboard at 5x under -n 2).
+catching a stack or a checkpoint that flies differently through SITL. Flown in lockstep at
+`speed` max (as fast as the machine allows): the world waits for its controllers, so a
+machine shared with another test gives a slower trial, not another one (before lockstep this
+flew at 3x: followers left offboard at 5x under -n 2).
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from fieldbci.mission import load_mission
@@ -23,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_shipped_bci_spiral5_scores_alike_headless_and_through_sitl(tmp_path: Path) -> None:
     mission = load_mission(ROOT / "missions" / "spiral_5.yaml")
     out = compare_sim_to_sitl(mission, str(ROOT / "missions" / "policies" / "bci_spiral5.pt"), seed=0,
-                              out_dir=tmp_path, speed=3.0, base_port=0)
+                              out_dir=tmp_path, speed=math.inf, base_port=0)
     head, sitl, gap = out["headless"], out["sitl"], out["relative_gap"]
     print("sim-to-SITL:", out)
     assert out["policy_algo"] == "bci"

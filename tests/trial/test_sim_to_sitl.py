@@ -10,6 +10,7 @@ the SITL stack itself adds: MAVLink, MAVSDK offboard, PX4 modes, wall-clock timi
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import yaml
@@ -42,7 +43,7 @@ def test_checkpoint_scores_alike_headless_and_through_sitl(tmp_path: Path) -> No
         ckpt,
     )
     mission = _noise_free(mission_path)
-    out = compare_sim_to_sitl(mission, str(ckpt), seed=0, out_dir=tmp_path / "logs", speed=5.0,
+    out = compare_sim_to_sitl(mission, str(ckpt), seed=0, out_dir=tmp_path / "logs", speed=math.inf,
                               base_port=0)
     head, sitl, gap = out["headless"], out["sitl"], out["relative_gap"]
     print("sim-to-SITL:", out)
