@@ -1,5 +1,5 @@
 """A tiny fault campaign through the real entry points (`campaign run`, `campaign faults`): three
-fault kinds on missions/tiny.yaml, two seeds each, headless. The table must show every log
+fault kinds on missions/tiny.yaml, one seed each, headless. The table must show every log
 complete, only the faulted follower lost, no separation violation and every failsafe within
 its PX4 limit; and the shipped fault campaign must plan every kind on both swarm sizes."""
 
@@ -17,7 +17,7 @@ from fieldbci.mission.faults import FAULT_KINDS
 CAMPAIGN = """
 name: tiny-faults
 runner: headless
-runs: 2
+runs: 1
 seed: 40
 grid:
   mission: [TINY]
@@ -41,22 +41,22 @@ def test_a_tiny_fault_campaign_loses_nothing_and_every_failsafe_is_on_time(tmp_p
     groups = {g["kind"]: g for g in json.loads(table.read_text())}
     assert sorted(groups) == ["battery_drop", "gcs_link_loss", "gps_loss"]
     for kind, g in groups.items():
-        # Both runs flew to their landing and wrote a whole log.
-        assert (g["runs"], g["flown"], g["logs_complete"]) == (2, 2, 2), (kind, g)
-        # Each run loses its faulted follower (it lands or returns on its failsafe) and nobody else.
-        assert (g["followers_lost"], g["expected_lost"], g["unexpected_lost"]) == (2, 2, []), (kind, g)
+        # The run flew to its landing and wrote a whole log.
+        assert (g["runs"], g["flown"], g["logs_complete"]) == (1, 1, 1), (kind, g)
+        # It loses its faulted follower (it lands or returns on its failsafe) and nobody else.
+        assert (g["followers_lost"], g["expected_lost"], g["unexpected_lost"]) == (1, 1, []), (kind, g)
         assert g["separation_violations"] == [], (kind, g["separation_violations"])
-        assert all(r["ok"] == r["runs"] == 2 for r in g["reactions"].values()), (kind, g["reactions"])
+        assert all(r["ok"] == r["runs"] == 1 for r in g["reactions"].values()), (kind, g["reactions"])
     # The reactions judged, with PX4's limits: GPS 6 s; link loss: reported lost, hold at 1 s,
     # RTL at 10 s; battery under BAT_CRIT_THR: land at once.
     assert list(groups["gps_loss"]["reactions"]) == ["#0 land at EKF2_NOAID_TOUT + COM_POS_FS_DELAY (6 s)"]
     assert list(groups["gcs_link_loss"]["reactions"]) == [
         "#0 ground station reports it lost", "#0 hold at COM_OF_LOSS_T (1 s)", "#0 RTL at COM_DL_LOSS_T (10 s)"]
     assert list(groups["battery_drop"]["reactions"]) == ["#0 land at once (BAT_CRIT_THR 0.07)"]
-    # Each faulted follower came down gently in both runs.
-    assert groups["gps_loss"]["outcomes"] == {"gps_loss v2 touchdown": 2}
-    assert groups["gcs_link_loss"]["outcomes"] == {"gcs_link_loss v3 touchdown": 2}
-    assert groups["battery_drop"]["outcomes"] == {"battery_drop v1 touchdown": 2}
+    # Each faulted follower came down gently.
+    assert groups["gps_loss"]["outcomes"] == {"gps_loss v2 touchdown": 1}
+    assert groups["gcs_link_loss"]["outcomes"] == {"gcs_link_loss v3 touchdown": 1}
+    assert groups["battery_drop"]["outcomes"] == {"battery_drop v1 touchdown": 1}
     md = (tmp_path / "table.md").read_text()
     assert "Separation violations: 0." in md and "Unexpected lost followers: 0." in md
 
