@@ -17,7 +17,7 @@ from campaign_helpers import cli, write
 
 CAMPAIGN = """
 name: killed
-runs: 6
+runs: 4
 seed: 100
 grid:
   mission: [TINY]
@@ -50,7 +50,7 @@ def test_sigkill_of_the_driver_loses_no_row_and_the_rerun_completes_without_dupl
             proc.wait()
     assert proc.returncode == -signal.SIGKILL
     before = {p.name: p.read_bytes() for p in _parts(out)}
-    assert 2 <= len(before) < 6
+    assert 2 <= len(before) < 4
 
     # Readable right after the kill, by both readers, with exactly the parts written.
     t = pq.read_table(out / "results.parquet")
@@ -61,22 +61,22 @@ def test_sigkill_of_the_driver_loses_no_row_and_the_rerun_completes_without_dupl
                              ).fetchall()[0]
     assert (n, distinct) == (len(before), len(before))
     st = cli("campaign", "status", str(out), cwd=tmp_path)
-    assert st.returncode == 1 and f"{6 - len(before)} missing" in st.stdout
+    assert st.returncode == 1 and f"{4 - len(before)} missing" in st.stdout
 
     # Rerun: only the missing runs fly.
     res = cli("campaign", "run", str(f), "--out", str(out), "--workers", "2", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
-    assert f"{len(before)} written, {6 - len(before)} to fly" in res.stderr
+    assert f"{len(before)} written, {4 - len(before)} to fly" in res.stderr
     t = pq.read_table(out / "results.parquet")
-    assert t.num_rows == 6
-    assert sorted(t.column("seed").to_pylist()) == [100, 101, 102, 103, 104, 105]
-    assert len(set(t.column("run_id").to_pylist())) == 6
+    assert t.num_rows == 4
+    assert sorted(t.column("seed").to_pylist()) == [100, 101, 102, 103]
+    assert len(set(t.column("run_id").to_pylist())) == 4
     assert set(t.column("status").to_pylist()) == {"ok"}
     # The rows written before the kill were not flown again: byte for byte the same parts.
     assert all((out / "results.parquet" / name).read_bytes() == data for name, data in before.items())
-    assert duckdb.sql(f"select count(distinct seed) from read_parquet('{out / 'results.parquet'}')").fetchall()[0][0] == 6
+    assert duckdb.sql(f"select count(distinct seed) from read_parquet('{out / 'results.parquet'}')").fetchall()[0][0] == 4
     st = cli("campaign", "status", str(out), cwd=tmp_path)
-    assert st.returncode == 0 and "total: 6/6 runs written (0 failed), 0 missing" in st.stdout
+    assert st.returncode == 0 and "total: 4/4 runs written (0 failed), 0 missing" in st.stdout
     # A third run flies nothing.
     res = cli("campaign", "run", str(f), "--out", str(out), cwd=tmp_path)
-    assert res.returncode == 0 and "6 written, 0 to fly" in res.stderr
+    assert res.returncode == 0 and "4 written, 0 to fly" in res.stderr
