@@ -35,7 +35,7 @@ def _missions() -> list[Mission]:
 
 
 MISSIONS = _missions()
-MAX_SIM_S = 45.0  # past every assembly here (cruise starts by 31 s; the phases are checked)
+MAX_SIM_S = 35.0  # past every assembly here (cruise starts by 31 s; the phases are checked)
 
 
 def _phase_window(data: FlightLogData, phase: str, after: str) -> tuple[int, int]:

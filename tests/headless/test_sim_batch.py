@@ -60,8 +60,9 @@ def test_sim_over_a_directory_prints_a_row_per_mission_and_the_ci_row(tmp_path: 
 
 
 def test_sim_over_a_family_with_hover_followers_loses_every_follower(tmp_path: Path) -> None:
+    # Cut at 45 s of sim time: lost in the cruise (from about 20 s), long before any landing.
     out = _cli("sim", str(TINY_FAMILY), "--n", "2", "--seed", "4", "--followers", "hover", "--no-log",
-               "--json", str(tmp_path / "h.json"), cwd=tmp_path)
+               "--max-sim-s", "45", "--json", str(tmp_path / "h.json"), cwd=tmp_path)
     table = json.loads((tmp_path / "h.json").read_text())
     assert out.returncode in (0, 1), out.stderr
     for r in table["rows"]:

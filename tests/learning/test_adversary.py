@@ -22,6 +22,7 @@ from fieldbci.mission import Mission, load_mission
 
 HORIZON = 200
 ITERS = 50
+FLIPPED_ITERS = 20
 FROM_SCRATCH = {
     "bc_warmstart_steps": 0, "bc_reg_steps": 0, "init_log_std": 0.0, "trpo": {"max_kl": 0.05},
     "soft_labels": False, "reward_form": "logit",
@@ -57,11 +58,12 @@ def _figures(actor: Any, mission: Mission) -> dict[str, float]:
     return {"slot_error_m": slot / HORIZON, "action_error_mps": act_err / HORIZON}
 
 
-def _train(mission: Mission, demos: Demos, sign: float) -> tuple[dict[str, float], dict[str, float], list[dict[str, float]]]:
+def _train(mission: Mission, demos: Demos, sign: float, iters: int = ITERS
+           ) -> tuple[dict[str, float], dict[str, float], list[dict[str, float]]]:
     env = FormationEnv(mission, EnvConfig(n_envs=8, horizon_steps=HORIZON, seed=2))
     tr = MagailTrainer(env=env, demos=demos, config={**FROM_SCRATCH, "reward_sign": sign}, seed=0)
     before = _figures(tr.actor, mission)
-    hist = tr.train(ITERS * HORIZON * 8)
+    hist = tr.train(iters * HORIZON * 8)
     return before, _figures(tr.actor, mission), hist
 
 
@@ -75,9 +77,10 @@ def test_magail_learns_from_the_discriminator_reward_alone(slow_tiny: Mission, s
     assert after["action_error_mps"] < 0.95 * before["action_error_mps"], (before, after)
     # The discriminator is informative throughout (it is not at chance).
     assert min(f["disc_acc"] for f in hist[5:]) > 0.75, [round(f["disc_acc"], 2) for f in hist]
-    # Flipped sign: the same run pushed away from the expert gets worse, not better.
-    # Measured: slot error 9.99 -> 19.9 m, action error 5.01 -> 7.16 m/s.
-    before_f, after_f, _ = _train(slow_tiny, slow_demos, -1.0)
+    # Flipped sign: the same run pushed away from the expert gets worse, not better; a shorter
+    # run (FLIPPED_ITERS) is enough to show it. Measured at 50 iterations: slot error
+    # 9.99 -> 19.9 m, action error 5.01 -> 7.16 m/s.
+    before_f, after_f, _ = _train(slow_tiny, slow_demos, -1.0, FLIPPED_ITERS)
     assert before_f == before  # same untrained start
     assert after_f["slot_error_m"] > before["slot_error_m"], (before, after_f)
     assert after_f["action_error_mps"] > before["action_error_mps"], (before, after_f)

@@ -2,10 +2,11 @@
 
 Their headers say what they were trained for (the shipped family, 50 missions of family seed
 0, every slot name of the family) and how (one demonstration set, link and budget for every
-algorithm); the BCI policies fly the shipped missions headless on JSBSim, scored from the MCAP
-log. On unseen family missions (generated with a family seed training never used) the BCI
-policies for 5 and 8 followers keep every follower, crowd none and stay within 1.25x of the
-telemetry-fed law: one mission of each 20-mission table (docs/results.md) is flown here.
+algorithm); `make demo`'s flight (spiral_5.yaml with bci_5.pt) is flown and held to its
+formation in tests/headless/test_pinned_figures.py. On unseen family missions (generated with
+a family seed training never used) the BCI policies for 5 and 8 followers keep every follower,
+crowd none and stay within 1.25x of the telemetry-fed law: one mission of each 20-mission
+table (docs/results.md) is flown here.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ import pytest
 
 from fieldbci.learning.checkpoint import load_checkpoint
 from fieldbci.learning.policy import load_policy
-from fieldbci.mission import Mission, load_mission
+from fieldbci.mission import Mission
 from fieldbci.mission.family import load_family
 from fieldbci.scoring.lost import followers_lost_in_flight
 from fieldbci.scoring.trial import score_data
@@ -59,25 +60,6 @@ def _lost(log_path: Path) -> int:
     _, series = score_data(read_log(log_path), with_series=True)
     assert series is not None
     return len(followers_lost_in_flight(series))
-
-
-@pytest.mark.parametrize("n", [5])
-def test_shipped_family_bci_flies_the_shipped_mission(n: int, tmp_path: Path) -> None:
-    """What `make demo` flies (spiral_5.yaml with bci_5.pt): headless, seed 0, every follower in
-    formation. bci_8.pt on spiral_8.yaml is not held to this (the shipped mission has no link
-    timeout; the bar for 8 followers is on the family's missions, below)."""
-    mission = load_mission(ROOT / "missions" / f"spiral_{n}.yaml")
-    policy = load_policy(POLICIES / f"bci_{n}.pt")
-    log_path = tmp_path / "flight.mcap"
-    s = fly_headless(mission, policy, seed=0, log_path=log_path)
-    summary = {k: s[k] for k in ("normalized_reward", "mean_position_error_cruise_m", "completion_time_s",
-                                 "separation_violations")}
-    print(mission.name, summary)
-    assert s["completed"] and _lost(log_path) == 0, summary
-    assert s["normalized_reward"] > 0.97 and s["separation_violations"] == 0, summary
-    # ~0.6 m is the floor that the 0.3 m navigation error of master and follower sets.
-    assert s["mean_position_error_cruise_m"] < 1.0, summary
-    assert s["completion_time_s"] < 115.0, summary
 
 
 def _assert_the_bar(mission: Mission, ckpt: Path, tmp_path: Path) -> None:
