@@ -22,8 +22,9 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check fieldbci tests
 	$(BIN)/mypy
-	# Both cores: pytest-xdist, tests spread over two workers (ports are the OS's, so they cannot clash).
-	$(BIN)/python -m pytest -q -n 2 --durations=25 tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
+	# Both cores: pytest-xdist, tests spread over two workers (ports are the OS's, so they cannot clash);
+	# worksteal: a worker that runs out takes queued tests from the other (no long tail on one core).
+	$(BIN)/python -m pytest -q -n 2 --dist worksteal --durations=25 tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
 
 lint: $(STAMP)
 	$(BIN)/ruff check fieldbci tests
