@@ -27,10 +27,10 @@ def _mission(faults: list[dict[str, Any]]) -> Mission:
     return parse_mission(yaml.safe_dump(spec), source="tiny + faults")
 
 
-def _fly(mission: Mission, path: Path, policy: str = "expert") -> Any:
+def _fly(mission: Mission, path: Path, policy: str = "expert", max_sim_s: float | None = None) -> Any:
     log = FlightLog.create(path, mission=mission, seed=0, speed=0.0, source="sim")
     try:
-        result = run_headless(mission, follower_policy=policy, seed=0, log=log)
+        result = run_headless(mission, follower_policy=policy, seed=0, log=log, max_sim_s=max_sim_s)
     finally:
         log.close()
     return result, read_log(path)
@@ -59,8 +59,9 @@ def test_a_gps_glitch_pulls_a_telemetry_follower_off_its_slot_and_back(tmp_path:
 def test_same_seed_same_faulted_run(tmp_path: Path) -> None:
     script = [{"kind": "gps_loss", "vehicle": 3, "at_s": 20.0, "duration_s": 8.0},
               {"kind": "wind_gust", "at_s": 21.0, "duration_s": 2.0, "vector_ned_mps": [2.0, 0.0, 0.0]}]
-    a = fault_event_sequence(_fly(_mission(script), tmp_path / "a.mcap")[1])
-    b = fault_event_sequence(_fly(_mission(script), tmp_path / "b.mcap")[1])
+    # Both cut at 35 s of sim time: the faults and the failsafe are over by 28 s.
+    a = fault_event_sequence(_fly(_mission(script), tmp_path / "a.mcap", max_sim_s=35.0)[1])
+    b = fault_event_sequence(_fly(_mission(script), tmp_path / "b.mcap", max_sim_s=35.0)[1])
     # The GPS-less follower leaves the formation the control step after its fix drops.
     assert a == b and [kind for _, _, kind in a][:3] == ["fault_start", "leave_formation", "fault_start"]
     assert a[1][0] - a[0][0] == pytest.approx(0.05, abs=1e-6)
