@@ -1,7 +1,7 @@
 """The shipped BCI checkpoints hold formation on JSBSim (headless, `fieldbci eval`'s path).
 
-One whole mission each, seed 0, scored from its MCAP log: what `make demo` and the README
-promise of `missions/policies/bci_spiral5.pt` and `bci_spiral8.pt`. A checkpoint that loses a
+A whole mission, seed 0, scored from its MCAP log: what the README promises of
+`missions/policies/bci_spiral5.pt` and `bci_spiral8.pt`. A checkpoint that loses a
 follower (errors of tens of metres, reward ~0.9) or crowds one (separation < 1.5 m) fails.
 """
 
@@ -18,7 +18,9 @@ from fieldbci.trial.compare import fly_headless
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.mark.parametrize("mission_file, ckpt", [("spiral_5.yaml", "bci_spiral5.pt"), ("spiral_8.yaml", "bci_spiral8.pt")])
+# bci_spiral5.pt on spiral_5.yaml, seed 0, is this same flight: the headless side of
+# tests/trial/test_shipped_gap.py, held there to the same figures.
+@pytest.mark.parametrize("mission_file, ckpt", [("spiral_8.yaml", "bci_spiral8.pt")])
 def test_shipped_bci_policy_keeps_formation_on_jsbsim(mission_file: str, ckpt: str, tmp_path: Path) -> None:
     mission = load_mission(ROOT / "missions" / mission_file)
     policy = load_policy(ROOT / "missions" / "policies" / ckpt)

@@ -16,6 +16,7 @@ import math
 from pathlib import Path
 
 from fieldbci.mission import load_mission
+from fieldbci.scoring import score_log
 from fieldbci.trial.compare import compare_sim_to_sitl
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -39,3 +40,9 @@ def test_shipped_bci_spiral5_scores_alike_headless_and_through_sitl(tmp_path: Pa
     # (seed 0: 0.624 m headless, 0.596 m SITL, 4.5 %); before it, this had to allow 25 %.
     assert gap["mean_position_error_m"] <= 0.10, out
     assert gap["completion_time_s"] <= 0.10, out
+    # The headless side is the flight `fieldbci eval` flies (seed 0), held here to what the README
+    # promises of bci_spiral5.pt (tests/learning/test_shipped_policies.py holds bci_spiral8.pt to it).
+    s = score_log(out["headless_log"])
+    assert s["completed"] and s["separation_violations"] == 0, s
+    assert s["mean_position_error_cruise_m"] < 1.0, s  # ~0.6 m: the 0.3 m navigation error's floor
+    assert all(row["mean_position_error_m"] < 1.5 for row in s["per_vehicle"][1:]), s["per_vehicle"]
