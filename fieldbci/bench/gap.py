@@ -11,9 +11,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 from typing import Any
 
+from fieldbci.commands import args as args_
 from fieldbci.errors import FieldbciError
 
 REPO_MISSIONS = Path(__file__).resolve().parents[2] / "missions"
@@ -24,7 +26,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", default=str(REPO_MISSIONS / "policies" / "bci_spiral5.pt"),
                    help="checkpoint (or expert)")
     p.add_argument("--seeds", default="0,1,2,3,4", help="comma-separated seeds, one pair of flights each")
-    p.add_argument("--speed", type=float, default=5.0, help="SITL speed (sim time per wall time)")
+    p.add_argument("--speed", type=args_.speed_arg, default=5.0,
+                   help="SITL speed (sim time per wall time), 0.1..20, an upper bound in lockstep; max: as fast "
+                        "as the machine allows (the SITL side flies in lockstep)")
     p.add_argument("--base-port", type=int, default=16100)
     p.add_argument("--out-dir", default="flightlogs/bench-gap", help="where the MCAP logs go")
     p.add_argument("--json", metavar="PATH", default=None, help="write all figures as JSON")
@@ -47,8 +51,7 @@ def run(args: argparse.Namespace) -> int:
     from fieldbci.trial.trial import resolve_policy
 
     seeds = _seeds(args.seeds)
-    if args.speed <= 0:
-        raise FieldbciError(f"--speed must be > 0, got {args.speed}")
+    args_.check_speed(args.speed, allow_max=True)  # as `fieldbci fly --speed`
     mission = load_mission(args.mission)
     policy = resolve_policy(args.policy)
     out = Path(args.out_dir)
@@ -65,7 +68,8 @@ def run(args: argparse.Namespace) -> int:
         hm = mean_ci95([p["headless"][m] for p in per_seed])
         sm = mean_ci95([p["sitl"][m] for p in per_seed])
         summary[m] = {"headless": hm, "sitl": sm, "relative_gap_of_means": relative_gap(sm["mean"], hm["mean"])}
-    print(f"\n{mission.name}, policy {per_seed[0].get('policy_algo')}, {len(seeds)} seeds, SITL at {args.speed:g}x")
+    print(f"\n{mission.name}, policy {per_seed[0].get('policy_algo')}, {len(seeds)} seeds, SITL at "
+          + ("max speed (lockstep)" if math.isinf(args.speed) else f"{args.speed:g}x"))
     print(f"{'metric':<32} {'headless':>18} {'SITL':>18} {'gap':>7}")
     for m, v in summary.items():
         gap = v["relative_gap_of_means"]

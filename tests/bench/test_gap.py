@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import pytest
@@ -37,9 +38,17 @@ def test_bench_gap_flies_both_ways_and_reports_the_gap(tmp_path: Path, capsys: p
     (["--seeds", "one"], "--seeds"),
     (["--seeds", ","], "--seeds"),
     (["--speed", "0"], "--speed"),
+    (["--speed", "50"], "--speed: must be within 0.1..20 x real time, got 50 (or max)"),
     (["--policy", "/nonexistent.pt"], "nonexistent"),
 ])
 def test_bench_gap_bad_arguments(argv: list[str], needle: str, capsys: pytest.CaptureFixture[str]) -> None:
     rc = main(["bench", "gap", "--mission", str(ROOT / "missions" / "tiny.yaml"), *argv])
     assert rc == 2
     assert needle in capsys.readouterr().err
+
+
+def test_bench_gap_takes_speed_max_as_fly_does() -> None:
+    from fieldbci.cli import build_parser
+
+    args = build_parser().parse_args(["bench", "gap", "--speed", "max"])
+    assert args.speed == math.inf
