@@ -13,6 +13,7 @@ import yaml
 from numpy.typing import NDArray
 from pydantic import ValidationError
 
+from fieldbci.core.collision import estimate_margin_m
 from fieldbci.core.frames import Geodetic
 from fieldbci.errors import FieldbciError
 from fieldbci.mission.faults import FAULT_KINDS
@@ -219,8 +220,7 @@ def geometry_errors(m: Mission) -> list[str]:
             f"swarm.min_separation_m ({sw.min_separation_m:g} m)"
         )
     cp = sw.collision_prevention_m
-    # The guard keeps its distance plus the estimates' error (core.collision.estimate_margin_m).
-    cp_margin_m = math.sqrt(2.0) * m.sensors.gps_noise_m
+    cp_margin_m = estimate_margin_m(m)  # the guard keeps its distance plus the estimates' error
     if cp is not None and cp + cp_margin_m >= dmin:
         # The guard would keep every pair of neighbours further apart than their slots are.
         errs.append(
