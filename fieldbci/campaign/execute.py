@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import asyncio
 import os
-import random
 import socket
 import time
 import traceback
@@ -61,26 +60,6 @@ def _headless(mission: Any, policy_name: str, seed: int, log_path: Path,
     return dict(score_log(log_path)), bool(result.completed)
 
 
-def free_udp_base(n_ports: int, *, tries: int = 200) -> int:
-    """A base port with `n_ports` consecutive free UDP ports on 127.0.0.1 (probed, released)."""
-    rng = random.Random()
-    for _ in range(tries):
-        base = rng.randrange(20000, 60000 - n_ports)
-        socks: list[socket.socket] = []
-        try:
-            for k in range(n_ports):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError(f"no block of {n_ports} free UDP ports found")
-
-
 def _sitl(mission: Any, policy_name: str, seed: int, log_path: Path,
           speed: float) -> tuple[dict[str, Any], bool, float]:
     from fieldbci.trial.trial import Trial
@@ -89,7 +68,7 @@ def _sitl(mission: Any, policy_name: str, seed: int, log_path: Path,
 
     async def fly() -> Any:
         trial = Trial(mission, policy=policy_name, speed=speed, seed=seed, log_path=partial,
-                      base_port=free_udp_base(mission.n_vehicles), allow_other_mission=True, score=False)
+                      base_port=0, allow_other_mission=True, score=False)
         async with trial:
             return await trial.run()
 

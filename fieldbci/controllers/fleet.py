@@ -22,7 +22,6 @@ from numpy.typing import NDArray
 from fieldbci.controllers.clock import SimClock, Ticker
 from fieldbci.controllers.lockstep import Lockstep
 from fieldbci.controllers.vehicle import VehicleLink
-from fieldbci.core.collision import CollisionGuard
 from fieldbci.core.records import MasterBroadcast
 from fieldbci.core.units import s_to_ns
 from fieldbci.faults.keepclear import (
@@ -35,6 +34,7 @@ from fieldbci.faults.keepclear import (
     zone_radius_m,
 )
 from fieldbci.mission.formation import slot_errors_m
+from fieldbci.mission.guard import guard_for_mission
 from fieldbci.mission.loader import Mission
 
 log = logging.getLogger(__name__)
@@ -162,7 +162,7 @@ class Fleet:
         self.zone_radius_m = zone_radius_m(mission.swarm.min_separation_m)
         self.neighbour_clear_m = neighbour_clear_m(mission.swarm.min_separation_m)
         self._keep_clear_logged: set[tuple[int, int]] = set()
-        self.guard = CollisionGuard.for_mission(mission)
+        self.guard = guard_for_mission(mission)
         self.master_cmd = MasterCommand()
         self.cruise_started = asyncio.Event()
         self.cruise_done = asyncio.Event()

@@ -159,6 +159,10 @@ class TelemetrySnapshot:
         }
 
 
+class PortTakenError(ConnectionError):
+    """MAVSDK could not bind the link's listening port: another socket has it."""
+
+
 class VehicleLink:
     """MAVSDK link to vehicle `k` at `url` (e.g. ``udpin://127.0.0.1:14540``)."""
 
@@ -190,7 +194,11 @@ class VehicleLink:
         self._mavsdk = sdk = Mavsdk(cfg)
         loop = asyncio.get_running_loop()
         result = await loop.run_in_executor(None, sdk.add_any_connection, self.url)
-        if result != ConnectionResult.SUCCESS:  # BIND_ERROR when the port is taken
+        if result == ConnectionResult.BIND_ERROR:
+            sdk.destroy()
+            self._mavsdk = None
+            raise PortTakenError(f"vehicle {self.k}: cannot listen on {self.url}: {result.name} (port in use?)")
+        if result != ConnectionResult.SUCCESS:
             raise ConnectionError(f"vehicle {self.k}: cannot listen on {self.url}: {result.name} (port in use?)")
         system = await self._first_autopilot(sdk, timeout_s)
         if system is None:

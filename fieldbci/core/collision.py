@@ -27,16 +27,11 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
-if TYPE_CHECKING:
-    from fieldbci.mission.loader import Mission
-
-from fieldbci.core.rates import CONTROL_DT_NS
-from fieldbci.core.units import S_PER_NS, ns_to_s
+from fieldbci.core.units import S_PER_NS
 
 STOP_HORIZON_S = 1.0  # a vehicle may close on the distance at most (gap / STOP_HORIZON_S)
 # The JSBSim F450's velocity loop (4 /s) behind its attitude loop (7 /s) and one control step:
@@ -88,10 +83,10 @@ def limit_closing(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float6
     return v, acted
 
 
-def estimate_margin_m(mission: Mission) -> float:
-    """The error of an estimated distance between two vehicles: sqrt(2) `sensors.gps_noise_m`
-    (each has its own GPS error of that std per axis)."""
-    return math.sqrt(2.0) * mission.sensors.gps_noise_m
+def estimate_margin_m(gps_noise_m: float) -> float:
+    """The error of an estimated distance between two vehicles whose GPS each errs by
+    `gps_noise_m` (std per axis): sqrt(2) of it."""
+    return math.sqrt(2.0) * gps_noise_m
 
 
 @dataclass
@@ -127,14 +122,6 @@ class CollisionGuard:
         self.names = list(names)
         self.control_dt_s = float(control_dt_s)
         self._open: dict[int, _Episode] = {}
-
-    @classmethod
-    def for_mission(cls, mission: Mission) -> CollisionGuard | None:
-        """The guard of `mission`'s `swarm.collision_prevention_m` at the control rate; None when unset."""
-        cp_m = mission.swarm.collision_prevention_m
-        if cp_m is None:
-            return None
-        return cls(cp_m, ["master", *mission.swarm.slots], ns_to_s(CONTROL_DT_NS), estimate_margin_m(mission))
 
     def limit(self, k: int, t_ns: int, pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64],
               others: Sequence[int], others_ned_m: NDArray[np.float64], others_vel_ned_mps: NDArray[np.float64],

@@ -34,7 +34,6 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from fieldbci.core.collision import CollisionGuard
 from fieldbci.core.rates import CONTROL_DT_NS, PHYSICS_DT_NS
 from fieldbci.core.records import FollowerView, MasterBroadcast
 from fieldbci.core.units import S_PER_NS, ns_to_s, period_ns, s_to_ns
@@ -50,6 +49,7 @@ from fieldbci.headless.result import HeadlessResult, MetricsRecorder
 from fieldbci.headless.settle import GpsSettleJudge
 from fieldbci.mission.assembly import assembly_plan
 from fieldbci.mission.formation import expert_follower_velocity
+from fieldbci.mission.guard import guard_for_mission
 from fieldbci.mission.guidance import MasterGuidance, Phase, plan_fields
 from fieldbci.mission.loader import Mission
 from fieldbci.radio.broadcast import BroadcastLinks, log_packets
@@ -130,7 +130,7 @@ class _Trial:
         if mission.spec.faults and workers > 1:
             raise FieldbciError("faults: the headless runner flies scripted faults with workers=1 only")
         self.faults = HeadlessFaults(self, seed)  # the mission's `faults:` (headless/faults.py)
-        cp = CollisionGuard.for_mission(mission)  # every follower's command, as SITL's controllers
+        cp = guard_for_mission(mission)  # every follower's command, as SITL's controllers
         self.guard = None if cp is None else HeadlessGuard(self, cp)
         self.phase = -1  # guidance phase during cruise; -1 outside it
         self.cruise_start_ns: int | None = None  # the followers' go (FollowerView.cruise_start_ns)

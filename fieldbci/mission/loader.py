@@ -220,7 +220,7 @@ def geometry_errors(m: Mission) -> list[str]:
             f"swarm.min_separation_m ({sw.min_separation_m:g} m)"
         )
     cp = sw.collision_prevention_m
-    cp_margin_m = estimate_margin_m(m)  # the guard keeps its distance plus the estimates' error
+    cp_margin_m = estimate_margin_m(m.sensors.gps_noise_m)  # the guard keeps its distance plus the estimates' error
     if cp is not None and cp + cp_margin_m >= dmin:
         # The guard would keep every pair of neighbours further apart than their slots are.
         errs.append(

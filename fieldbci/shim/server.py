@@ -279,6 +279,14 @@ class SitlServer:
         """Mission fault `index` starts (or ends) before the next chunk (safe from any thread)."""
         self.faults.queue(index, start)
 
+    def set_gcs_port(self, k: int, port: int) -> None:
+        """Vehicle k sends to `port` from now on: the ground station found its port taken and
+        listens on another (base port 0 only; the ports of a fixed base are the user's)."""
+        if self.base_port != 0:
+            raise FieldbciError(f"base port {self.base_port}: the ground-station ports are fixed")
+        self._gcs_ports[k] = int(port)
+        self.endpoints[k].remote = (self.gcs_host, int(port))  # one tuple store: the loop reads it whole
+
     def silence(self, k: int, silent: bool = True) -> None:
         """Make vehicle k stop answering (its radio died); physics and autopilot go on."""
         self.vehicles[k].silence(silent)

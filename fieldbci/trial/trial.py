@@ -38,12 +38,13 @@ from fieldbci.controllers.policies import (
     policy_algo,
     policy_sha256,
 )
-from fieldbci.controllers.vehicle import VehicleLink
+from fieldbci.controllers.vehicle import PortTakenError, VehicleLink
 from fieldbci.core.units import ns_to_s
 from fieldbci.errors import FieldbciError
 from fieldbci.mission.assembly import assembly_plan
 from fieldbci.mission.loader import Mission, load_mission
 from fieldbci.shim.server import MAX_SPEED, MIN_SPEED
+from fieldbci.shim.transport import free_udp_ports
 from fieldbci.telemetry.live import live_stream
 from fieldbci.trial.failures import describe_exception, vehicle_failure_in
 from fieldbci.trial.faults import TrialFaults, landing, start_faults
@@ -57,6 +58,7 @@ log = logging.getLogger(__name__)
 __all__ = ["PolicyLike", "Trial", "default_log_path", "resolve_policy"]
 
 LOCKSTEP_WARMUP_NS = 1_000_000_000  # sim time the world runs in lockstep before the controllers start
+PORT_TRIES = 5  # listening ports tried per vehicle when base port 0 finds one taken
 
 
 def default_log_path(mission: Mission, directory: str | os.PathLike[str] = "flightlogs") -> Path:
@@ -197,8 +199,23 @@ class Trial:
 
     async def _connect(self, link: VehicleLink) -> None:
         """Connect, then ask for the controllers' telemetry set (before the lockstep world
-        starts: every run streams on the same grid of sim time)."""
-        await link.connect(self.timeouts.connect_s)
+        starts: every run streams on the same grid of sim time).
+
+        With base port 0 the listening ports were free when the vehicles started, but a port
+        is free only until someone binds it: another trial beside this one may have taken it
+        meanwhile. Then the link listens on a fresh free port and vehicle k is told to send there."""
+        for attempt in range(1, PORT_TRIES + 1):
+            try:
+                await link.connect(self.timeouts.connect_s)
+                break
+            except PortTakenError:
+                if self.base_port != 0 or attempt == PORT_TRIES or self._vehicles is None:
+                    raise
+                host = link.url.removeprefix("udpin://").rpartition(":")[0]
+                port = free_udp_ports(host, 1)[0]
+                log.info("vehicle %d: %s was taken; listening on port %d instead", link.k, link.url, port)
+                self._vehicles.set_gcs_port(link.k, port)
+                link.url = f"udpin://{host}:{port}"
         await link.request_telemetry_rates(self.timeouts.command_s)
 
     async def _close(self) -> None:

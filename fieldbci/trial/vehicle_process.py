@@ -146,6 +146,8 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             if cmd.get("cmd") == "grant":
                 server.grant(int(cmd["t_ns"]), cmd.get("setpoints"))
+            elif cmd.get("cmd") == "gcs_port":  # the trial's listening port was taken
+                server.set_gcs_port(int(cmd["k"]), int(cmd["port"]))
             elif cmd.get("cmd") == "silence":
                 server.silence(int(cmd["k"]))
             elif cmd.get("cmd") == "fault":  # before the grant that lets the world past it

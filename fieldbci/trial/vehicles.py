@@ -38,6 +38,7 @@ class Vehicles(Protocol):
     def start(self) -> None: ...
     def stop(self) -> None: ...
     def silence(self, k: int) -> None: ...
+    def set_gcs_port(self, k: int, port: int) -> None: ...
     def fault(self, index: int, start: bool) -> None: ...
     def grant(self, t_ns: int, setpoints: list[int]) -> None: ...
     @property
@@ -97,6 +98,9 @@ class SitlVehicles:
 
     def silence(self, k: int) -> None:
         self.server.silence(k)
+
+    def set_gcs_port(self, k: int, port: int) -> None:
+        self.server.set_gcs_port(k, port)
 
     def fault(self, index: int, start: bool) -> None:
         """Mission fault `index` starts (or ends) before the world's next chunk."""
@@ -237,6 +241,9 @@ class SitlVehiclesProcess:
 
     def silence(self, k: int) -> None:
         self._command({"cmd": "silence", "k": int(k)})
+
+    def set_gcs_port(self, k: int, port: int) -> None:
+        self._command({"cmd": "gcs_port", "k": int(k), "port": int(port)})
 
     def fault(self, index: int, start: bool) -> None:
         self._command({"cmd": "fault", "index": int(index), "start": bool(start)})

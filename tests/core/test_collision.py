@@ -13,6 +13,7 @@ import yaml
 
 from fieldbci.core.collision import CollisionGuard, limit_closing
 from fieldbci.mission import MissionError, parse_mission
+from fieldbci.mission.guard import guard_for_mission
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -73,7 +74,7 @@ def test_the_estimate_margin_is_kept_on_top_of_the_distance() -> None:
                                margin_m=0.4)
     assert acted == [0] and out == pytest.approx([0.6, 0.0, 0.0])
     # and the guard of a mission takes sqrt(2) gps_noise_m (tiny.yaml's default 0.3 m: 0.42 m)
-    g = CollisionGuard.for_mission(parse_mission(_tiny(collision_prevention_m=2.0), source="tiny"))
+    g = guard_for_mission(parse_mission(_tiny(collision_prevention_m=2.0), source="tiny"))
     assert g is not None and g.margin_m == pytest.approx(0.3 * 2 ** 0.5)
 
 

@@ -12,37 +12,12 @@ from __future__ import annotations
 
 import asyncio
 import math
-import socket
 from pathlib import Path
 
 from fieldbci.mission import load_mission
 from fieldbci.trial.compare import fly_headless, fly_sitl
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-def _free_udp_base_port(n: int) -> int:
-    """A base port with n consecutive free UDP ports on loopback, asked of the OS."""
-    for _ in range(50):
-        socks: list[socket.socket] = []
-        try:
-            first = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            socks.append(first)
-            first.bind(("127.0.0.1", 0))
-            base = first.getsockname()[1]
-            if base + n > 65535:
-                continue
-            for k in range(1, n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError(f"no {n} consecutive free UDP ports")
 
 
 def _check_tight(score: dict, *, old_below: float) -> None:
@@ -68,7 +43,7 @@ def test_expert_on_a_tight_spiral_through_sitl(tmp_path: Path) -> None:
     # controllers, so a busy machine gives a slower trial, not another one (before lockstep
     # this flew at 2x: at 5x a loaded machine missed control ticks).
     score = asyncio.run(fly_sitl(mission, "expert", seed=0, log_path=tmp_path / "tight-sitl.mcap", speed=math.inf,
-                                 base_port=_free_udp_base_port(mission.n_vehicles)))
+                                 base_port=0))
     print("tight_2 SITL:", score["normalized_reward"], score["normalized_reward_master_cmd"])
     _check_tight(score, old_below=0.92)
 
