@@ -199,7 +199,7 @@ def cell_key(spec: CampaignModel, mission_label: str, policy_label: str,
         "vary": {k: v for k, v in assignment}, "max_sim_s": spec.max_sim_s,
     }
     if spec.runner == "sitl":
-        key["speed"] = spec.sitl_speed
+        key["speed"] = spec.sitl_speed_label
     return json.dumps(key, sort_keys=True, separators=(",", ":"), default=str)
 
 

@@ -6,7 +6,7 @@
     seed: 1000
     timeout_s: 1800           # wall-clock limit of one run; past it the run is a failed row
     max_sim_s: null           # optional: stop each flight after this much sim time
-    speed: 5.0                # sitl only: x real time
+    speed: 5.0                # sitl only, lockstep: at most x real time (0.1..20) or max (default 5)
     grid:
       mission: [missions/spiral_5.yaml, {family: missions/families/f.yaml, n: 4, seed: 7}]
       policy: [missions/policies/bci_spiral5.pt, expert-telemetry]
@@ -18,11 +18,12 @@ that, to the campaign file's directory.
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from fieldbci.errors import FieldbciError
 
@@ -66,8 +67,19 @@ class CampaignModel(_Strict):
     seed: Annotated[int, Field(ge=0)] = 0
     timeout_s: Annotated[float, Field(gt=0)] = 1800.0
     max_sim_s: Annotated[float, Field(gt=0)] | None = None
-    speed: Annotated[float, Field(gt=0, le=20)] | None = None
+    # SITL runs fly in lockstep: `speed` is an upper bound (0.1..20, as `fly --speed`), "max"
+    # as fast as the machine allows; the numbers are the same either way.
+    speed: float | Literal["max"] | None = None
     grid: Grid
+
+    @field_validator("speed", mode="before")
+    @classmethod
+    def _speed_range(cls, v: Any) -> Any:
+        if v is None or v == "max":
+            return v
+        if isinstance(v, bool) or not isinstance(v, int | float) or not 0.1 <= v <= 20:
+            raise ValueError(f"a number 0.1..20 (an upper bound in lockstep) or max, not {v!r}")
+        return float(v)
 
     @model_validator(mode="after")
     def _speed_only_for_sitl(self) -> CampaignModel:
@@ -77,7 +89,15 @@ class CampaignModel(_Strict):
 
     @property
     def sitl_speed(self) -> float:
+        """The SITL runs' speed bound (inf: "max")."""
+        if self.speed == "max":
+            return math.inf
         return 5.0 if self.speed is None else self.speed
+
+    @property
+    def sitl_speed_label(self) -> float | str:
+        """`sitl_speed` as JSON can hold it: "max" or the number."""
+        return "max" if self.speed == "max" else self.sitl_speed
 
 
 def parse_campaign_text(text: str, source: str = "<string>") -> CampaignModel:
