@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 
 from fieldbci.core.rates import CONTROL_DT_NS, PHYSICS_DT_NS
 from fieldbci.core.records import FollowerView, MasterBroadcast
+from fieldbci.core.seeds import run_seeds
 from fieldbci.core.units import S_PER_NS, ns_to_s, period_ns, s_to_ns
 from fieldbci.dynamics.controller import Mode
 from fieldbci.dynamics.parallel import ParallelJSBSimSwarm
@@ -105,9 +106,8 @@ class _Trial:
         self.seed = seed
         self.flog = flog
         self.max_sim_ns = None if max_sim_s is None else s_to_ns(max_sim_s)
-        ss = np.random.SeedSequence(seed)
-        radio_seed, sensor_seed, world_seed, fix_seed = ss.spawn(4)
-        world = int(world_seed.generate_state(1)[0])
+        seeds = run_seeds(seed)  # the same streams as the SITL stack's for this seed
+        radio_seed, sensor_seed, world, fix_seed = seeds.radio, seeds.sensor, seeds.world, seeds.fix
         self.swarm: JSBSimSwarm | ParallelJSBSimSwarm = (
             JSBSimSwarm(mission, seed=world) if workers <= 1 else ParallelJSBSimSwarm(mission, seed=world, workers=workers)
         )

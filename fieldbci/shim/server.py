@@ -38,6 +38,8 @@ from typing import Any
 
 import numpy as np
 
+from fieldbci.core.rates import CONTROL_DT_NS
+from fieldbci.core.seeds import run_seeds
 from fieldbci.core.units import NS_PER_S, ns_to_s
 from fieldbci.dynamics.swarm import JSBSimSwarm
 from fieldbci.errors import FieldbciError
@@ -200,7 +202,7 @@ class SitlServer:
         if self._swarm_factory is not None:
             self.swarm = self._swarm_factory(self.mission, self.seed)
         else:
-            self.swarm = JSBSimSwarm(self.mission, seed=self.seed)
+            self.swarm = JSBSimSwarm(self.mission, seed=run_seeds(self.seed).world)  # the headless runner's gusts
         st = self.swarm.state()
         try:
             if self.base_port == 0:
@@ -224,7 +226,10 @@ class SitlServer:
                 self.endpoints = []
                 raise FieldbciError(f"cannot bind the lockstep port {self.bind}:{self._lockstep_port}: {exc}") from exc
         sensors = self.mission.sensors
-        self.nav_estimate = NavEstimate(self.mission.n_vehicles, sensors, np.random.default_rng([self.seed, 1000]))
+        seeds = run_seeds(self.seed)  # the headless runner's error process for this seed
+        self.nav_estimate = NavEstimate(self.mission.n_vehicles, sensors, np.random.default_rng(seeds.sensor),
+                                        fix_rng=np.random.default_rng(seeds.fix))
+        self._nav_next_ns = 0
         self.faults.bind(self.nav_estimate)
         for k in range(self.mission.n_vehicles):
             ep = self.endpoints[k]
@@ -448,14 +453,22 @@ class SitlServer:
         v.state.update_from_world(int(st.t_ns), st.pos_ned_m[k], st.vel_ned_mps[k], st.rpy_rad[k], st.rates_frd_radps[k],
                        st.accel_frd_mps2[k], bool(st.on_ground[k]), float(st.propulsion_power_w[k]), dt_s)
 
+    def _step_nav(self, chunk_start_ns: int) -> None:
+        """The estimate errors advance once per 50 ms control period, at its start, as the
+        headless runner's do: the same seed then gives the same error process in both."""
+        while self._nav_next_ns <= chunk_start_ns:
+            self.nav_estimate.step(ns_to_s(CONTROL_DT_NS))
+            self._nav_next_ns += CONTROL_DT_NS
+
     def _step_chunk(self, now: float) -> None:
         t0 = time.thread_time()
+        chunk_start_ns = int(self.swarm.t_ns)
         self.faults.apply_pending(self.swarm, self.vehicles)
         self.swarm.step(self.chunk_steps)
         self.stats.physics_s += time.thread_time() - t0
         st = self.swarm.state()
         dt_s = ns_to_s(self.chunk_steps * self.swarm.dt_ns)
-        self.nav_estimate.step(dt_s)
+        self._step_nav(chunk_start_ns)
         self.faults.step(dt_s)
         for k, v in enumerate(self.vehicles):
             v.state.now_wall_s = now
