@@ -340,7 +340,10 @@ def test_a_follower_without_broadcasts_holds_its_slot_and_rejoins(tmp_path: Path
         score = score_log(path)
         assert score["separation_violations"] == 0 and score["min_separation_m"] >= 1.5, score["min_separation_m"]
         assert score["per_vehicle"][1]["max_position_error_m"] < 6.0  # it rejoined; it did not fly off
-    assert seqs[0] == pytest.approx(seqs[1], abs=0.2), seqs
+    # The hold and the blackout's end agree between the runners; the first broadcast delivered
+    # after it (t_back, checked above in each) depends on the fading draws, which the SITL world
+    # takes from the POMDP's radio stream and the headless runner from its own.
+    assert seqs[0][:3] == pytest.approx(seqs[1][:3], abs=0.2), seqs
 
 
 def test_a_dead_master_sends_every_follower_home(tmp_path: Path) -> None:
