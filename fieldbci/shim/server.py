@@ -33,7 +33,6 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -46,6 +45,7 @@ from fieldbci.errors import FieldbciError
 from fieldbci.mission import Mission
 from fieldbci.shim.faults import ShimFaults
 from fieldbci.shim.lockstep_link import LockstepLink
+from fieldbci.shim.records import ServerHooks, ServerStats, ShimEvent
 from fieldbci.shim.sensors import NavEstimate
 from fieldbci.shim.transport import LOCAL_PORT_OFFSET, UdpEndpoint, free_udp_ports
 from fieldbci.shim.vehicle import Vehicle
@@ -58,45 +58,6 @@ WALL_JOBS_EVERY_S = 0.02
 MAX_LAG_WALL_S = 0.5  # further behind than this, the clock slips instead of catching up
 MIN_SPEED, MAX_SPEED = 0.1, 20.0
 LATE_SETPOINT_WALL_S = 1.0  # lockstep: step on without an announced setpoint after this long (lost datagram)
-
-
-@dataclass(frozen=True)
-class ShimEvent:
-    t_ns: int  # sim time
-    wall_s: float  # time.monotonic()
-    k: int
-    kind: str
-    message: str
-
-
-@dataclass
-class ServerStats:
-    sim_s: float = 0.0
-    wall_s: float = 0.0
-    cpu_s: float = 0.0  # CPU time of the loop's thread
-    physics_s: float = 0.0  # CPU time inside the swarm's step (JSBSim and its flight controller)
-    chunks: int = 0
-    clock_slips: int = 0
-    # Longest wall time between two passes of the wall-time jobs: a wall-time failsafe fires at
-    # the first pass after its deadline, so this bounds how late it can be on a busy machine.
-    max_wall_jobs_gap_s: float = 0.0
-    datagrams_in: int = 0
-    datagrams_out: int = 0
-    frames_out: int = 0
-    bad_frames: int = 0
-    lockstep_wait_s: float = 0.0  # wall time the loop waited for a lockstep grant
-    late_setpoints: int = 0  # lockstep: announced setpoints that had not come after LATE_SETPOINT_WALL_S
-
-    @property
-    def sim_wall_ratio(self) -> float:
-        return self.sim_s / self.wall_s if self.wall_s > 0 else 0.0
-
-
-@dataclass
-class _Hooks:
-    on_step: Callable[[Any], None] | None = None
-    on_event: Callable[[int, str, str], None] | None = None
-    events: list[ShimEvent] = field(default_factory=list)
 
 
 class SitlServer:
@@ -124,7 +85,7 @@ class SitlServer:
         self.seed = seed
         self.gcs_host = gcs_host
         self.chunk_steps = chunk_steps
-        self._hooks = _Hooks(on_step, on_event)
+        self._hooks = ServerHooks(on_step, on_event)
         self._swarm_factory = swarm_factory
         self._stop = threading.Event()
         self._started = False
