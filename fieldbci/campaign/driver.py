@@ -97,7 +97,7 @@ def _task_dict(t: RunTask, plan: Plan, out: Path) -> dict[str, Any]:
         "seed": t.seed,
         "log_path": str(out / "logs" / f"{c.mission.name}-{stem}-s{t.seed}-{t.run_id[:10]}.mcap"),
         "max_sim_s": plan.spec.max_sim_s,
-        "speed": plan.spec.sitl_speed_label,
+        "speed": plan.spec.sitl_speed,
     }
 
 

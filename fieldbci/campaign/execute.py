@@ -10,7 +10,6 @@ cpu_s, log_path, host.
 from __future__ import annotations
 
 import asyncio
-import math
 import os
 import socket
 import time
@@ -96,7 +95,7 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
         log_path.parent.mkdir(parents=True, exist_ok=True)
         if task["runner"] == "sitl":
             score, flown, extra_cpu = _sitl(mission, task["policy"], int(task["seed"]), log_path,
-                                            math.inf if task["speed"] == "max" else float(task["speed"]))
+                                            float(task["speed"]))
         else:
             score, flown = _headless(mission, task["policy"], int(task["seed"]), log_path, task.get("max_sim_s"))
         # The scorer's own verdict (`complete`, with its reasons) decides too: a run it

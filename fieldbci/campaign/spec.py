@@ -25,6 +25,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from fieldbci.core.rates import MAX_SPEED, MIN_SPEED
 from fieldbci.errors import FieldbciError
 
 # The loader's formatter turns pydantic errors into "field.path: problem" lines; reused so
@@ -77,8 +78,8 @@ class CampaignModel(_Strict):
     def _speed_range(cls, v: Any) -> Any:
         if v is None or v == "max":
             return v
-        if isinstance(v, bool) or not isinstance(v, int | float) or not 0.1 <= v <= 20:
-            raise ValueError(f"a number 0.1..20 (an upper bound in lockstep) or max, not {v!r}")
+        if isinstance(v, bool) or not isinstance(v, int | float) or not MIN_SPEED <= v <= MAX_SPEED:
+            raise ValueError(f"a number {MIN_SPEED:g}..{MAX_SPEED:g} (an upper bound in lockstep) or max, not {v!r}")
         return float(v)
 
     @model_validator(mode="after")

@@ -9,8 +9,8 @@ from __future__ import annotations
 import argparse
 import math
 
+from fieldbci.core.rates import MAX_SPEED, MIN_SPEED
 from fieldbci.errors import FieldbciError
-from fieldbci.shim.server import MAX_SPEED, MIN_SPEED
 
 FIRST_UNPRIVILEGED_PORT = 1024  # binding below needs root (CAP_NET_BIND_SERVICE) on Linux
 MAX_PORT = 65535

@@ -13,4 +13,6 @@ SUBSTEPS_PER_CONTROL = PHYSICS_HZ // CONTROL_HZ  # 20
 TRUTH_LOG_HZ = 50  # /uav{k}/truth in the flight logs (headless and SITL alike)
 TRUTH_LOG_DT_NS = NS_PER_S // TRUTH_LOG_HZ  # 20_000_000
 GPS_FIX_HZ = 5.0  # GPS_RAW_INT rate of the shim vehicles (sim time), as a u-blox M8 at 5 Hz
+# Sim time per wall time a world may be asked for (fly, sitl, bench, campaigns): an upper bound in lockstep.
+MIN_SPEED, MAX_SPEED = 0.1, 20.0
 GPS_AVG_FIXES = 5  # raw fixes a ground station averages before trusting a distance (1 s)

@@ -37,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from fieldbci.core.rates import CONTROL_DT_NS
+from fieldbci.core.rates import CONTROL_DT_NS, MAX_SPEED, MIN_SPEED
 from fieldbci.core.seeds import run_seeds
 from fieldbci.core.units import NS_PER_S, ns_to_s
 from fieldbci.dynamics.swarm import JSBSimSwarm
@@ -56,7 +56,6 @@ CHUNK_STEPS = 10  # 25 ms of sim time per navigation/telemetry tick (streams up 
 HEARTBEAT_WALL_S = 1.0
 WALL_JOBS_EVERY_S = 0.02
 MAX_LAG_WALL_S = 0.5  # further behind than this, the clock slips instead of catching up
-MIN_SPEED, MAX_SPEED = 0.1, 20.0
 LATE_SETPOINT_WALL_S = 1.0  # lockstep: step on without an announced setpoint after this long (lost datagram)
 
 
@@ -108,6 +107,7 @@ class SitlServer:
         self._expect_since_s = 0.0
         # Announced setpoint changes per vehicle given up as lost (waited LATE_SETPOINT_WALL_S for).
         self._setpoints_lost: dict[int, int] = {}
+        self._nav_next_ns = 0  # sim time of the next control period's estimate-error step (_step_nav)
         self._lockstep_port = lockstep_port  # the UDP side channel (shim.lockstep_link); None: none
         self.lockstep_link: LockstepLink | None = None
         self.faults = ShimFaults(mission, seed)  # the mission's scripted faults (shim.faults)
@@ -160,10 +160,11 @@ class SitlServer:
         """Build the world and bind every vehicle's socket (raises FieldbciError if a port is taken)."""
         if self._started:
             return
+        seeds = run_seeds(self.seed)  # the headless runner's streams for this seed: gusts, estimate errors
         if self._swarm_factory is not None:
             self.swarm = self._swarm_factory(self.mission, self.seed)
         else:
-            self.swarm = JSBSimSwarm(self.mission, seed=run_seeds(self.seed).world)  # the headless runner's gusts
+            self.swarm = JSBSimSwarm(self.mission, seed=seeds.world)
         st = self.swarm.state()
         try:
             if self.base_port == 0:
@@ -187,10 +188,8 @@ class SitlServer:
                 self.endpoints = []
                 raise FieldbciError(f"cannot bind the lockstep port {self.bind}:{self._lockstep_port}: {exc}") from exc
         sensors = self.mission.sensors
-        seeds = run_seeds(self.seed)  # the headless runner's error process for this seed
         self.nav_estimate = NavEstimate(self.mission.n_vehicles, sensors, np.random.default_rng(seeds.sensor),
                                         fix_rng=np.random.default_rng(seeds.fix))
-        self._nav_next_ns = 0
         self.faults.bind(self.nav_estimate)
         for k in range(self.mission.n_vehicles):
             ep = self.endpoints[k]

@@ -39,11 +39,11 @@ from fieldbci.controllers.policies import (
     policy_sha256,
 )
 from fieldbci.controllers.vehicle import PortTakenError, VehicleLink
+from fieldbci.core.rates import MAX_SPEED, MIN_SPEED
 from fieldbci.core.units import ns_to_s
 from fieldbci.errors import FieldbciError
 from fieldbci.mission.assembly import assembly_plan
 from fieldbci.mission.loader import Mission, load_mission
-from fieldbci.shim.server import MAX_SPEED, MIN_SPEED
 from fieldbci.shim.transport import free_udp_ports
 from fieldbci.telemetry.live import live_stream
 from fieldbci.trial.failures import describe_exception, vehicle_failure_in
