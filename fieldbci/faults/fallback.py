@@ -13,7 +13,11 @@ other followers, which hear the master, fly off along the path within a second o
 ground station's telemetry of them, which the keep-clear rules use too; never the master's own,
 which would be the radio it lost). Once their median speed along the hover's departure
 direction passes `DEPARTED_MPS` after the hover's nominal time, the hover is taken to have ended `CUE_LAG_S` before, and the
-plan runs on from there. A cruise broadcast whose prediction has reached the next hover point is
+plan runs on from there. A follower whose link times out after the formation has already left
+sees them faster than that at its first look: the master has then been ramping for as long as
+their speed says (at the plan's acceleration), not `CUE_LAG_S` (taking `CUE_LAG_S` put a
+follower's slot 1.1 s behind the master's, which is 10 m at 9 m/s: spiral_5 family seed 60601,
+mission 015, a link deaf for 11 s from just before a hover's end). A cruise broadcast whose prediction has reached the next hover point is
 treated as a broadcast of that hover from the plan's arrival there. Holding through a departure left 6 of 10 blacked-out followers of
 spiral_8 behind for good (fresh fault seeds, a 5 s blackout at 50 s). With bci_8 the hovers outlast their nominal time (the
 policy hovers near the 1 m settle tolerance): flying the plan on from a master that stayed took
@@ -158,8 +162,13 @@ class SlotHoldFallback:
             return  # may still be settling from the approach
         tangent = np.asarray(self.plan.path.tangent_ned(np.array([b.path_s_m]))[0], dtype=np.float64)
         along_mps = np.asarray(others_vel_ned_mps, dtype=np.float64).reshape(-1, 3) @ tangent
-        if float(np.median(along_mps)) > DEPARTED_MPS:
-            self._left_age_s = age_s
+        speed_mps = float(np.median(along_mps))
+        if speed_mps > DEPARTED_MPS:
+            # They pass DEPARTED_MPS CUE_LAG_S after the master left; seen faster, the master left
+            # as much earlier as its ramp takes from that speed to theirs (at the cruise speed this
+            # is the least it can have been).
+            ramp_s = (min(speed_mps, self.plan.cruise_speed_mps) - DEPARTED_MPS) / max(self.plan.accel_mps2, 1e-6)
+            self._left_age_s = age_s - max(ramp_s, 0.0)
 
     def _planned(self, b: MasterBroadcast) -> bool:
         """Whether `b` places the master along a plan this follower has."""

@@ -207,18 +207,19 @@ def test_in_a_hover_it_leaves_when_the_other_followers_do_and_not_before_the_nom
     for vel in (np.tile(3.0 * side, (4, 1)), np.vstack([3.0 * tangent, still[:3]])):
         st = fb.step(5.0, b, slot, others_vel_ned_mps=vel).slot_ned_m
         assert st is not None and float(np.linalg.norm(st - slot)) < 1e-6
-    # The formation flies off along the path at 6 s: the hover ended CUE_LAG_S before, and 2 s
-    # later the slot is where the plan's ramp from rest took it since then.
+    # The formation flies off along the path at 6 s, first seen at DEPARTED_MPS + 0.5: the hover
+    # ended CUE_LAG_S before they reached DEPARTED_MPS, which is 0.5 m/s of the master's ramp
+    # earlier still, and 2 s later the slot is where the plan's ramp from rest took it since then.
     moving = np.tile((DEPARTED_MPS + 0.5) * tangent, (4, 1))
     fb.step(6.0, b, slot, others_vel_ned_mps=moving)
     later = fb.step(8.0, b, slot, others_vel_ned_mps=moving).slot_ned_m
-    ramp_m = 0.5 * plan.accel_mps2 * (8.0 - (6.0 - CUE_LAG_S)) ** 2
+    ramp_m = 0.5 * plan.accel_mps2 * (8.0 - (6.0 - CUE_LAG_S - 0.5 / plan.accel_mps2)) ** 2
     assert later is not None
     assert float(np.linalg.norm(later - _slot_at(plan, off, s_hover + ramp_m))) < 0.05
 
 
 def test_a_cruise_broadcast_becomes_the_hover_it_arrives_at_and_leaves_with_the_others() -> None:
-    from fieldbci.faults.fallback import CUE_LAG_S
+    from fieldbci.faults.fallback import CUE_LAG_S, DEPARTED_MPS
 
     plan, off = _setup()
     s_hover = float(plan.hover_s_m[0])
@@ -234,9 +235,42 @@ def test_a_cruise_broadcast_becomes_the_hover_it_arrives_at_and_leaves_with_the_
     # In the hover's nominal time the others' motion is no cue (they settle from the approach).
     st = fb.step(arrive_s + nominal_s - 1.0, b, at_hover, others_vel_ned_mps=moving).slot_ned_m
     assert st is not None and float(np.linalg.norm(st - at_hover)) < 0.05
-    # After it, it is: the hover ended CUE_LAG_S before, and the plan runs on from rest.
+    # After it, it is: seen at 2 m/s, the hover ended CUE_LAG_S plus the ramp from DEPARTED_MPS
+    # to 2 m/s before, and the plan runs on from rest.
     cue_s = arrive_s + nominal_s + 1.0
     fb.step(cue_s, b, at_hover, others_vel_ned_mps=moving)
     later = fb.step(cue_s + 2.0, b, at_hover, others_vel_ned_mps=moving).slot_ned_m
-    ramp_m = 0.5 * plan.accel_mps2 * (2.0 + CUE_LAG_S) ** 2
+    ramp_m = 0.5 * plan.accel_mps2 * (2.0 + CUE_LAG_S + (2.0 - DEPARTED_MPS) / plan.accel_mps2) ** 2
     assert later is not None and float(np.linalg.norm(later - _slot_at(plan, off, s_hover + ramp_m))) < 0.1
+
+
+def test_a_link_lost_after_the_formation_left_a_hover_puts_the_slot_where_the_ramp_has_taken_it() -> None:
+    """The link times out 1.8 s after the master left a hover: the others are already at 2.5 m/s
+    (the ramp's speed then, less their lag). The slot is where the plan's ramp from the real
+    departure puts it, not CUE_LAG_S behind the first look (10 m behind at 9 m/s: spiral_5
+    family seed 60601, mission 015, session 15)."""
+    from fieldbci.faults.fallback import CUE_LAG_S, DEPARTED_MPS
+
+    plan, off = _setup()
+    s_hover = float(plan.hover_s_m[0])
+    nominal_s = float(plan.hover_dur_s[0])
+    a = plan.accel_mps2
+    tangent = plan.path.tangent_ned(np.array([s_hover]))[0]
+    # The last broadcast: the hover 0.25 s before its end; the master leaves at its nominal time.
+    b = _broadcast(plan, s_hover, 0.0, Phase.HOVER, 0, hover_elapsed_s=nominal_s - 0.25)
+    left_s = 0.25  # broadcast age at the departure
+    lag_s = CUE_LAG_S - DEPARTED_MPS / a  # how far the others' speed trails the master's ramp
+    first_s = TIMEOUT_S + 0.05
+    seen_mps = a * (first_s - left_s - lag_s)
+    assert 2.0 < seen_mps < 3.0
+    fb = SlotHoldFallback(TIMEOUT_S, off, plan)
+    assert fb.step(first_s, b, _slot_at(plan, off, s_hover), others_vel_ned_mps=np.tile(seen_mps * tangent, (4, 1))
+                   ).event == "link_timeout"
+    t_s = first_s + 3.0
+    later = fb.step(t_s, b, np.zeros(3), others_vel_ned_mps=np.tile(seen_mps * tangent, (4, 1))).slot_ned_m
+    assert later is not None
+    true_slot = _slot_at(plan, off, s_hover + 0.5 * a * (t_s - left_s) ** 2)
+    assert float(np.linalg.norm(later - true_slot)) < 0.1
+    # Taking the first look as the cue (the hover ended CUE_LAG_S before it) is metres behind.
+    old_slot = _slot_at(plan, off, s_hover + 0.5 * a * (t_s - (first_s - CUE_LAG_S)) ** 2)
+    assert float(np.linalg.norm(old_slot - true_slot)) > 3.0
