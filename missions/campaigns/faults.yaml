@@ -18,10 +18,11 @@ seed: 14000
 timeout_s: 1800
 grid:
   mission: [missions/spiral_5.yaml, missions/spiral_8.yaml]
-  # The 8-follower figures of docs/results.md (sessions 8-10) were flown with session 5's bci_8,
-  # kept as previous/bci_8_plan.pt so that a rerun reproduces them; the shipped bci_8.pt (session
-  # 11) has not flown this campaign yet.
-  policy: [missions/policies/bci_5.pt, missions/policies/previous/bci_8_plan.pt]
+  # The figures of docs/results.md (sessions 8-10) were flown with session 5's bci_5 and bci_8,
+  # kept as previous/bci_{5,8}_plan.pt so that a rerun reproduces them (up to session 15's link
+  # fallback change, docs/faults.md); the shipped bci_5.pt (session 15) and bci_8.pt (session 11)
+  # have not flown this campaign yet.
+  policy: [missions/policies/previous/bci_5_plan.pt, missions/policies/previous/bci_8_plan.pt]
   vary:
     swarm.link_timeout_s: [2.0]
     faults:

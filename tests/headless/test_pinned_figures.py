@@ -49,15 +49,16 @@ REL_TOL = 1e-5
 # Measured on this tree: `fieldbci eval missions/spiral_5.yaml --policy CKPT --runs 1 --seed 0
 # [--max-sim-s 50] --json J` gives the same numbers (it flies on one torch thread too).
 PINNED: dict[str, dict[str, Any]] = {
-    "bci_5.pt": {  # the whole mission (completed); before session 13 its first 50 s were pinned
-        "duration_s": 149.32, "normalized_reward": 0.998175, "normalized_reward_master_cmd": 0.983781,
-        "mean_position_error_m": 0.658005, "mean_position_error_cruise_m": 0.747425,
-        "energy_j.computation": 14.442233856, "energy_j.communication": 0.464692685617,
-        "energy_j.propulsion": 127806.625, "min_separation_m": 1.885231, "min_separation_t_s": 30.22,
-        "separation_violations": 0, "link.transmissions": 5125, "link.delivered": 3635,
-        "link.delay_s": 0.000747967, "link.delay_max_s": 0.001293812, "phases_s.cruise_start": 20.45,
-        "phases_s.hovers": [[35.1, 45.1], [59.75, 69.75], [84.4, 94.4], [109.05, 119.05]],
-        "completion_time_s": 98.6, "completed": True,
+    "bci_5.pt": {  # the whole mission (completed); session 15's policy (session 6's recipe), the
+        # session-5 one it replaced (now previous/bci_5_plan.pt) flew 0.747 m, min separation 1.885 m
+        "duration_s": 152.42, "normalized_reward": 0.989102, "normalized_reward_master_cmd": 0.97025,
+        "mean_position_error_m": 0.651073, "mean_position_error_cruise_m": 0.695317,
+        "energy_j.computation": 14.910947328, "energy_j.communication": 0.480043380551,
+        "energy_j.propulsion": 131269.329, "min_separation_m": 1.504956, "min_separation_t_s": 27.34,
+        "separation_violations": 0, "link.transmissions": 5285, "link.delivered": 3745,
+        "link.delay_s": 0.00074971, "link.delay_max_s": 0.001293304, "phases_s.cruise_start": 20.45,
+        "phases_s.hovers": [[35.1, 45.1], [59.75, 69.85], [84.5, 95.05], [109.7, 122.25]],
+        "completion_time_s": 101.8, "completed": True,
     },
     "bci_spiral5.pt": {
         "duration_s": 49.98, "flown.normalized_reward": 0.999662,

@@ -35,10 +35,11 @@ def test_shipped_family_policy_headers(algo: str, n: int) -> None:
     path = POLICIES / f"{algo}_{n}.pt"
     header, _actor = load_checkpoint(path)
     assert header["algorithm"] == algo
-    # Every shipped family policy sees the master predicted along the flight plan; the
-    # 8-follower ones its command too (plan_cmd), from the telemetry-fed expert's demonstrations
-    # with a quarter of the followers starting far off their slots.
-    assert header["obs"] == ("plan" if n == 5 else "plan_cmd"), header.get("obs")
+    # Every shipped family policy sees the master and its command predicted along the flight
+    # plan (plan_cmd), from the telemetry-fed expert's demonstrations with a quarter of the
+    # followers starting far off their slots (session 6's recipe; the 5-follower ones since
+    # session 15, before that `obs: plan` from the truth-fed expert, now previous/*_5_plan.pt).
+    assert header["obs"] == "plan_cmd", header.get("obs")
     env = header["envelope"]
     assert env["n_followers"] == n and env["n_missions"] == 50
     family_slots = set(load_family(FAMILIES / f"spiral_{n}.yaml").spec.swarm.slots)
@@ -47,13 +48,12 @@ def test_shipped_family_policy_headers(algo: str, n: int) -> None:
     # Every algorithm had the same demonstrations, link and env-step budget.
     cfg = header["config"]
     assert cfg["total_env_steps"] == 32000 and cfg["seed"] == 0, cfg
-    episodes = 128 if n == 5 else 256
+    episodes = 256
     assert cfg["env"]["extra_loss_prob"] == 0.3 and cfg["demo_sequences"] == episodes * n, cfg
     demos = cfg["demos_meta"]
     assert demos["n_episodes"] == episodes and demos["obs"] == header["obs"], demos
     assert demos["noise_std_mps"] == (0.0 if algo == "ilpo" else 1.0), demos  # ILPO: the same episodes, clean
-    if n == 8:
-        assert cfg["env"]["expert_source"] == "telemetry" and cfg["env"]["far_start_fraction"] == 0.25, cfg["env"]
+    assert cfg["env"]["expert_source"] == "telemetry" and cfg["env"]["far_start_fraction"] == 0.25, cfg["env"]
 
 
 def _lost(log_path: Path) -> int:
@@ -80,9 +80,10 @@ def test_shipped_bci_5_on_an_unseen_mission(tmp_path: Path) -> None:
     """Issue 11's bar on mission 000 of family seed 9001 (the first one, not a pick; training
     used family seed 0): no follower lost, no separation violation, slot error within 1.25x of
     `expert-telemetry` on the same mission and run seed, with the family's link timeout (2 s)
-    and collision prevention (2 m, session 12). Measured in session 11, before the collision
-    prevention: 0.788 / 0.700 m = 1.13x (0.794 m without the link timeout, 0.844 m before the
-    master broadcast during the hold before the cruise)."""
+    and collision prevention (2 m, session 12). Measured with session 15's policy (session 6's
+    recipe, as bci_8.pt): 0.733 / 0.699 m = 1.05x; the session-5 policy it replaced
+    (previous/bci_5_plan.pt) flew 0.788 / 0.700 m = 1.13x in session 11, before the collision
+    prevention."""
     from fieldbci.api import generate_missions
 
     mission = list(generate_missions(FAMILIES / "spiral_5.yaml", 1, 9001))[0]
