@@ -94,7 +94,9 @@ def test_sitl_bench(capsys: pytest.CaptureFixture[str]) -> None:
     # MAX_LAG_WALL_S of sim at 5x), never more.
     assert 0.5 < ratio <= 5.0 * (1.0 + MAX_LAG_WALL_S / 1.0) + 0.1
     assert cpu == pytest.approx(physics + shim, abs=0.15)
-    assert (row.group(7) == "kept") == (abs(ratio / 5 - 1) <= 0.05)
+    # Kept: not behind by more than 5 % (a window that caught up after a slip runs ahead, 5.44x
+    # seen on a busy machine, and is kept: the bench's rule, `Result.keeps_clock`).
+    assert (row.group(7) == "kept") == (ratio >= 0.95 * 5.0)
     assert "highest speed keeping the clock" in out
 
 
