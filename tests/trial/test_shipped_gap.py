@@ -7,10 +7,9 @@ gap is what the stack adds. Measured with session 15's `bci_5.pt`: slot error 0.
 0.850 m SITL (0.6 %), reward 0.924 / 0.914 (1.1 %), completion 58.8 / 61.15 s (4.0 %); with the
 session-5 policy it replaced (session 14) 0.846 / 0.866 m (2.4 %). Before the seeds were shared
 the two sides drew different noise and one mission's slot error differed by up to 22 % for that
-alone. In lockstep at speed max
-(the world waits for its controllers: a machine shared with another test gives a slower
-trial, not another one). The bench figure over three missions per size: `docs/results.md`,
-"Issue 11 (session 14)".
+alone. In lockstep at speed max (the world waits for its controllers: a machine shared with
+another test gives a slower trial, not another one). The bench figure over three missions per
+size: `docs/results.md`, "Issue 11 (session 14)" and "(session 15)".
 """
 
 from __future__ import annotations
