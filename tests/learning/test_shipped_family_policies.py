@@ -6,7 +6,9 @@ algorithm); `make demo`'s flight (spiral_5.yaml with bci_5.pt) is flown and held
 formation in tests/headless/test_pinned_figures.py. On unseen family missions (generated with
 a family seed training never used) the BCI policies for 5 and 8 followers keep every follower,
 crowd none and stay within 1.25x of the telemetry-fed law: one mission of each 20-mission
-table (docs/results.md) is flown here.
+table (docs/results.md) is flown, 8 followers here, 5 followers in
+tests/trial/test_shipped_gap.py (mission 000 of seed 60601, whose headless flight is also the
+SITL gap's; until session 16 also mission 000 of seed 9001 here: 0.733 / 0.699 m = 1.05x).
 """
 
 from __future__ import annotations
@@ -74,21 +76,6 @@ def _assert_the_bar(mission: Mission, ckpt: Path, tmp_path: Path) -> None:
         scores[name] = s["mean_position_error_cruise_m"]
     print(scores)
     assert scores["bci"] <= 1.25 * scores["tele"], scores
-
-
-def test_shipped_bci_5_on_an_unseen_mission(tmp_path: Path) -> None:
-    """Issue 11's bar on mission 000 of family seed 9001 (the first one, not a pick; training
-    used family seed 0): no follower lost, no separation violation, slot error within 1.25x of
-    `expert-telemetry` on the same mission and run seed, with the family's link timeout (2 s)
-    and collision prevention (2 m, session 12). Measured with session 15's policy (session 6's
-    recipe, as bci_8.pt): 0.733 / 0.699 m = 1.05x; the session-5 policy it replaced
-    (previous/bci_5_plan.pt) flew 0.788 / 0.700 m = 1.13x in session 11, before the collision
-    prevention."""
-    from fieldbci.api import generate_missions
-
-    mission = list(generate_missions(FAMILIES / "spiral_5.yaml", 1, 9001))[0]
-    assert mission.name == "spiral_5-s9001-000"
-    _assert_the_bar(mission, POLICIES / "bci_5.pt", tmp_path)
 
 
 def test_shipped_bci_8_on_an_unseen_mission(tmp_path: Path) -> None:

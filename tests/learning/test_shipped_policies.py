@@ -18,8 +18,8 @@ from fieldbci.trial.compare import fly_headless
 ROOT = Path(__file__).resolve().parents[2]
 
 
-# bci_spiral5.pt on spiral_5.yaml, seed 0, is this same flight: the headless side of
-# tests/trial/test_shipped_gap.py, held there to the same figures.
+# bci_spiral5.pt on spiral_5.yaml, seed 0: its first 50 s are flown and pinned figure for
+# figure in tests/headless/test_pinned_figures.py.
 @pytest.mark.parametrize("mission_file, ckpt", [("spiral_8.yaml", "bci_spiral8.pt")])
 def test_shipped_bci_policy_keeps_formation_on_jsbsim(mission_file: str, ckpt: str, tmp_path: Path) -> None:
     mission = load_mission(ROOT / "missions" / mission_file)

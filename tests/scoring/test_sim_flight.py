@@ -56,6 +56,17 @@ def test_expert_spiral5_scores_from_the_log(expert: tuple[dict[str, Any], str]) 
     assert scores["mean_position_error_m"] == pytest.approx(float(m.group(2)), abs=2e-3)
 
 
+def test_spiral5_reports_both_reward_figures(expert: tuple[dict[str, Any], str]) -> None:
+    """On the shipped mission (30-50 m radius, 3 m slots) the paper-literal rule was nearly fair
+    already: both figures are reported, the rigid-slot one at least the old one for the expert,
+    for the swarm and for every follower (the same flight as above, scored from its log)."""
+    scores, _ = expert
+    new, old = scores["normalized_reward"], scores["normalized_reward_master_cmd"]
+    assert 0.0 <= old <= new <= 1.0 and new >= 0.95, (new, old)
+    for row in scores["per_vehicle"][1:]:
+        assert row["normalized_reward_master_cmd"] <= row["normalized_reward"], row
+
+
 def test_hovering_followers_score_clearly_worse(expert: tuple[dict[str, Any], str], tmp_path: Path) -> None:
     log = tmp_path / "spiral5-hover.mcap"
     # Hovering followers never settle: every hover waits out its timeout. 80 s of sim time

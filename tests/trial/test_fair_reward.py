@@ -1,5 +1,6 @@
 """The privileged expert earns the normalized reward on a tight spiral, headless and through
-the full SITL stack; on spiral_5 the new figure is reported beside the paper-literal one.
+the full SITL stack (on spiral_5 the new figure beside the paper-literal one:
+tests/scoring/test_sim_flight.py, from that module's expert flight).
 
 missions/tight_2.yaml: radius 18 m at 6 m/s (0.33 rad/s), followers left and right at 4 m.
 A follower holding its slot flies 1.33 m/s off the master's command, beyond the 1 m/s
@@ -46,17 +47,3 @@ def test_expert_on_a_tight_spiral_through_sitl(tmp_path: Path) -> None:
                                  base_port=0))
     print("tight_2 SITL:", score["normalized_reward"], score["normalized_reward_master_cmd"])
     _check_tight(score, old_below=0.92)
-
-
-def test_spiral5_reports_both_figures(tmp_path: Path) -> None:
-    """On the shipped mission (30-50 m radius, 3 m slots) the old rule was nearly fair
-    already: both figures are reported, the new one at least the old one for the expert."""
-    mission = load_mission(ROOT / "missions" / "spiral_5.yaml")
-    score = fly_headless(mission, "expert", seed=0, log_path=tmp_path / "spiral5.mcap")
-    new, old = score["normalized_reward"], score["normalized_reward_master_cmd"]
-    print("spiral_5 headless:", new, old)
-    assert score["completed"]
-    assert 0.0 <= old <= new <= 1.0
-    assert new >= 0.95
-    for row in score["per_vehicle"][1:]:
-        assert row["normalized_reward_master_cmd"] <= row["normalized_reward"], row
