@@ -24,7 +24,11 @@ from fieldbci.dynamics.state import SwarmState
 from fieldbci.mission.loader import Mission
 from fieldbci.mission.slots import ground_offsets_ned_m as default_ground_offsets
 
-WRECK_SPEED_MPS = 3.0  # a faulted vehicle reaching its ground this fast (down) is wrecked
+WRECK_SPEED_MPS = 3.0  # a vehicle reaching its ground this fast (down) is wrecked
+# ...and so is one flying into it this fast along the ground (a follower flown into the
+# ground by its policy: at 9 m/s JSBSim's gear friction flips the quad and the contact forces
+# throw it hundreds of metres up until its state is NaN). A landing or takeoff moves well under.
+WRECK_GROUND_SPEED_MPS = 3.0
 WRECK_HEIGHT_M = 0.3
 _WGS84_A_M = 6378137.0
 _WGS84_E2 = 6.69437999014e-3
@@ -86,6 +90,7 @@ class JSBSimSwarm:
         # Scripted faults (fieldbci.faults): each motor's share of its commanded thrust.
         self.thrust_fraction = np.ones((self.n_vehicles, 4))
         self.wrecked = np.zeros(self.n_vehicles, dtype=bool)
+        self.wreck_speed_mps = np.zeros(self.n_vehicles)  # its speed when it hit (m/s)
         self.gusts = GaussMarkovGusts(n_all, mission.environment.gust_std_mps, seed=seed)
         self._gusty = mission.environment.gust_std_mps > 0.0
         self._write_gusts()
@@ -138,14 +143,24 @@ class JSBSimSwarm:
         self.thrust_fraction[k, motor - 1] = max(0.0, min(1.0, float(fraction)))
         self._scaled = bool((self.thrust_fraction != 1.0).any())
 
-    def _faulted_cmd(self, cmd: NDArray[np.float64]) -> NDArray[np.float64]:
-        # A vehicle that hits the ground this hard is wrecked: it stays where it hit, motors dead
-        # (JSBSim's gear would otherwise throw a quad hitting it at 13 m/s back up to 90 m).
-        hit = (self._pos[:, 2] > self.ground_offsets_ned_m[:, 2] - WRECK_HEIGHT_M) & (self._vel[:, 2] > WRECK_SPEED_MPS)
-        for k in np.flatnonzero(hit & ~self.wrecked):
+    def _check_wrecks(self) -> None:
+        """A vehicle that hits the ground hard (down, or along it) is wrecked: it stays where it
+        hit, motors dead (JSBSim's gear would otherwise throw a quad hitting it at 13 m/s back up
+        to 90 m), whether a fault or its commands brought it there. Cheap when nobody is near the
+        ground: one comparison per vehicle."""
+        near = self._pos[:, 2] > self.ground_offsets_ned_m[:, 2] - WRECK_HEIGHT_M
+        if not near.any():
+            return
+        ground_speed = np.hypot(self._vel[:, 0], self._vel[:, 1])
+        hit = near & ~self.wrecked & ((self._vel[:, 2] > WRECK_SPEED_MPS) | (ground_speed > WRECK_GROUND_SPEED_MPS))
+        for k in np.flatnonzero(hit):
             self.wrecked[k] = True
+            self.wreck_speed_mps[k] = float(np.linalg.norm(self._vel[k]))
             self.thrust_fraction[k] = 0.0
             self.vehicles[k].fdm["forces/hold-down"] = 1
+            self._scaled = True
+
+    def _faulted_cmd(self, cmd: NDArray[np.float64]) -> NDArray[np.float64]:
         frac = self.thrust_fraction
         return np.where(frac == 1.0, cmd, throttle_for_thrust(thrust_for_throttle(np.clip(cmd, 0.0, 1.0)) * frac))
 
@@ -163,6 +178,7 @@ class JSBSimSwarm:
                 if self._stale:
                     self._read()
                     self._stale = False
+                self._check_wrecks()
                 raw_cmd = ctrl.compute(self._pos, self._vel, self._rpy, self._rates, self._wow)
                 cmd = (self._faulted_cmd(raw_cmd) if self._scaled else raw_cmd).tolist()
                 for v, c in zip(vehicles, cmd, strict=True):

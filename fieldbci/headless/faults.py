@@ -50,6 +50,7 @@ class HeadlessFaults:
         self.watch = OutcomeWatch(trial.swarm.ground_offsets_ned_m[:, 2])
         self.gps = GpsFaults(trial.nav, seed)
         self.out: set[int] = set()  # taken out of the formation: flying their own failsafe
+        self._wrecks_reported: set[int] = set()
         self._wind: dict[int, tuple[float, float, float]] = {}
         self._position_failsafe: set[int] = set()
         timeout_s = m.swarm.link_timeout_s
@@ -76,6 +77,7 @@ class HeadlessFaults:
 
     def poll(self, t_ns: int) -> None:
         """At each control period, before its physics: due transitions, PX4's reactions, outcomes."""
+        self._new_wrecks()
         if not self.schedule:
             return
         due = self.schedule.due(t_ns)
@@ -100,6 +102,21 @@ class HeadlessFaults:
                 self.take_out(k, kind, message)
             else:
                 self.trial.event(k, kind, message, "info")
+
+    def _new_wrecks(self) -> None:
+        """A vehicle the world wrecked without a fault of its own (flown into the ground: its
+        policy's commands or a lost link) is a crash too: reported once, and out of the formation
+        as a faulted one's crash is (`poll`). Faulted vehicles are judged by `watch`."""
+        wrecked = getattr(self.trial.swarm, "wrecked", None)  # a parallel swarm's workers keep their own
+        if wrecked is None or not wrecked.any():
+            return
+        for k in np.flatnonzero(wrecked):
+            k = int(k)
+            if k in self.watch.watched or k in self._wrecks_reported:
+                continue
+            self._wrecks_reported.add(k)
+            self.watch.outcome[k] = "crashed"
+            self.take_out(k, "crashed", f"flown into the ground at {self.trial.swarm.wreck_speed_mps[k]:.1f} m/s")
 
     def link_fallback(self, t_ns: int, latest: list[Any], est_ned_m: NDArray[np.float64]) -> dict[int, Any]:
         """Follower index -> the fallback's velocity command for those without broadcasts for
