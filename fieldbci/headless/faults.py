@@ -110,8 +110,7 @@ class HeadlessFaults:
         wrecked = getattr(self.trial.swarm, "wrecked", None)  # a parallel swarm's workers keep their own
         if wrecked is None or not wrecked.any():
             return
-        for k in np.flatnonzero(wrecked):
-            k = int(k)
+        for k in (int(i) for i in np.flatnonzero(wrecked)):
             if k in self.watch.watched or k in self._wrecks_reported:
                 continue
             self._wrecks_reported.add(k)
