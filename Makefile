@@ -23,8 +23,9 @@ test: $(STAMP)
 	$(BIN)/ruff check fieldbci tests
 	$(BIN)/mypy
 	# Both cores: pytest-xdist, tests spread over two workers (ports are the OS's, so they cannot clash);
-	# worksteal: a worker that runs out takes queued tests from the other (no long tail on one core).
-	$(BIN)/python -m pytest -q -n 2 --dist worksteal --durations=25 tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
+	# loadgroup: tests go to whichever worker is free, except a module marked xdist_group, whose tests
+	# share one worker so that its module-scoped flight is flown once (split, both workers flew it).
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=25 tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
 
 lint: $(STAMP)
 	$(BIN)/ruff check fieldbci tests

@@ -19,6 +19,11 @@ from fieldbci.dynamics.state import SwarmState
 from fieldbci.dynamics.swarm import JSBSimSwarm
 from fieldbci.mission import load_mission, parse_mission
 
+# One xdist worker flies this module's module-scoped flight once for all its tests (`make test`
+# runs `--dist loadgroup`; split over two workers the fixture flew on both).
+pytestmark = pytest.mark.xdist_group("jsbsim_swarm")
+
+
 REPO = Path(__file__).resolve().parents[2]
 STEPS_PER_SAMPLE = 20  # sample the state at 20 Hz
 

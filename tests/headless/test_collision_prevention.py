@@ -16,6 +16,11 @@ from fieldbci.headless.runner import run_headless
 from fieldbci.mission import Mission, parse_mission
 from fieldbci.telemetry import FlightLog, read_log
 
+# One xdist worker flies this module's module-scoped flight once for all its tests (`make test`
+# runs `--dist loadgroup`; split over two workers the fixture flew on both).
+pytestmark = pytest.mark.xdist_group("collision_prevention")
+
+
 REPO = Path(__file__).resolve().parents[2]
 
 

@@ -18,6 +18,11 @@ from fieldbci.headless.runner import run_headless
 from fieldbci.mission import load_mission
 from fieldbci.mission.formation import expert_follower_velocity
 
+# One xdist worker flies this module's module-scoped flight once for all its tests (`make test`
+# runs `--dist loadgroup`; split over two workers the fixture flew on both).
+pytestmark = pytest.mark.xdist_group("headless_runner")
+
+
 REPO = Path(__file__).resolve().parents[2]
 
 

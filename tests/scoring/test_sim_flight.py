@@ -18,6 +18,11 @@ import pytest
 from fieldbci.scoring import score_log
 from fieldbci.telemetry import read_log
 
+# One xdist worker flies this module's module-scoped flight once for all its tests (`make test`
+# runs `--dist loadgroup`; split over two workers the fixture flew on both).
+pytestmark = pytest.mark.xdist_group("sim_flight")
+
+
 REPO = Path(__file__).resolve().parents[2]
 S = 1_000_000_000
 

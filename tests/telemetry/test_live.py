@@ -30,6 +30,11 @@ from fieldbci.telemetry.mcapfile import scan_mcap
 from fieldbci.telemetry.schemas import TRIAL_TOPICS
 from fieldbci.telemetry.status import TrialStatus
 
+# One xdist worker flies this module's module-scoped flight once for all its tests (`make test`
+# runs `--dist loadgroup`; split over two workers the fixture flew on both).
+pytestmark = pytest.mark.xdist_group("live")
+
+
 ROOT = Path(__file__).resolve().parents[2]
 LAYOUT = ROOT / "docs" / "foxglove-layout.json"
 SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]  # the SDK's name of protocol v1, and the older one
