@@ -16,11 +16,11 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
+from test_runner import BroadcastFollower  # tests/headless/test_runner.py
 
 from fieldbci.core.records import FollowerView
 from fieldbci.headless.runner import run_headless
 from fieldbci.mission import load_mission
-from fieldbci.mission.formation import expert_follower_velocity
 from fieldbci.scoring.lost import followers_lost_in_flight
 from fieldbci.scoring.trial import score_data
 from fieldbci.telemetry import FlightLog, read_log
@@ -29,26 +29,14 @@ REPO = Path(__file__).resolve().parents[2]
 DIVE_NED_MPS = (6.0, 0.0, 2.0)  # 6 m/s along the ground, 2 m/s down: a landing never moves so
 
 
-class DivingFollower:
-    """Follower 0 flies `DIVE_NED_MPS` whatever it sees; the others fly the expert law on the
-    newest delivered broadcast, dead-reckoned over its age."""
+class DivingFollower(BroadcastFollower):
+    """Follower 0 flies `DIVE_NED_MPS` whatever it sees; the others fly `BroadcastFollower`'s
+    law (the expert law on the newest delivered broadcast, dead-reckoned over its age)."""
 
     algo = "dive-test"
 
-    def reset(self, n_followers: int) -> None:
-        self.n = n_followers
-
     def act(self, views: Sequence[FollowerView]) -> NDArray[np.float64]:
-        out = np.zeros((len(views), 3))
-        for i, v in enumerate(views):
-            b = v.last_broadcast
-            if i == 0 or b is None:
-                continue
-            mpos = np.array(b.pos_ned_m) + np.array(b.vel_ned_mps) * v.broadcast_age_s
-            out[i] = expert_follower_velocity(
-                mpos[None], np.array([b.yaw_rad]), np.zeros(1), np.array([b.vel_cmd_ned_mps]),
-                np.array([[v.pos_ned_m]]), np.array([v.slot_offset_frd_m]),
-            )[0, 0]
+        out = super().act(views)
         out[0] = DIVE_NED_MPS
         return out
 
