@@ -1,12 +1,13 @@
 from __future__ import annotations
 
+import random
 import socket
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
-from fieldbci.shim.transport import LOCAL_PORT_OFFSET
+from fieldbci.shim.transport import LOCAL_PORT_OFFSET, pickable_port_pool
 
 REPO = Path(__file__).resolve().parent.parent
 MISSIONS = REPO / "missions"
@@ -23,14 +24,15 @@ def free_base_port(n_vehicles: int = MAX_VEHICLES, host: str = "127.0.0.1") -> i
 
     For the places that need a base before anything starts (a subprocess given `--base-port`,
     a ground station that listens first); everything else passes base port 0 and lets the
-    server take what the OS gives. P comes from binding port 0 (the OS's choice, so parallel
-    workers do not pick the same), and every port of the range is then bound at once to check
-    it. They are released on return, as with any "free port" helper.
+    server take what the OS gives. P is drawn at random from outside the OS's port-0 range
+    (`pickable_port_pool`: no other socket's port-0 bind can take one of these ports before the
+    subprocess binds it; parallel workers draw independently), and every port of the range is
+    then bound at once to check it. They are released on return, as with any "free port" helper.
     """
+    pool = pickable_port_pool()
+    rng = random.SystemRandom()
     for _ in range(200):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-            probe.bind((host, 0))
-            base = int(probe.getsockname()[1])
+        base = rng.randrange(pool.start, pool.stop - LOCAL_PORT_OFFSET - n_vehicles)
         ports = [*range(base, base + n_vehicles), *range(base + LOCAL_PORT_OFFSET, base + LOCAL_PORT_OFFSET + n_vehicles)]
         if ports[-1] > 65535:
             continue

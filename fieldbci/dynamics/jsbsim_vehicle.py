@@ -126,9 +126,9 @@ class JSBSimVehicle:
             return n
 
         self.state_nodes = [node(p) for p in STATE_PROPS]  # read in this order (the swarm binds their getters)
-        self._cmd_nodes = [node(p) for p in MOTOR_CMD_PROPS]
+        self.cmd_nodes = [node(p) for p in MOTOR_CMD_PROPS]
         self._power_nodes = [node(f"propulsion/engine[{i}]/power-hp") for i in range(4)]
-        self._gust_nodes = [node(f"atmosphere/gust-{a}-fps") for a in ("north", "east", "down")]
+        self.gust_nodes = [node(f"atmosphere/gust-{a}-fps") for a in ("north", "east", "down")]
         self._wind_nodes = [node(f"atmosphere/wind-{a}-fps") for a in ("north", "east", "down")]
         # Let the gear settle (motors off) so that at the world's t = 0 the vehicle rests on
         # the ground with weight on wheels, as a real one does before arming.
@@ -140,13 +140,13 @@ class JSBSimVehicle:
             node.set_double_value(float(v) / FT_TO_M)
 
     def set_gust_ned(self, g_n: float, g_e: float, g_d: float) -> None:
-        n = self._gust_nodes
+        n = self.gust_nodes
         n[0].set_double_value(g_n / FT_TO_M)
         n[1].set_double_value(g_e / FT_TO_M)
         n[2].set_double_value(g_d / FT_TO_M)
 
     def set_motor_cmd(self, fr: float, al: float, fl: float, ar: float) -> None:
-        c = self._cmd_nodes
+        c = self.cmd_nodes
         c[0].set_double_value(fr)
         c[1].set_double_value(al)
         c[2].set_double_value(fl)

@@ -92,6 +92,7 @@ class JSBSimSwarm:
         self.wrecked = np.zeros(self.n_vehicles, dtype=bool)
         self.wreck_speed_mps = np.zeros(self.n_vehicles)  # its speed when it hit (m/s)
         self.gusts = GaussMarkovGusts(n_all, mission.environment.gust_std_mps, seed=seed)
+        self._gust_setters = [node.set_double_value for v in self.vehicles for node in v.gust_nodes]
         self._gusty = mission.environment.gust_std_mps > 0.0
         self._write_gusts()
         self.control_every = PHYSICS_HZ // RATE_LOOP_HZ  # physics frames per controller call
@@ -108,14 +109,17 @@ class JSBSimSwarm:
         self._accel_getters = [node.get_double_value for v in self.vehicles for node in v.state_nodes[N_CONTROL_STATE:]]
         self._accel_read = False
         self._runs = [v.fdm.run for v in self.vehicles]
+        self._cmd_setters = [node.set_double_value for v in self.vehicles for node in v.cmd_nodes]
         self._read()
         self._stale = False
 
     # --- internals ---------------------------------------------------------------------
     def _write_gusts(self) -> None:
-        g = self.gusts.gust_ned_mps[self._rows]
-        for k, v in enumerate(self.vehicles):
-            v.set_gust_ned(float(g[k, 0]), float(g[k, 1]), float(g[k, 2]))
+        # Every frame: one array division and one flat list of setters (north, east, down of
+        # each vehicle) instead of a method call and three float conversions per vehicle.
+        fps = (self.gusts.gust_ned_mps[self._rows] / FT_TO_M).ravel().tolist()
+        for set_value, value in zip(self._gust_setters, fps, strict=True):
+            set_value(value)
 
     def _read(self) -> None:
         """The controller's part of the state, now (the IMU's columns on demand: `_read_accel`)."""
@@ -167,7 +171,7 @@ class JSBSimSwarm:
     def step(self, n_steps: int = 1) -> None:
         """Advance `n_steps` physics frames of 2.5 ms: controller, gusts, JSBSim, read back."""
         ctrl = self.controller
-        vehicles = self.vehicles
+        cmd_setters = self._cmd_setters
         runs = self._runs
         every = self.control_every
         gusty = self._gusty
@@ -180,9 +184,9 @@ class JSBSimSwarm:
                     self._stale = False
                 self._check_wrecks()
                 raw_cmd = ctrl.compute(self._pos, self._vel, self._rpy, self._rates, self._wow)
-                cmd = (self._faulted_cmd(raw_cmd) if self._scaled else raw_cmd).tolist()
-                for v, c in zip(vehicles, cmd, strict=True):
-                    v.set_motor_cmd(c[0], c[1], c[2], c[3])
+                cmd = (self._faulted_cmd(raw_cmd) if self._scaled else raw_cmd).ravel().tolist()
+                for set_value, value in zip(cmd_setters, cmd, strict=True):
+                    set_value(value)
             if gusty:
                 self.gusts.step(self.dt_s)
                 self._write_gusts()

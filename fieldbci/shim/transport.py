@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import errno
 import logging
+import random
 import socket
 
 log = logging.getLogger(__name__)
@@ -23,22 +24,55 @@ MAX_DATAGRAM_BYTES = 65535
 MTU_BYTES = 1400
 
 
+_EPHEMERAL_RANGE_FILE = "/proc/sys/net/ipv4/ip_local_port_range"
+_LOWEST_PICKED_PORT = 10000
+
+
+def ephemeral_port_range() -> tuple[int, int]:
+    """The OS's range for port-0 binds (Linux's default 32768-60999 where it cannot be read)."""
+    try:
+        with open(_EPHEMERAL_RANGE_FILE, encoding="ascii") as f:
+            low, high = (int(x) for x in f.read().split())
+        return low, high
+    except (OSError, ValueError):
+        return 32768, 60999
+
+
+def pickable_port_pool() -> range:
+    """Ports to hand out for a client to bind later: outside the ephemeral range, so that no
+    other socket's bind to port 0 can take one between our check and the client's bind (the
+    race that gave MAVSDK BIND_ERROR when a port-0 port was handed out, released, and taken
+    by another test's vehicle socket)."""
+    low, high = ephemeral_port_range()
+    if low - _LOWEST_PICKED_PORT >= 2000:
+        return range(_LOWEST_PICKED_PORT, low)
+    return range(high + 1, 65536)
+
+
 def free_udp_ports(host: str, n: int) -> list[int]:
-    """`n` distinct UDP ports on `host` that the OS calls free now (bound to port 0 together, then released).
+    """`n` distinct UDP ports on `host` that are free now (bound together, then released).
 
     For the ground-station side of base port 0: the vehicles send there and the client binds
-    them after the server started, as with any "ask the OS for a free port" helper.
+    them after the server started. Drawn at random (not seeded: which free port a run gets
+    changes nothing in it) from `pickable_port_pool`, outside the OS's port-0 range.
     """
-    socks: list[socket.socket] = []
-    try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            socks.append(s)
-            s.bind((host, 0))
-        return [int(s.getsockname()[1]) for s in socks]
-    finally:
-        for s in socks:
-            s.close()
+    pool = pickable_port_pool()
+    rng = random.SystemRandom()
+    for _ in range(200):
+        ports = rng.sample(pool, n)
+        socks: list[socket.socket] = []
+        try:
+            for port in ports:
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind((host, port))
+            return ports
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise OSError(f"no {n} free UDP ports found on {host} in {pool.start}..{pool.stop - 1}")
 
 
 class UdpEndpoint:

@@ -1,6 +1,7 @@
-"""Whole headless trials on JSBSim: spiral_5 with expert followers, bad and learned-style
-followers on tiny.yaml, and the sim-time limit (the MCAP log is checked through
-`fieldbci sim` in test_sim_command.py)."""
+"""Whole headless trials on JSBSim: bad and learned-style followers on tiny.yaml, and the
+sim-time limit (spiral_5 with expert followers: the runner's figures of that flight are
+checked in tests/scoring/test_sim_flight.py, on the flight it scores from its log; the MCAP
+log through `fieldbci sim` in test_sim_command.py)."""
 
 from __future__ import annotations
 
@@ -9,53 +10,14 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-import pytest
 from numpy.typing import NDArray
 
 from fieldbci.core.records import FollowerView
-from fieldbci.headless.result import HeadlessResult
 from fieldbci.headless.runner import run_headless
 from fieldbci.mission import load_mission
 from fieldbci.mission.formation import expert_follower_velocity
 
-# One xdist worker flies this module's module-scoped flight once for all its tests (`make test`
-# runs `--dist loadgroup`; split over two workers the fixture flew on both).
-pytestmark = pytest.mark.xdist_group("headless_runner")
-
-
 REPO = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture(scope="module")
-def spiral5() -> HeadlessResult:
-    return run_headless(load_mission(REPO / "missions" / "spiral_5.yaml"), follower_policy="expert", seed=0)
-
-
-def test_spiral5_expert_keeps_formation(spiral5: HeadlessResult) -> None:
-    r = spiral5
-    assert r.completed
-    assert r.slot_error_mean_cruise_m.shape == (5,)
-    assert r.mean_slot_error_cruise_m < 0.3, r.summary_lines()
-    assert r.mean_slot_error_mission_m < 0.3
-    assert np.all(r.slot_error_max_cruise_m < 1.0)
-
-
-def test_spiral5_no_pair_closer_than_1_5_m(spiral5: HeadlessResult) -> None:
-    assert spiral5.min_separation_m >= 1.5, spiral5.summary_lines()
-    assert spiral5.separation_violation_s == 0.0
-
-
-def test_spiral5_mission_timing_and_link(spiral5: HeadlessResult) -> None:
-    r = spiral5
-    # 315 m at 9 m/s with 1.5 m/s^2 ramps into and out of 4 stops (~59 s) plus 4 hovers of 10 s.
-    assert 92.0 < r.completion_s < 108.0
-    assert r.sim_s > r.completion_s + 20.0  # takeoff, assembly and landing come on top
-    # About a quarter of the broadcasts to a follower 3 m away are lost (DESIGN.md).
-    assert 0.6 < r.delivery_ratio < 0.85
-    # 10 Hz to each of 5 followers over the cruise, and over the hold before it (the master is
-    # on the radio once assembled, as in SITL): a few seconds at most on this mission.
-    assert 5 * 10 * (r.completion_s + 0.5) < r.broadcasts < 5 * 10 * (r.completion_s + 15.0)
-    assert np.all(r.propulsion_energy_j > 100.0 * r.completion_s)  # > 100 W each, all along
 
 
 class BroadcastFollower:

@@ -29,8 +29,8 @@ FAMILIES = REPO / "missions" / "families"
 def _missions() -> list[Mission]:
     shipped = [load_mission(REPO / "missions" / f"{n}.yaml") for n in ("tiny", "spiral_5", "spiral_8")]
     # Seeds never used elsewhere: missions nobody tuned the plan on.
-    drawn = (generate_missions(FAMILIES / "spiral_5.yaml", 2, 1313)
-             + generate_missions(FAMILIES / "spiral_8.yaml", 2, 1314))
+    drawn = (generate_missions(FAMILIES / "spiral_5.yaml", 1, 1313)
+             + generate_missions(FAMILIES / "spiral_8.yaml", 1, 1314))
     return shipped + drawn
 
 

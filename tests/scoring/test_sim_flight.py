@@ -1,6 +1,7 @@
-"""Real `fieldbci sim` flights (JSBSim, headless) logged and scored from the log alone:
-expert followers score well, hovering followers clearly worse, and a flight SIGKILLed
-mid-cruise still reads and scores up to the cut."""
+"""Real headless flights (JSBSim) logged and scored from the log alone: expert followers score
+well (and the runner's own figures of that flight hold the formation, the timing and the
+link), hovering followers through `fieldbci sim` clearly worse, and a `fieldbci sim` flight
+SIGKILLed mid-cruise still reads and scores up to the cut."""
 
 from __future__ import annotations
 
@@ -13,10 +14,14 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
+from fieldbci.headless.result import HeadlessResult
+from fieldbci.headless.runner import run_headless
+from fieldbci.mission import load_mission
 from fieldbci.scoring import score_log
-from fieldbci.telemetry import read_log
+from fieldbci.telemetry import FlightLog, read_log
 
 # One xdist worker flies this module's module-scoped flight once for all its tests (`make test`
 # runs `--dist loadgroup`; split over two workers the fixture flew on both).
@@ -33,15 +38,25 @@ def _sim(*args: str, timeout_s: float = 500) -> subprocess.CompletedProcess[str]
 
 
 @pytest.fixture(scope="module")
-def expert(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], str]:
+def expert(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], HeadlessResult]:
+    """spiral_5, expert followers, seed 0, flown in this process the way `fieldbci sim --log`
+    flies it (the CLI's own path is flown below with hovering followers and SIGKILLed): the
+    log's scores and the runner's own in-process result of the same flight. One flight for
+    the scorer's and the runner's checks (until session 17 tests/headless/test_runner.py flew
+    it a second time)."""
     log = tmp_path_factory.mktemp("sim") / "spiral5-expert.mcap"
-    res = _sim(str(REPO / "missions" / "spiral_5.yaml"), "--log", str(log))
-    assert res.returncode == 0, res.stderr
-    return score_log(log), res.stdout
+    mission = load_mission(REPO / "missions" / "spiral_5.yaml")
+    flog = FlightLog.create(log, mission=mission, seed=0, speed=0.0, source="sim", policy_algo="expert",
+                            policy_sha256="")
+    try:
+        result = run_headless(mission, follower_policy="expert", seed=0, log=flog)
+    finally:
+        flog.close()
+    return score_log(log), result
 
 
-def test_expert_spiral5_scores_from_the_log(expert: tuple[dict[str, Any], str]) -> None:
-    scores, stdout = expert
+def test_expert_spiral5_scores_from_the_log(expert: tuple[dict[str, Any], HeadlessResult]) -> None:
+    scores, result = expert
     assert scores["completed"] and not scores["truncated"]
     assert scores["normalized_reward"] > 0.95
     assert scores["mean_position_error_m"] < 0.3
@@ -55,13 +70,35 @@ def test_expert_spiral5_scores_from_the_log(expert: tuple[dict[str, Any], str]) 
     assert scores["energy_j"]["computation"] > 0 and scores["energy_j"]["communication"] > 0
     assert scores["energy_j"]["propulsion"] > 1e4
     # The runner's own in-process figures (from its state, not the log) agree with the log's.
-    m = re.search(r"mean slot error: cruise ([0-9.]+) m, mission ([0-9.]+) m", stdout)
-    assert m, stdout
-    assert scores["mean_position_error_cruise_m"] == pytest.approx(float(m.group(1)), abs=2e-3)
-    assert scores["mean_position_error_m"] == pytest.approx(float(m.group(2)), abs=2e-3)
+    assert scores["mean_position_error_cruise_m"] == pytest.approx(result.mean_slot_error_cruise_m, abs=2e-3)
+    assert scores["mean_position_error_m"] == pytest.approx(result.mean_slot_error_mission_m, abs=2e-3)
 
 
-def test_spiral5_reports_both_reward_figures(expert: tuple[dict[str, Any], str]) -> None:
+def test_spiral5_expert_keeps_formation_by_the_runners_figures(expert: tuple[dict[str, Any], HeadlessResult]) -> None:
+    r = expert[1]
+    assert r.completed
+    assert r.slot_error_mean_cruise_m.shape == (5,)
+    assert r.mean_slot_error_cruise_m < 0.3, r.summary_lines()
+    assert r.mean_slot_error_mission_m < 0.3
+    assert np.all(r.slot_error_max_cruise_m < 1.0)
+    assert r.min_separation_m >= 1.5, r.summary_lines()
+    assert r.separation_violation_s == 0.0
+
+
+def test_spiral5_mission_timing_and_link(expert: tuple[dict[str, Any], HeadlessResult]) -> None:
+    r = expert[1]
+    # 315 m at 9 m/s with 1.5 m/s^2 ramps into and out of 4 stops (~59 s) plus 4 hovers of 10 s.
+    assert 92.0 < r.completion_s < 108.0
+    assert r.sim_s > r.completion_s + 20.0  # takeoff, assembly and landing come on top
+    # About a quarter of the broadcasts to a follower 3 m away are lost (DESIGN.md).
+    assert 0.6 < r.delivery_ratio < 0.85
+    # 10 Hz to each of 5 followers over the cruise, and over the hold before it (the master is
+    # on the radio once assembled, as in SITL): a few seconds at most on this mission.
+    assert 5 * 10 * (r.completion_s + 0.5) < r.broadcasts < 5 * 10 * (r.completion_s + 15.0)
+    assert np.all(r.propulsion_energy_j > 100.0 * r.completion_s)  # > 100 W each, all along
+
+
+def test_spiral5_reports_both_reward_figures(expert: tuple[dict[str, Any], HeadlessResult]) -> None:
     """On the shipped mission (30-50 m radius, 3 m slots) the paper-literal rule was nearly fair
     already: both figures are reported, the rigid-slot one at least the old one for the expert,
     for the swarm and for every follower (the same flight as above, scored from its log)."""
@@ -72,11 +109,11 @@ def test_spiral5_reports_both_reward_figures(expert: tuple[dict[str, Any], str])
         assert row["normalized_reward_master_cmd"] <= row["normalized_reward"], row
 
 
-def test_hovering_followers_score_clearly_worse(expert: tuple[dict[str, Any], str], tmp_path: Path) -> None:
+def test_hovering_followers_score_clearly_worse(expert: tuple[dict[str, Any], HeadlessResult], tmp_path: Path) -> None:
     log = tmp_path / "spiral5-hover.mcap"
-    # Hovering followers never settle: every hover waits out its timeout. 80 s of sim time
-    # covers takeoff, assembly and the first cruise leg and hover; scored up to there.
-    res = _sim(str(REPO / "missions" / "spiral_5.yaml"), "--followers", "hover", "--max-sim-s", "80", "--log", str(log))
+    # Hovering followers never settle. 50 s of sim time covers takeoff, assembly (the cruise
+    # starts by 31 s) and about 20 s of the first cruise leg; scored up to there.
+    res = _sim(str(REPO / "missions" / "spiral_5.yaml"), "--followers", "hover", "--max-sim-s", "50", "--log", str(log))
     assert res.returncode == 1, res.stderr  # not completed
     bad = score_log(log)
     good = expert[0]
@@ -89,6 +126,10 @@ def test_hovering_followers_score_clearly_worse(expert: tuple[dict[str, Any], st
     assert flown["window_s"]["mission"] > 10.0
     assert flown["normalized_reward"] < good["normalized_reward"] - 0.1
     assert flown["mean_position_error_m"] > 10.0 > 100 * good["mean_position_error_m"]
+    # The CLI prints the runner's own figures of the flight and says it did not complete.
+    m = re.search(r"mean slot error: cruise ([0-9.]+) m, mission ([0-9.]+) m", res.stdout)
+    assert m and float(m.group(2)) > 10.0, res.stdout
+    assert "NOT completed" in res.stdout and "link: " in res.stdout, res.stdout
 
 
 def test_sigkilled_sim_reads_and_scores_up_to_the_cut(tmp_path: Path) -> None:
