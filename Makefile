@@ -22,10 +22,12 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check fieldbci tests
 	$(BIN)/mypy
-	# Both cores: pytest-xdist, tests spread over two workers (ports are the OS's, so they cannot clash);
+	# Both cores: pytest-xdist, tests spread over three workers on the two cores (a worker waiting on a
+	# wall-clock trial, a subprocess or a port leaves CPU that the third takes: session 17, 25.5 min
+	# at 182 % CPU against 31.4 min with two); ports are free ones, so they cannot clash;
 	# loadgroup: tests go to whichever worker is free, except a module marked xdist_group, whose tests
 	# share one worker so that its module-scoped flight is flown once (split, both workers flew it).
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=25 tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
+	$(BIN)/python -m pytest -q -n 3 --dist loadgroup --durations=25 tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
 
 lint: $(STAMP)
 	$(BIN)/ruff check fieldbci tests

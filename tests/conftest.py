@@ -61,3 +61,38 @@ def base_port_factory() -> Callable[[], int]:
 def base_port() -> int:
     """A free base port for one server or trial (see `free_base_port`)."""
     return free_base_port()
+
+
+# The slowest modules first (module totals of session 17's suite, slowest first): the suite is
+# spread over xdist workers that take the next module as they come free, so a long module
+# started last would keep one worker busy while the others idle. Order within a module, and
+# every other module's place, are kept.
+SLOW_FIRST = (
+    "tests/campaign/test_executors.py",
+    "tests/learning/test_bci.py",
+    "tests/trial/test_shipped_gap.py",
+    "tests/learning/test_adversary.py",
+    "tests/learning/test_shipped_family_policies.py",
+    "tests/trial/test_sitl_faults.py",
+    "tests/bench/test_learning_eval.py",
+    "tests/scoring/test_sim_flight.py",
+    "tests/trial/test_keep_clear.py",
+    "tests/headless/test_headless_faults.py",
+    "tests/trial/test_lockstep_trial.py",
+    "tests/campaign/test_kill_resume.py",
+    "tests/campaign/test_failures.py",
+    "tests/learning/test_shipped_policies.py",
+    "tests/bench/test_benches.py",
+    "tests/headless/test_sim_batch.py",
+)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    rank = {path: i for i, path in enumerate(SLOW_FIRST)}
+    root = Path(str(config.rootpath))
+
+    def key(item: pytest.Item) -> int:
+        rel = Path(str(item.path)).relative_to(root).as_posix()
+        return rank.get(rel, len(SLOW_FIRST))
+
+    items.sort(key=key)  # stable: the rest keep pytest's order

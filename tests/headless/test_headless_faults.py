@@ -257,30 +257,3 @@ def test_a_pushed_follower_s_policy_sees_its_own_previous_action(tmp_path: Path)
         diffs = [float(np.linalg.norm(np.array(by_t[int(t)]) - own[j, k - 1])) for j, t in enumerate(t_steps)
                  if int(t) in by_t]
         assert len(diffs) > 100 and max(diffs) > 0.1, (k, len(diffs), max(diffs, default=0.0))
-
-
-def test_a_follower_deaf_through_a_hovers_end_leaves_it_with_the_formation(tmp_path: Path) -> None:
-    """Follower 1 hears nothing for 8 s from the start of hover 0 (3 s; swarm.link_timeout_s 1 s): the
-    fallback holds its hover slot while the master hovers, and when the master leaves (heard by the
-    others, whose departure along the path it sees) it flies the plan on with them, instead of
-    holding until the settle timeout (10 s here) while the master flies off."""
-    spec = yaml.safe_load((REPO / "missions" / "tiny.yaml").read_text())
-    spec["path"]["spiral"]["turns"] = 1.0
-    spec["swarm"]["link_timeout_s"] = 1.0
-    spec["faults"] = [{"kind": "radio_blackout", "vehicle": 1, "at_hover": 0, "duration_s": 8.0}]
-    data, (_, t_hold, t_end, _) = _fly_deaf_follower_1(tmp_path, spec, "tiny, one turn + blackout over hover 0's end")
-    score, series = score_data(data, with_series=True)
-    assert series is not None
-    hover_end_s = score["phases_s"]["hovers"][0][1]
-    assert t_hold < hover_end_s < t_end - 2.0  # the master left while follower 1 was deaf
-    ev = next(m for m in data.topic("/events").messages if m["kind"] == "link_timeout")
-    assert "hover 0" in ev["message"]
-    t_s = series.t_ns / 1e9
-    hovering = (t_s > t_hold + 0.5) & (t_s < hover_end_s)
-    # It held its slot while the master hovered, as the plan placed it from the last cruise
-    # broadcast (which carries the master's lag behind its carrot into the hover: about 1.5 m).
-    assert float(series.error_m[hovering, 0].max()) < 2.0
-    # After the departure it kept up with a slot that ran on at the plan's ramp.
-    gone = (t_s > hover_end_s) & (t_s <= t_end)
-    assert float(series.error_m[gone, 0].max()) < 3.0
-    assert score["separation_violations"] == 0 and score["min_separation_m"] >= 1.5

@@ -10,9 +10,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from assembly_helpers import check_headless_flies_plan, check_plan_differs_per_vehicle
 
 from fieldbci.learning.policy import load_policy
 from fieldbci.mission import load_mission
+from fieldbci.mission.assembly import assembly_plan
+from fieldbci.telemetry import read_log
 from fieldbci.trial.compare import fly_headless
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -37,3 +40,8 @@ def test_shipped_bci_policy_keeps_formation_on_jsbsim(mission_file: str, ckpt: s
     # 315 m at 9 m/s with 1.5 m/s^2 ramps and four 10 s hovers: ~99 s when all settle at once.
     assert s["completion_time_s"] < 115.0, summary
     assert s["separation_violations"] == 0, summary
+    # tests/headless/test_same_assembly_plan.py's check on this flight (the assembly flies the
+    # plan whatever the policy: it acts from the cruise on).
+    plan = assembly_plan(mission)
+    check_headless_flies_plan(read_log(tmp_path / "flight.mcap"), plan)
+    check_plan_differs_per_vehicle(mission, plan)

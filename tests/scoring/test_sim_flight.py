@@ -16,10 +16,12 @@ from typing import Any
 
 import numpy as np
 import pytest
+from assembly_helpers import check_headless_flies_plan, check_plan_differs_per_vehicle
 
 from fieldbci.headless.result import HeadlessResult
 from fieldbci.headless.runner import run_headless
 from fieldbci.mission import load_mission
+from fieldbci.mission.assembly import assembly_plan
 from fieldbci.scoring import score_log
 from fieldbci.telemetry import FlightLog, read_log
 
@@ -38,7 +40,7 @@ def _sim(*args: str, timeout_s: float = 500) -> subprocess.CompletedProcess[str]
 
 
 @pytest.fixture(scope="module")
-def expert(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], HeadlessResult]:
+def expert(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], HeadlessResult, Path]:
     """spiral_5, expert followers, seed 0, flown in this process the way `fieldbci sim --log`
     flies it (the CLI's own path is flown below with hovering followers and SIGKILLed): the
     log's scores and the runner's own in-process result of the same flight. One flight for
@@ -52,11 +54,11 @@ def expert(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, Any], He
         result = run_headless(mission, follower_policy="expert", seed=0, log=flog)
     finally:
         flog.close()
-    return score_log(log), result
+    return score_log(log), result, log
 
 
-def test_expert_spiral5_scores_from_the_log(expert: tuple[dict[str, Any], HeadlessResult]) -> None:
-    scores, result = expert
+def test_expert_spiral5_scores_from_the_log(expert: tuple[dict[str, Any], HeadlessResult, Path]) -> None:
+    scores, result, _ = expert
     assert scores["completed"] and not scores["truncated"]
     assert scores["normalized_reward"] > 0.95
     assert scores["mean_position_error_m"] < 0.3
@@ -74,7 +76,7 @@ def test_expert_spiral5_scores_from_the_log(expert: tuple[dict[str, Any], Headle
     assert scores["mean_position_error_m"] == pytest.approx(result.mean_slot_error_mission_m, abs=2e-3)
 
 
-def test_spiral5_expert_keeps_formation_by_the_runners_figures(expert: tuple[dict[str, Any], HeadlessResult]) -> None:
+def test_spiral5_expert_keeps_formation_by_the_runners_figures(expert: tuple[dict[str, Any], HeadlessResult, Path]) -> None:
     r = expert[1]
     assert r.completed
     assert r.slot_error_mean_cruise_m.shape == (5,)
@@ -85,7 +87,16 @@ def test_spiral5_expert_keeps_formation_by_the_runners_figures(expert: tuple[dic
     assert r.separation_violation_s == 0.0
 
 
-def test_spiral5_mission_timing_and_link(expert: tuple[dict[str, Any], HeadlessResult]) -> None:
+def test_spiral5_headless_takeoff_and_assembly_targets_are_the_sitl_plan(
+        expert: tuple[dict[str, Any], HeadlessResult, Path]) -> None:
+    """tests/headless/test_same_assembly_plan.py's check, on this flight (for the suite's time)."""
+    mission = load_mission(REPO / "missions" / "spiral_5.yaml")
+    plan = assembly_plan(mission)
+    check_headless_flies_plan(read_log(expert[2]), plan)
+    check_plan_differs_per_vehicle(mission, plan)
+
+
+def test_spiral5_mission_timing_and_link(expert: tuple[dict[str, Any], HeadlessResult, Path]) -> None:
     r = expert[1]
     # 315 m at 9 m/s with 1.5 m/s^2 ramps into and out of 4 stops (~59 s) plus 4 hovers of 10 s.
     assert 92.0 < r.completion_s < 108.0
@@ -98,18 +109,18 @@ def test_spiral5_mission_timing_and_link(expert: tuple[dict[str, Any], HeadlessR
     assert np.all(r.propulsion_energy_j > 100.0 * r.completion_s)  # > 100 W each, all along
 
 
-def test_spiral5_reports_both_reward_figures(expert: tuple[dict[str, Any], HeadlessResult]) -> None:
+def test_spiral5_reports_both_reward_figures(expert: tuple[dict[str, Any], HeadlessResult, Path]) -> None:
     """On the shipped mission (30-50 m radius, 3 m slots) the paper-literal rule was nearly fair
     already: both figures are reported, the rigid-slot one at least the old one for the expert,
     for the swarm and for every follower (the same flight as above, scored from its log)."""
-    scores, _ = expert
+    scores = expert[0]
     new, old = scores["normalized_reward"], scores["normalized_reward_master_cmd"]
     assert 0.0 <= old <= new <= 1.0 and new >= 0.95, (new, old)
     for row in scores["per_vehicle"][1:]:
         assert row["normalized_reward_master_cmd"] <= row["normalized_reward"], row
 
 
-def test_hovering_followers_score_clearly_worse(expert: tuple[dict[str, Any], HeadlessResult], tmp_path: Path) -> None:
+def test_hovering_followers_score_clearly_worse(expert: tuple[dict[str, Any], HeadlessResult, Path], tmp_path: Path) -> None:
     log = tmp_path / "spiral5-hover.mcap"
     # Hovering followers never settle. 50 s of sim time covers takeoff, assembly (the cruise
     # starts by 31 s) and about 20 s of the first cruise leg; scored up to there.

@@ -1,7 +1,9 @@
 """`fieldbci fly --live`: a real tiny trial streams its log's topics over the Foxglove WebSocket
 protocol (foxglove-sdk's server on a port the OS chose) to real WebSocket clients, one that
 reads everything and one that subscribes and then never reads again (the trial must not
-care). The shipped Foxglove layout names only topics that the trial's MCAP log holds."""
+care). The shipped Foxglove layout names only topics that the trial's MCAP log holds. The
+same trial's log also serves the schema conformance of every message and the SITL side of
+the tiny assembly-plan comparison (one `fly` for the three, for the suite's time)."""
 
 from __future__ import annotations
 
@@ -19,14 +21,27 @@ from typing import Any
 
 import numpy as np
 import pytest
+from assembly_helpers import (
+    check_headless_flies_plan,
+    check_plan_differs_per_vehicle,
+    headless_log,
+    phase_window,
+    planned,
+    targets,
+)
+from jsonschema import Draft202012Validator
+from jsonschema.exceptions import best_match
 from websockets.exceptions import ConnectionClosed
 from websockets.sync.client import ClientConnection, connect
 
 from fieldbci.api import Trial
+from fieldbci.controllers.flight import ARRIVE_TOL_M
 from fieldbci.errors import FieldbciError
+from fieldbci.mission.assembly import assembly_plan
 from fieldbci.mission.loader import load_mission
 from fieldbci.mission.slots import slot_positions_ned
-from fieldbci.telemetry.mcapfile import scan_mcap
+from fieldbci.telemetry import read_log
+from fieldbci.telemetry.mcapfile import Scan, scan_mcap
 from fieldbci.telemetry.schemas import TRIAL_TOPICS
 from fieldbci.telemetry.status import TrialStatus
 
@@ -339,3 +354,93 @@ def test_bad_live_address_exit_2_before_anything_starts(tmp_path: Path) -> None:
     with pytest.raises(FieldbciError, match="port 70000"):
         Trial(ROOT / "missions" / "tiny.yaml", log_path=log_path, live=("127.0.0.1", 70000))
     assert Trial(ROOT / "missions" / "tiny.yaml", log_path=log_path, live=":0").live is not None
+
+
+def _validators(scan: Scan) -> dict[int, Draft202012Validator]:
+    out = {}
+    for sid, rec in scan.schemas.items():
+        assert rec.encoding == "jsonschema", (rec.name, rec.encoding)
+        schema = json.loads(rec.data)
+        Draft202012Validator.check_schema(schema)  # the schema itself is valid JSON Schema
+        out[sid] = Draft202012Validator(schema)
+    return out
+
+
+def check_log(scan: Scan) -> tuple[dict[str, int], list[str]]:
+    """(messages checked per topic, one line per message that does not match its schema)."""
+    validators = _validators(scan)
+    counts: dict[str, int] = {}
+    errors: list[str] = []
+    for cid, ch in scan.channels.items():
+        assert ch.message_encoding == "json", (ch.topic, ch.message_encoding)
+        v = validators[ch.schema_id]
+        datas = scan.datas.get(cid, [])
+        for i, raw in enumerate(datas):
+            msg: Any = json.loads(raw)
+            if not v.is_valid(msg):
+                err = best_match(v.iter_errors(msg))
+                errors.append(f"{ch.topic}[{i}] at {list(err.absolute_path) if err else '?'}: "
+                              f"{err.message if err else '?'}")
+        counts[ch.topic] = len(datas)
+    return counts, errors
+
+
+def test_every_message_of_a_real_trial_matches_its_channel_schema(live_trial: LiveTrial) -> None:
+    """Every message of the live trial's MCAP log (`fieldbci fly` as a subprocess: the vehicles
+    in their own process, MAVSDK over UDP) matches the JSON Schema its channel declares, so
+    what Foxglove reads is what the schemas say (until session 17 a second `fly` of the same
+    trial in tests/telemetry/test_schema_conformance.py)."""
+    assert live_trial.returncode == 0, live_trial.stderr[-3000:]
+    scan = scan_mcap(live_trial.log_path.read_bytes())
+    assert not scan.truncated and scan.footer
+    counts, errors = check_log(scan)
+    assert errors == [], f"{len(errors)} messages do not match their schema, first: {errors[:5]}"
+    # Every channel of the trial was checked, and the busy ones carried many messages.
+    assert len(counts) >= 20, counts
+    for k in range(4):
+        assert counts[f"/uav{k}/truth"] > 1000, counts
+    assert counts["/mission"] > 5 and counts["/events"] > 5, counts
+    assert sum(counts.values()) > 10_000
+
+    # The check can fail: the same log with one truth message missing a field, another with
+    # a position of two numbers, each reported once with where it is wrong.
+    cid = next(c for c, ch in scan.channels.items() if ch.topic == "/uav0/truth")
+    first = json.loads(scan.datas[cid][0])
+    del first["pos_ned_m"]
+    second = json.loads(scan.datas[cid][1])
+    second["vel_ned_mps"] = [1.0, 2.0]
+    scan.datas[cid][0] = json.dumps(first).encode()
+    scan.datas[cid][1] = json.dumps(second).encode()
+    _, planted = check_log(scan)
+    assert len(planted) == 2, planted
+    assert "pos_ned_m" in planted[0] and "/uav0/truth[0]" in planted[0]
+    assert "/uav0/truth[1] at ['vel_ned_mps']" in planted[1]
+
+
+def test_tiny_headless_and_sitl_logs_command_the_same_assembly(live_trial: LiveTrial, tmp_path: Path) -> None:
+    """The assembly plan both ways on tiny.yaml (tests/headless/test_same_assembly_plan.py):
+    the headless runner's log flies the plan, and the live trial's SITL log (the same mission,
+    expert, seed 0, in lockstep) commands the same targets, and its vehicles climbed to them."""
+    assert live_trial.returncode == 0, live_trial.stderr[-3000:]
+    mission = load_mission(ROOT / "missions" / "tiny.yaml")
+    plan = assembly_plan(mission)
+    head = headless_log(mission, tmp_path / "headless.mcap")
+    check_headless_flies_plan(head, plan)
+    check_plan_differs_per_vehicle(mission, plan)
+    sitl = read_log(live_trial.log_path)
+    h_win = phase_window(head, "assemble", "cruise_start")
+    s_win = phase_window(sitl, "assemble", "cruise_start")
+    events = sitl.topic("/events").messages
+    for k in range(mission.n_vehicles):
+        # The takeoff altitude each SITL controller asked its vehicle for.
+        asked = [e["message"] for e in events if e.get("vehicle") == k and e["kind"] == "takeoff"]
+        assert asked == [f"takeoff to {plan.takeoff_alt_m(k):.1f} m"], asked
+        h, s = targets(head, k, h_win), targets(sitl, k, s_win)
+        assert h.shape == s.shape == planned(plan, k).shape, (k, h, s)
+        np.testing.assert_allclose(h, s, atol=1e-4)  # MCAP floats: the same numbers both ways
+    # And the SITL vehicles climbed to those layers: when the assembly begins each one is
+    # at its layer, to the arrival tolerance the controllers wait for.
+    for k in range(mission.n_vehicles):
+        tr = sitl.vehicle(k, "truth")
+        alt = -tr.vectors("pos_ned_m")[tr.t_ns < s_win[0], 2]
+        assert alt[-1] == pytest.approx(plan.takeoff_alt_m(k), abs=ARRIVE_TOL_M + 1.0), k  # truth: plus the nav error

@@ -376,17 +376,19 @@ def test_a_dead_master_sends_every_follower_home(tmp_path: Path) -> None:
 
 
 def test_a_follower_deaf_through_a_hovers_end_leaves_it_with_the_formation_in_sitl(tmp_path: Path) -> None:
-    """The headless test of the same name, through the real stack: follower 1 deaf for 8 s from
-    the start of hover 0 (swarm.link_timeout_s 1 s) holds its hover slot while the master hovers,
-    sees the other followers (their telemetry) leave with the master and flies the plan on with
-    them; headless and SITL give the same event sequence."""
+    """Headless and through the real stack: follower 1 deaf for 8 s from the start of hover 0
+    (swarm.link_timeout_s 1 s) holds its hover slot while the master hovers, sees the other
+    followers (their telemetry; headless: their state) leave with the master and flies the plan
+    on with them, instead of holding until the settle timeout (10 s here) while the master flies
+    off; headless and SITL give the same event sequence."""
     spec = yaml.safe_load((MISSIONS / "tiny.yaml").read_text())
     spec["path"]["spiral"]["turns"] = 1.0
     spec["swarm"]["link_timeout_s"] = 1.0
     spec["faults"] = [{"kind": "radio_blackout", "vehicle": 1, "at_hover": 0, "duration_s": 8.0}]
     mission = parse_mission(yaml.safe_dump(spec), source="tiny, one turn + blackout over hover 0's end")
     seqs = []
-    for path in _fly_sitl_and_headless(mission, tmp_path):
+    sitl_log, headless_log = _fly_sitl_and_headless(mission, tmp_path)
+    for path in (sitl_log, headless_log):
         data = read_log(path)
         head = _fallback_head(data)
         t0, t_hold, t_end, _ = (t for t, _, _ in head)
@@ -397,6 +399,15 @@ def test_a_follower_deaf_through_a_hovers_end_leaves_it_with_the_formation_in_si
         _, series = score_data(data, with_series=True)
         assert series is not None
         t_s = series.t_ns / 1e9
+        if path == headless_log:
+            # The headless runner's checks (until session 17 a headless test of its own flew this
+            # very flight): the timeout names the hover, and follower 1 held its slot while the
+            # master hovered, as the plan placed it from the last cruise broadcast (which carries
+            # the master's lag behind its carrot into the hover: about 1.5 m).
+            ev = next(m for m in data.topic("/events").messages if m["kind"] == "link_timeout")
+            assert "hover 0" in ev["message"], ev
+            hovering = (t_s > t_hold + 0.5) & (t_s < hover_end_s)
+            assert float(series.error_m[hovering, 0].max()) < 2.0
         gone = (t_s > hover_end_s) & (t_s <= t_end)
         assert gone.sum() > 20
         # It kept up with its slot, which ran about 8 m on from the hover by the blackout's end at
