@@ -1,7 +1,7 @@
 """The executor changes nothing but speed: --workers 1, --workers 2 and --ray (a local Ray
 instance of 2 CPUs, started and stopped by the run) give identical rows per (cell, seed).
-Two cells of one run each, six tiny flights in all; the report's mean and 95 % CI over
-several runs are checked on numbers at the end."""
+Two cells of one run each, six short flights in all (tiny cut down: campaign_helpers.SHORT_TINY);
+the report's mean and 95 % CI over several runs are checked on numbers at the end."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ name: executors
 runs: 1
 seed: 11
 grid:
-  mission: [TINY]
+  mission: [SHORT]
   policy: [expert-telemetry]
   vary:
     compute.workload_cycles_per_bit: [500, 2000]

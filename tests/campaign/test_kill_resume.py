@@ -20,7 +20,7 @@ name: killed
 runs: 4
 seed: 100
 grid:
-  mission: [TINY]
+  mission: [SHORT]
   policy: [expert-telemetry]
 """
 
