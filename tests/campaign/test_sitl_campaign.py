@@ -1,14 +1,14 @@
 """A campaign of `runner: sitl` flies each run through the whole stack (vehicles' process,
 MAVSDK over UDP on ports the OS chose, lockstep) and its row holds what `fieldbci fly` of the
-same mission, policy and seed scores: in lockstep the same seed is the same trial, whoever
-flies it. `speed: max` is accepted as `fly --speed max` is."""
+same mission (tiny cut down: campaign_helpers.SHORT_TINY), policy and seed scores: in lockstep
+the same seed is the same trial, whoever flies it. `speed: max` is accepted as `fly --speed max` is."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from campaign_helpers import TINY, cli, write
+from campaign_helpers import cli, write
 
 from fieldbci import api
 
@@ -19,7 +19,7 @@ runs: 1
 seed: 5
 speed: max
 grid:
-  mission: [TINY]
+  mission: [SHORT]
   policy: [expert-telemetry]
 """
 SAME = ("normalized_reward", "normalized_reward_master_cmd", "mean_position_error_m",
@@ -34,7 +34,7 @@ def test_a_sitl_campaign_row_is_the_fly_of_the_same_seed(tmp_path: Path) -> None
     assert len(rows) == 1 and rows[0]["status"] == "ok" and rows[0]["seed"] == 5, rows
     row = rows[0]
     assert Path(row["log_path"]).is_file()
-    fly = cli("fly", str(TINY), "--policy", "expert-telemetry", "--seed", "5", "--speed", "max", "--base-port", "0",
+    fly = cli("fly", str(tmp_path / "tiny-short.yaml"), "--policy", "expert-telemetry", "--seed", "5", "--speed", "max", "--base-port", "0",
               "--log", str(tmp_path / "fly.mcap"), "--json", cwd=tmp_path, timeout=400)
     assert fly.returncode == 0, fly.stderr
     score = json.loads(fly.stdout)["score"]
