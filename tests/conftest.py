@@ -1,54 +1,18 @@
 from __future__ import annotations
 
-import random
-import socket
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-
-from fieldbci.shim.transport import LOCAL_PORT_OFFSET, pickable_port_pool
+from port_helpers import free_base_port  # tests/port_helpers.py
 
 REPO = Path(__file__).resolve().parent.parent
 MISSIONS = REPO / "missions"
-MAX_VEHICLES = 10  # more than any shipped mission flies
 
 
 @pytest.fixture(scope="session")
 def missions_dir() -> Path:
     return MISSIONS
-
-
-def free_base_port(n_vehicles: int = MAX_VEHICLES, host: str = "127.0.0.1") -> int:
-    """A base port P whose vehicle ports (P + k, P + 40 + k for k < n_vehicles) are all free now.
-
-    For the places that need a base before anything starts (a subprocess given `--base-port`,
-    a ground station that listens first); everything else passes base port 0 and lets the
-    server take what the OS gives. P is drawn at random from outside the OS's port-0 range
-    (`pickable_port_pool`: no other socket's port-0 bind can take one of these ports before the
-    subprocess binds it; parallel workers draw independently), and every port of the range is
-    then bound at once to check it. They are released on return, as with any "free port" helper.
-    """
-    pool = pickable_port_pool()
-    rng = random.SystemRandom()
-    for _ in range(200):
-        base = rng.randrange(pool.start, pool.stop - LOCAL_PORT_OFFSET - n_vehicles)
-        ports = [*range(base, base + n_vehicles), *range(base + LOCAL_PORT_OFFSET, base + LOCAL_PORT_OFFSET + n_vehicles)]
-        if ports[-1] > 65535:
-            continue
-        socks: list[socket.socket] = []
-        try:
-            for port in ports:
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind((host, port))
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-        return base
-    raise RuntimeError("no free range of UDP ports found")
 
 
 @pytest.fixture
@@ -63,10 +27,11 @@ def base_port() -> int:
     return free_base_port()
 
 
-# The slowest modules first (module totals of session 17's suite, slowest first): the suite is
-# spread over xdist workers that take the next module as they come free, so a long module
-# started last would keep one worker busy while the others idle. Order within a module, and
-# every other module's place, are kept.
+# The slowest modules first (module totals of session 17's suite, slowest first). Under
+# `--dist loadgroup` each test not in an xdist_group is its own unit, handed out in collection
+# order to whichever worker is free, so a long test collected last would keep one worker busy
+# while the others idle (the grouped modules' units are handed out first anyway: xdist orders
+# units by size). Order within a module, and every other module's place, are kept.
 SLOW_FIRST = (
     "tests/campaign/test_executors.py",
     "tests/learning/test_bci.py",
@@ -92,7 +57,10 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     root = Path(str(config.rootpath))
 
     def key(item: pytest.Item) -> int:
-        rel = Path(str(item.path)).relative_to(root).as_posix()
+        try:
+            rel = Path(str(item.path)).relative_to(root).as_posix()
+        except ValueError:  # collected from outside the repository: keep its place
+            return len(SLOW_FIRST)
         return rank.get(rel, len(SLOW_FIRST))
 
     items.sort(key=key)  # stable: the rest keep pytest's order

@@ -29,7 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mission", default=str(REPO / "missions" / "spiral_8.yaml"), help="mission YAML (default spiral_8)")
     p.add_argument("--speeds", default="1,2,3,4,5,6,8,10", help="comma-separated speeds to try, ascending")
     p.add_argument("--window", type=float, default=8.0, help="wall seconds of offboard flight measured per speed")
-    p.add_argument("--base-port", type=int, default=19000, help="first base port (each speed uses its own; 0: free ports chosen by the OS)")
+    p.add_argument("--base-port", type=int, default=19000, help="first base port (each speed uses its own; 0: free ports chosen at start)")
 
 
 @dataclass
@@ -147,7 +147,7 @@ def _one_speed(mission: str, speed: float, base_port: int, window_s: float) -> R
     try:
         assert p.stderr is not None and p.stdout is not None
         reader = _StatusReader(p.stderr)
-        # The banner names each vehicle's URL (with base port 0 the OS chose the ports).
+        # The banner names each vehicle's URL (with base port 0 the ports were chosen at start).
         urls = _banner_urls(p.stdout, n)
         st = asyncio.run(_fly_and_measure(urls, reader, window_s, speed))
     finally:

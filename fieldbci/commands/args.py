@@ -41,13 +41,13 @@ def check_speed(value: float, flag: str = "--speed", *, allow_max: bool = False,
 
 
 def check_base_port(value: int, flag: str = "--base-port") -> int:
-    """A UDP base port: 1024..65535, or 0 for ports chosen by the OS."""
+    """A UDP base port: 1024..65535, or 0 for free ports chosen at start."""
     if 0 < value < FIRST_UNPRIVILEGED_PORT:
         raise FieldbciError(
             f"{flag}: base port {value} is below {FIRST_UNPRIVILEGED_PORT} (ports below {FIRST_UNPRIVILEGED_PORT} "
-            f"need root); use {FIRST_UNPRIVILEGED_PORT}..{MAX_PORT}, or 0 for ports chosen by the OS")
+            f"need root); use {FIRST_UNPRIVILEGED_PORT}..{MAX_PORT}, or 0 for free ports chosen at start")
     if value < 0 or value > MAX_PORT:
         raise FieldbciError(
             f"{flag}: base port {value} is not a port: use {FIRST_UNPRIVILEGED_PORT}..{MAX_PORT}, "
-            "or 0 for ports chosen by the OS")
+            "or 0 for free ports chosen at start")
     return value

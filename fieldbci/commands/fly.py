@@ -41,7 +41,7 @@ def add_fly_arguments(p: argparse.ArgumentParser) -> None:
                         "(the behaviour before lockstep: a busy machine changes the trial)")
     p.add_argument("--seed", type=int, default=0, help="seed of the vehicles' sensors and the radio (default 0)")
     p.add_argument("--log", metavar="PATH", help="MCAP log path (default: flightlogs/fly-<mission>-<time>.mcap)")
-    p.add_argument("--base-port", type=int, default=14540, help="UDP port of vehicle 0; vehicle k on +k (default 14540; 0: free ports chosen by the OS)")
+    p.add_argument("--base-port", type=int, default=14540, help="UDP port of vehicle 0; vehicle k on +k (default 14540; 0: free ports chosen at start)")
     p.add_argument("--allow-other-mission", action="store_true",
                    help="fly a checkpoint trained on another mission (same swarm size)")
     p.add_argument("--vehicles", choices=("process", "thread"), default="process",
@@ -71,7 +71,7 @@ class FlyOptions:
     speed: float = 5.0
     seed: int = 0
     log: str | None = None  # None: flightlogs/fly-<mission>-<time>.mcap
-    base_port: int = 14540  # 0: ports chosen by the OS
+    base_port: int = 14540  # 0: free ports chosen at start
     allow_other_mission: bool = False
     vehicles: str = "process"
     json: bool = False

@@ -26,7 +26,7 @@ def register(subparsers: Any) -> None:
                    help="UDP port of the lockstep side channel (docs/lockstep.md; 0: chosen by the OS, printed); "
                         "a ground station that knows nothing of it flies the vehicles as without")
     p.add_argument("--base-port", type=int, default=14540,
-                   help="vehicle k sends to 127.0.0.1:(P + k) and listens on P + 40 + k (default 14540; 0: free ports chosen by the OS, printed)")
+                   help="vehicle k sends to 127.0.0.1:(P + k) and listens on P + 40 + k (default 14540; 0: free ports chosen at start, printed)")
     p.add_argument("--bind", default="127.0.0.1", help="address the vehicles bind (default 127.0.0.1)")
     p.add_argument("--seed", type=int, default=0, help="random seed of sensor noise and gusts")
     p.add_argument("--verbose", action="store_true", help="log every event")

@@ -76,7 +76,7 @@ class SitlServer:
             raise FieldbciError(f"speed must be within [{MIN_SPEED:g}, {MAX_SPEED:g}], got {speed:g}")
         if base_port != 0 and not 1024 <= base_port <= 65535 - LOCAL_PORT_OFFSET - mission.n_vehicles:
             raise FieldbciError(f"base port {base_port} out of range [1024, {65535 - LOCAL_PORT_OFFSET - mission.n_vehicles}]"
-                                " (or 0: ports chosen by the OS)")
+                                " (or 0: free ports chosen at start)")
         self.mission = mission
         self.speed = float(speed)
         self.base_port = base_port
@@ -94,7 +94,8 @@ class SitlServer:
         self.vehicles: list[Vehicle] = []
         self.endpoints: list[UdpEndpoint] = []
         n = mission.n_vehicles
-        # Base port 0: every port is the OS's choice, known once `start` has bound them.
+        # Base port 0: the vehicles' ports are the OS's choice (port-0 binds), the ground stations'
+        # drawn by `free_udp_ports` outside the OS's port-0 range; known once `start` has run.
         self._gcs_ports = [0] * n if base_port == 0 else [base_port + k for k in range(n)]
         self._vehicle_ports = [0] * n if base_port == 0 else [base_port + LOCAL_PORT_OFFSET + k for k in range(n)]
         self.stats = ServerStats()

@@ -38,15 +38,35 @@ def ephemeral_port_range() -> tuple[int, int]:
         return 32768, 60999
 
 
-def pickable_port_pool() -> range:
+_MIN_POOL_PORTS = 2000  # below this, draws from the pool would collide too often: port 0 instead
+
+
+def pickable_port_pool() -> range | None:
     """Ports to hand out for a client to bind later: outside the ephemeral range, so that no
     other socket's bind to port 0 can take one between our check and the client's bind (the
     race that gave MAVSDK BIND_ERROR when a port-0 port was handed out, released, and taken
-    by another test's vehicle socket)."""
+    by another test's vehicle socket). The larger side of the ephemeral range (below it from
+    10000, or 1024 where it starts low; or above it); None where neither side has
+    `_MIN_POOL_PORTS` (an OS whose port-0 range is nearly every port)."""
     low, high = ephemeral_port_range()
-    if low - _LOWEST_PICKED_PORT >= 2000:
-        return range(_LOWEST_PICKED_PORT, low)
-    return range(high + 1, 65536)
+    below = range(_LOWEST_PICKED_PORT if low - _LOWEST_PICKED_PORT >= _MIN_POOL_PORTS else 1024, max(low, 1024))
+    above = range(high + 1, 65536)
+    pool = max(below, above, key=len)
+    return pool if len(pool) >= _MIN_POOL_PORTS else None
+
+
+def _port_zero_ports(host: str, n: int) -> list[int]:
+    """`n` distinct ports the OS gives to port-0 binds (bound together, then released)."""
+    socks: list[socket.socket] = []
+    try:
+        for _ in range(n):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(s)
+            s.bind((host, 0))
+        return [int(s.getsockname()[1]) for s in socks]
+    finally:
+        for s in socks:
+            s.close()
 
 
 def free_udp_ports(host: str, n: int) -> list[int]:
@@ -54,9 +74,13 @@ def free_udp_ports(host: str, n: int) -> list[int]:
 
     For the ground-station side of base port 0: the vehicles send there and the client binds
     them after the server started. Drawn at random (not seeded: which free port a run gets
-    changes nothing in it) from `pickable_port_pool`, outside the OS's port-0 range.
+    changes nothing in it) from `pickable_port_pool`, outside the OS's port-0 range; where the
+    OS leaves no such pool, the OS's own port-0 choice (the race above is then possible again).
     """
     pool = pickable_port_pool()
+    if pool is None:
+        log.warning("the OS's port-0 range covers nearly every port: handing out port-0 ports")
+        return _port_zero_ports(host, n)
     rng = random.SystemRandom()
     for _ in range(200):
         ports = rng.sample(pool, n)

@@ -96,7 +96,7 @@ class Trial:
             raise FieldbciError(f"speed: must be within {MIN_SPEED:g}..{MAX_SPEED:g} x real time or max, got {speed:g}")
         if base_port != 0 and base_port < 1024:
             raise FieldbciError(f"base port: {base_port} is below 1024 (ports below 1024 need root); "
-                                "use 1024..65535 or 0 for ports chosen by the OS")
+                                "use 1024..65535 or 0 for free ports chosen at start")
         if base_port > 65535 - self.mission.n_vehicles:
             raise FieldbciError(f"base port: {base_port} leaves no room for {self.mission.n_vehicles} UDP ports")
         if vehicles not in ("process", "thread"):

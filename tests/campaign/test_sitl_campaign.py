@@ -1,5 +1,5 @@
 """A campaign of `runner: sitl` flies each run through the whole stack (vehicles' process,
-MAVSDK over UDP on ports the OS chose, lockstep) and its row holds what `fieldbci fly` of the
+MAVSDK over UDP on free ports chosen at start, lockstep) and its row holds what `fieldbci fly` of the
 same mission (tiny cut down: campaign_helpers.SHORT_TINY), policy and seed scores: in lockstep
 the same seed is the same trial, whoever flies it. `speed: max` is accepted as `fly --speed max` is."""
 

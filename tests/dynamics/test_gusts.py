@@ -28,3 +28,19 @@ def test_gusts_are_seeded_and_zero_when_calm() -> None:
     assert not np.allclose(ga, gc)
     calm = GaussMarkovGusts(3, 0.0, seed=1)
     assert np.all(calm.step(0.0025) == 0.0)
+
+
+def test_block_draws_are_the_step_by_step_process_bit_for_bit() -> None:
+    """The process draws its normals in blocks (for speed at 400 Hz): the gusts must be exactly
+    those of the plain recursion g <- a g + sqrt(1 - a^2) sigma scale n with one draw per step,
+    across a block boundary and a change of step size (every pinned flight depends on it)."""
+    n, std, tau, seed = 5, 0.7, 2.0, 9
+    g = GaussMarkovGusts(n, std, tau_s=tau, seed=seed)
+    rng = np.random.default_rng(seed)
+    scale = np.array([1.0, 1.0, 0.5])
+    ref = rng.standard_normal((n, 3)) * std * scale
+    for i in range(1300):
+        dt = 0.0025 if i < 700 else 0.01
+        a = np.exp(-dt / tau)
+        ref = a * ref + np.sqrt(1.0 - a * a) * std * scale * rng.standard_normal((n, 3))
+        np.testing.assert_array_equal(g.step(dt), ref)

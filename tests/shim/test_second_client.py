@@ -50,7 +50,7 @@ def test_mavutil_gcs_arms_changes_modes_reads_params(speed: float, lockstep_port
     m = mission("tiny.yaml")
     SEEN_MODES.clear()
     with served(m, speed=speed, base_port=0, lockstep_port=lockstep_port) as srv:
-        # Vehicle 1 (sysid 2) sends to its ground-station port (the OS chose it), where this GCS listens.
+        # Vehicle 1 (sysid 2) sends to its ground-station port (chosen at start), where this GCS listens.
         conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{srv.gcs_port(1)}", source_system=250, source_component=190,
                                           dialect="common")
         try:

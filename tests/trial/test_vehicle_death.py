@@ -13,7 +13,6 @@ import json
 import os
 import select
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -22,36 +21,13 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+from port_helpers import free_base_port  # tests/port_helpers.py
 
 from fieldbci.telemetry import read_log
 
 ROOT = Path(__file__).resolve().parents[2]
 FIELDBCI = [sys.executable, "-m", "fieldbci"]
 N_VEHICLES = 4  # tiny.yaml
-LOCAL_PORT_OFFSET = 40  # the shim's own ports: base + 40 + k (fieldbci.shim.server)
-
-
-def free_base_port(n: int = N_VEHICLES) -> int:
-    """A base port P with P..P+n-1 and P+40..P+40+n-1 all free, as the OS hands them out."""
-    for _ in range(50):
-        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
-            probe.bind(("127.0.0.1", 0))
-            base = probe.getsockname()[1]
-        if base + LOCAL_PORT_OFFSET + n > 65535:
-            continue
-        taken: list[socket.socket] = []
-        try:
-            for port in [base + k for k in range(n)] + [base + LOCAL_PORT_OFFSET + k for k in range(n)]:
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                taken.append(s)
-                s.bind(("127.0.0.1", port))
-        except OSError:
-            continue
-        finally:
-            for s in taken:
-                s.close()
-        return base
-    raise RuntimeError("no free UDP port range")
 
 
 def session_processes(sid: int) -> list[tuple[int, str]]:
@@ -110,7 +86,7 @@ class Fly:
         self.log = tmp_path / "trial.mcap"
         self.proc = subprocess.Popen(
             [*FIELDBCI, "fly", "missions/tiny.yaml", "--speed", "5", "--vehicles", "process",
-             "--log", str(self.log), "--base-port", str(free_base_port()), *extra],
+             "--log", str(self.log), "--base-port", str(free_base_port(N_VEHICLES)), *extra],
             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
         )
         self.lines: list[tuple[float, str]] = []
