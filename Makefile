@@ -22,10 +22,10 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check fieldbci tests
 	$(BIN)/mypy
-	# Both cores: pytest-xdist, tests spread over three workers on the two cores (a worker waiting on a
-	# wall-clock trial, a subprocess or a port leaves CPU that the third takes: session 17, 25.5 min
-	# at 182 % CPU against 31.4 min with two); every port is a free one (drawn at random outside the OS's
-	# port-0 range where a client binds it later: a clash needs two workers to draw the same port at once);
+	# Both cores: pytest-xdist, three workers on the two cores (a worker waiting on a wall-clock trial,
+	# a subprocess or a port leaves CPU that the third takes: session 17, nearly the same tests in
+	# 25.5 min at 182 % CPU against 31.4 min with two, that run beside some profiling). Every port is
+	# a free one (drawn at random outside the OS's port-0 range where a client binds it later).
 	# loadgroup: tests go to whichever worker is free, except a module marked xdist_group, whose tests
 	# share one worker so that its module-scoped flight is flown once (split, both workers flew it).
 	$(BIN)/python -m pytest -q -n 3 --dist loadgroup --durations=25 tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
