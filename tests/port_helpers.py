@@ -6,7 +6,7 @@ from __future__ import annotations
 import random
 import socket
 
-from fieldbci.shim.transport import LOCAL_PORT_OFFSET, pickable_port_pool
+from fieldbci.shim.transport import LOCAL_PORT_OFFSET, pickable_port_pool, udp_ports_free
 
 MAX_VEHICLES = 10  # more than any shipped mission flies
 
@@ -33,16 +33,6 @@ def free_base_port(n_vehicles: int = MAX_VEHICLES, host: str = "127.0.0.1") -> i
         ports = [*range(base, base + n_vehicles), *range(base + LOCAL_PORT_OFFSET, base + LOCAL_PORT_OFFSET + n_vehicles)]
         if ports[-1] > 65535:
             continue
-        socks: list[socket.socket] = []
-        try:
-            for port in ports:
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind((host, port))
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-        return base
+        if udp_ports_free(host, ports):
+            return base
     raise RuntimeError("no free range of UDP ports found")

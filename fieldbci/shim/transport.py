@@ -69,6 +69,22 @@ def _port_zero_ports(host: str, n: int) -> list[int]:
             s.close()
 
 
+def udp_ports_free(host: str, ports: list[int]) -> bool:
+    """Whether every one of `ports` binds on `host` now (all bound together, then released)."""
+    socks: list[socket.socket] = []
+    try:
+        for port in ports:
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            socks.append(s)
+            s.bind((host, port))
+        return True
+    except OSError:
+        return False
+    finally:
+        for s in socks:
+            s.close()
+
+
 def free_udp_ports(host: str, n: int) -> list[int]:
     """`n` distinct UDP ports on `host` that are free now (bound together, then released).
 
@@ -84,18 +100,8 @@ def free_udp_ports(host: str, n: int) -> list[int]:
     rng = random.SystemRandom()
     for _ in range(200):
         ports = rng.sample(pool, n)
-        socks: list[socket.socket] = []
-        try:
-            for port in ports:
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind((host, port))
+        if udp_ports_free(host, ports):
             return ports
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
     raise OSError(f"no {n} free UDP ports found on {host} in {pool.start}..{pool.stop - 1}")
 
 

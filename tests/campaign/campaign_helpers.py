@@ -8,26 +8,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from mission_helpers import SHORT_TINY  # tests/mission_helpers.py
+
 REPO = Path(__file__).resolve().parents[2]
 TINY = REPO / "missions" / "tiny.yaml"
 # Columns that say how and where a run was executed, not what it flew.
 EXECUTION_COLUMNS = {"wall_s", "cpu_s", "host", "executor", "finished_at", "log_path"}
-
-
-# tiny.yaml cut down (a tenth of a turn at 6-7 m, one 1 s hover): two thirds of tiny's CPU per
-# flight, for the tests whose assertions are about the campaign machinery, not the mission.
-SHORT_TINY = """
-name: tiny-short
-swarm:
-  followers: 3
-  formation: [left, right, back]
-path:
-  spiral: {start_radius_m: 30.0, end_radius_m: 31.0, turns: 0.1, start_alt_m: 6.0, end_alt_m: 7.0}
-  cruise_speed_mps: 9.0
-  hover_points:
-    - {at: 1.0, hover_s: 1.0}
-  settle_timeout_s: 5.0
-"""
 
 
 def write(path: Path, text: str) -> Path:

@@ -16,23 +16,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from mission_helpers import SHORT_TINY  # tests/mission_helpers.py
 
 from fieldbci.mission import parse_mission
 from fieldbci.telemetry.reader import read_log
 from fieldbci.trial.trial import Trial
 
-SHORT = """
-name: lockstep-short
-swarm:
-  followers: 3
-  formation: [left, right, back]
-path:
-  spiral: {start_radius_m: 30.0, end_radius_m: 31.0, turns: 0.1, start_alt_m: 6.0, end_alt_m: 7.0}
-  cruise_speed_mps: 9.0
-  hover_points:
-    - {at: 1.0, hover_s: 1.0}
-  settle_timeout_s: 5.0
-"""
+SHORT = SHORT_TINY
 METRICS = ("normalized_reward", "mean_position_error_m", "mean_position_error_cruise_m", "completion_time_s",
            "min_separation_m", "energy_per_vehicle_j")
 
