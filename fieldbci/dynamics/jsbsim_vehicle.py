@@ -126,6 +126,7 @@ class JSBSimVehicle:
             return n
 
         self.state_nodes = [node(p) for p in STATE_PROPS]  # read in this order (the swarm binds their getters)
+        # Written by the swarm through flat setter lists (JSBSimSwarm._cmd_setters, _gust_setters).
         self.cmd_nodes = [node(p) for p in MOTOR_CMD_PROPS]
         self._power_nodes = [node(f"propulsion/engine[{i}]/power-hp") for i in range(4)]
         self.gust_nodes = [node(f"atmosphere/gust-{a}-fps") for a in ("north", "east", "down")]
@@ -138,19 +139,6 @@ class JSBSimVehicle:
     def set_wind_ned(self, wind_ned_mps: NDArray[np.float64]) -> None:
         for node, v in zip(self._wind_nodes, wind_ned_mps, strict=True):
             node.set_double_value(float(v) / FT_TO_M)
-
-    def set_gust_ned(self, g_n: float, g_e: float, g_d: float) -> None:
-        n = self.gust_nodes
-        n[0].set_double_value(g_n / FT_TO_M)
-        n[1].set_double_value(g_e / FT_TO_M)
-        n[2].set_double_value(g_d / FT_TO_M)
-
-    def set_motor_cmd(self, fr: float, al: float, fl: float, ar: float) -> None:
-        c = self.cmd_nodes
-        c[0].set_double_value(fr)
-        c[1].set_double_value(al)
-        c[2].set_double_value(fl)
-        c[3].set_double_value(ar)
 
     def run(self) -> None:
         self.fdm.run()
