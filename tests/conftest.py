@@ -1,5 +1,16 @@
 from __future__ import annotations
 
+import os
+
+# One torch (OpenMP) thread per test process, set before anything imports torch; subprocesses
+# inherit it. The suite runs three workers on two cores beside trial subprocesses: a torch op
+# split over two OpenMP threads then waits for a core for its second thread, and the waiting
+# thread spins. Measured under that load (session 18, 5 MAGAIL iterations on tiny): 79.5 CPU s
+# with two threads, 10.7 with one. The project's own run paths (fly, eval, campaigns, train)
+# set one thread themselves; this covers the trainers and policies that the tests call in-process.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
 from collections.abc import Callable
 from pathlib import Path
 

@@ -1,4 +1,5 @@
-"""BCI: memory beats a feed-forward policy, regularisers train, discriminator learns."""
+"""BCI: memory beats a feed-forward policy (on the raw observation, three seeds), regularisers
+train, discriminator learns."""
 
 from __future__ import annotations
 
@@ -58,26 +59,6 @@ def test_chunked_unroll_reproduces_the_acting_policy(mission: Mission, demos: De
             tr.actor, ro.obs, ro.prev_action, torch.zeros_like(ro.h_in), ro.starts, 25
         )
     assert float((cold - ro.belief).abs().max()) > 1e-3
-
-
-def test_memory_belief_beats_feedforward_under_heavy_loss(mission: Mission) -> None:
-    # 90% of the master's broadcasts are lost on top of the radio's own outages: the master's
-    # state is hidden most of the time. Same demonstrations (DART noise 0.5 m/s), same BC
-    # warm start and one adversarial iteration for both; only BCI's actor has memory.
-    loss = 0.9
-    cfg = EnvConfig(n_envs=16, horizon_steps=HORIZON, seed=1, extra_loss_prob=loss)
-    lossy_demos = generate_demos(mission, 32, env_config=cfg, seed=1, noise_std_mps=0.5)
-    scores = {}
-    for algo in ("bci", "magail"):
-        tr = TRAINERS[algo](
-            env=_env(mission, 2, loss=loss), demos=lossy_demos,
-            config={"bc_warmstart_steps": 500, "bc_window": 100}, seed=0,
-        )
-        tr.train(1)
-        scores[algo] = evaluate_actor(tr.actor, _env(mission, 99, n_envs=16, loss=loss), HORIZON)
-    # Measured: about 0.57 vs 0.40 (seed 0) and 0.55 vs 0.43 (seed 1); position errors are
-    # similar (6-8 m: neither holds the slot with so little information).
-    assert scores["bci"]["normalized_reward"] > scores["magail"]["normalized_reward"] + 0.08, scores
 
 
 def test_each_regulariser_lowers_its_loss(mission: Mission, demos: Demos) -> None:
