@@ -24,7 +24,8 @@ test: $(STAMP)
 	$(BIN)/mypy
 	# Both cores: pytest-xdist, three workers on the two cores (a worker waiting on a wall-clock trial,
 	# a subprocess or a port leaves CPU that the third takes: session 17, nearly the same tests in
-	# 25.5 min at 182 % CPU against 31.4 min with two, that run beside some profiling). Every port is
+	# 25.5 min at 182 % CPU against 31.4 min with two, that run beside some profiling; session 18,
+	# with one torch thread per process and the byte-compiled tree, 20.5 min, 2366 CPU s). Every port is
 	# a free one (drawn at random outside the OS's port-0 range where a client binds it later).
 	# loadgroup: tests go to whichever worker is free, except a module marked xdist_group, whose tests
 	# share one worker so that its module-scoped flight is flown once (split, both workers flew it).
