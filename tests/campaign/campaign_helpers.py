@@ -28,8 +28,9 @@ def write(path: Path, text: str) -> Path:
 
 
 def cli(*args: str, cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess[str]:
-    # The timeout only stops a hung command: the Ray run of test_executors took ~120 s of a 245 s
-    # test in the idle suite and ran past 240 s on a machine loaded beside the suite (session 18).
+    # The timeout only stops a hung command: test_executors' three campaign runs took 245 s together
+    # in the idle suite, and its Ray run alone ran past 240 s on a machine loaded beside the suite
+    # (session 18).
     return subprocess.run([sys.executable, "-m", "fieldbci", *args], cwd=cwd, capture_output=True, text=True,
                           timeout=timeout)
 
