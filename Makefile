@@ -30,7 +30,7 @@ test: $(STAMP)
 	# loadgroup: tests go to whichever worker is free, except a module marked xdist_group, whose tests
 	# share one worker so that its module-scoped flight is flown once (split, both workers flew it).
 	# Byte-compile the project and its tests first: where PYTHONDONTWRITEBYTECODE is set (as on these
-	# machines) no process writes a .pyc, so each of the suite's hundreds of `fieldbci` subprocesses
+	# machines) no process writes a .pyc, so each of the suite's `fieldbci` subprocesses, trial vehicles
 	# and workers compiled the project's ~190 modules from source again (0.4-0.5 CPU s per start).
 	$(BIN)/python -m compileall -q fieldbci tests >/dev/null
 	$(BIN)/python -m pytest -q -n 3 --dist loadgroup --durations=25 tests; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 1; fi; exit $$rc
