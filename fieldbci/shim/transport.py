@@ -55,14 +55,15 @@ def pickable_port_pool() -> range | None:
     return pool if len(pool) >= _MIN_POOL_PORTS else None
 
 
-def _port_zero_ports(host: str, n: int) -> list[int]:
-    """`n` distinct ports the OS gives to port-0 binds (bound together, then released)."""
+def _bind_all(host: str, ports: list[int]) -> list[int]:
+    """Bind UDP sockets to every one of `ports` on `host` together (0: the OS's choice), release
+    them, and return the ports they got; OSError where one does not bind."""
     socks: list[socket.socket] = []
     try:
-        for _ in range(n):
+        for port in ports:
             s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             socks.append(s)
-            s.bind((host, 0))
+            s.bind((host, port))
         return [int(s.getsockname()[1]) for s in socks]
     finally:
         for s in socks:
@@ -71,18 +72,11 @@ def _port_zero_ports(host: str, n: int) -> list[int]:
 
 def udp_ports_free(host: str, ports: list[int]) -> bool:
     """Whether every one of `ports` binds on `host` now (all bound together, then released)."""
-    socks: list[socket.socket] = []
     try:
-        for port in ports:
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-            socks.append(s)
-            s.bind((host, port))
-        return True
+        _bind_all(host, ports)
     except OSError:
         return False
-    finally:
-        for s in socks:
-            s.close()
+    return True
 
 
 def free_udp_ports(host: str, n: int) -> list[int]:
@@ -96,7 +90,7 @@ def free_udp_ports(host: str, n: int) -> list[int]:
     pool = pickable_port_pool()
     if pool is None:
         log.warning("the OS's port-0 range covers nearly every port: handing out port-0 ports")
-        return _port_zero_ports(host, n)
+        return _bind_all(host, [0] * n)  # n distinct port-0 ports
     rng = random.SystemRandom()
     for _ in range(200):
         ports = rng.sample(pool, n)

@@ -22,14 +22,13 @@ from fieldbci.mission import parse_mission
 from fieldbci.telemetry.reader import read_log
 from fieldbci.trial.trial import Trial
 
-SHORT = SHORT_TINY
 METRICS = ("normalized_reward", "mean_position_error_m", "mean_position_error_cruise_m", "completion_time_s",
            "min_separation_m", "energy_per_vehicle_j")
 
 
 def _fly(tmp_path: Path, seed: int, vehicles: str, *, lockstep: bool = True,
          speed: float = math.inf) -> tuple[Any, dict[str, Any]]:
-    mission = parse_mission(SHORT)
+    mission = parse_mission(SHORT_TINY)
 
     async def go() -> Any:
         async with Trial(mission, policy="expert", speed=speed, seed=seed, base_port=0, vehicles=vehicles,
@@ -69,4 +68,4 @@ def test_without_lockstep_the_world_keeps_the_wall_clock(tmp_path: Path) -> None
 
 def test_max_speed_needs_lockstep() -> None:
     with pytest.raises(Exception, match="needs lockstep"):
-        Trial(parse_mission(SHORT), speed=math.inf, lockstep=False)
+        Trial(parse_mission(SHORT_TINY), speed=math.inf, lockstep=False)
