@@ -40,6 +40,9 @@ def register(subparsers: Any) -> None:
     add_env_options(p)
     p.add_argument("--config", metavar="JSON", default="{}", help='algorithm overrides, e.g. \'{"lr": 3e-4}\'')
     p.add_argument("--eval-every", type=int, default=5, help="evaluate every N iterations (0: only at the end)")
+    p.add_argument("--init", metavar="CKPT",
+                   help="start from this checkpoint's actor (same algorithm, --obs and swarm size; no warm start of its own),"
+                        " e.g. every ablation of BCI from one warm start")
     p.add_argument("--threads", type=int, default=1, help="torch threads")
     p.add_argument("--out", required=True, metavar="CKPT", help="checkpoint path to write")
     p.set_defaults(func=run)
@@ -70,7 +73,7 @@ def run(args: argparse.Namespace) -> int:
         algo=args.algo, total_env_steps=args.steps, seed=args.seed,
         env=env_config(args, n_envs=args.envs, horizon_steps=args.horizon, obs=args.obs),
         demo_episodes=args.demo_episodes, demo_noise_mps=args.demo_noise, algo_config=algo_config, eval_every_iters=args.eval_every,
-        threads=args.threads,
+        threads=args.threads, init_from=args.init,
     )
     bar = ProgressBar(args.steps)
     command = "fieldbci " + " ".join(shlex.quote(a) for a in sys.argv[1:])

@@ -25,6 +25,7 @@ from fieldbci.learning.config import parse_config
 from fieldbci.learning.demos import Demos, generate_demos
 from fieldbci.learning.env import EnvConfig, FormationEnv
 from fieldbci.learning.envelope import build_envelope
+from fieldbci.learning.init_from import init_actor_from, read_init
 from fieldbci.learning.mission_set import MissionSetEnv, record_set_demos, set_sha256
 from fieldbci.learning.obs import OBS_VERSION, obs_layout
 from fieldbci.learning.policy import evaluate_actor
@@ -62,6 +63,9 @@ class TrainOptions:
     """Environments of the evaluation rollout."""
     threads: int = 1
     """torch threads (the team shares 2 cores)."""
+    init_from: str | None = None
+    """A checkpoint whose actor the training starts from (`fieldbci.learning.init_from`);
+    None: from scratch (with the algorithm's own warm start)."""
 
 
 @dataclass
@@ -134,6 +138,8 @@ def train_policy(
     config_cls = getattr(TRAINERS[opts.algo], "config_cls", None)
     if config_cls is not None:  # a bad --config fails before minutes of demonstrations
         parse_config(config_cls, opts.algo_config, name=f"{opts.algo} config")
+    init_ckpt = (None if opts.init_from is None else
+                 read_init(opts.init_from, algo=opts.algo, obs=env_cfg.obs, n_followers=missions[0].n_followers))
     if demos is None:
         demos = record_demos(mission, opts)
     if opts.algo in OBSERVATION_ONLY_ALGOS and float(demos.meta.get("noise_std_mps", 0.0)) > 0.0:
@@ -155,6 +161,9 @@ def train_policy(
         trainer = TRAINERS[opts.algo](env=env, demos=demos, config=dict(opts.algo_config), seed=opts.seed)
     except ValueError as exc:  # unknown or bad config keys
         raise FieldbciError(f"--algo {opts.algo}: {exc}") from None
+    init = None
+    if init_ckpt is not None:
+        init = init_actor_from(trainer, str(opts.init_from), *init_ckpt)
     history: list[dict[str, float]] = []
     evals: list[dict[str, float]] = []
 
@@ -190,6 +199,7 @@ def train_policy(
             "total_env_steps": opts.total_env_steps, "seed": opts.seed, "env": asdict(env_cfg),
             "algo": algo_cfg, "demo_sequences": demos.n_sequences, "demo_steps": demos.horizon_steps,
             "demos_meta": {k: v for k, v in demos.meta.items() if k != "obs_layout"},
+            "init": init,
         },
         "figures": {
             "final_eval": final, "evals": evals, "train_wall_s": wall,

@@ -156,10 +156,13 @@ class MasterGuidance:
 
         ref = ref_now
         s_mid = 0.5 * (s_before + self.s_m)
-        tangent = self.mission.spiral.tangent_ned(s_mid)
-        yaw = np.arctan2(tangent[:, 1], tangent[:, 0])
         lo, hi = np.maximum(s_mid - self.HEADING_DS_M, 0.0), np.minimum(s_mid + self.HEADING_DS_M, self.length_m)
-        dpsi = wrap_pi(self.mission.spiral.heading_rad(hi) - self.mission.spiral.heading_rad(lo))
+        # The tangents at s_mid, hi and lo in one call (elementwise: the numbers of three calls).
+        tangents = self.mission.spiral.tangent_ned(np.stack([s_mid, hi, lo]))
+        tangent = tangents[0]
+        yaw = np.arctan2(tangent[:, 1], tangent[:, 0])
+        headings = np.arctan2(tangents[1:, :, 1], tangents[1:, :, 0])
+        dpsi = wrap_pi(headings[0] - headings[1])
         yaw_rate = dpsi / np.maximum(hi - lo, 1e-9) * ((self.s_m - s_before) / dt_s)
         ff = tangent * ((self.s_m - s_before) / dt_s)[:, None]
         corr = self.KP_POS_PER_S * (ref - master_pos_ned_m)

@@ -37,9 +37,13 @@ class SpiralPath:
         r = sp.start_radius_m + (sp.end_radius_m - sp.start_radius_m) * u
         ang = math.radians(sp.start_angle_deg) + 2.0 * math.pi * sp.turns * u
         alt = sp.start_alt_m + (sp.end_alt_m - sp.start_alt_m) * u
-        n = sp.center_ned_m[0] + r * np.cos(ang)
-        e = sp.center_ned_m[1] + r * np.sin(ang)
-        return np.stack([n, e, -alt], axis=-1)
+        # Written into one preallocated array: np.stack's checks and copies cost more than the
+        # arithmetic for the few points a control step asks for (the training env's hot path).
+        out = np.empty(np.shape(u) + (3,))
+        out[..., 0] = sp.center_ned_m[0] + r * np.cos(ang)
+        out[..., 1] = sp.center_ned_m[1] + r * np.sin(ang)
+        out[..., 2] = -alt
+        return out
 
     @property
     def length_m(self) -> float:
@@ -61,9 +65,9 @@ class SpiralPath:
         """Unit tangent (..., 3) at arc length `s_m` (direction of travel)."""
         u = self.u_of_s(s_m)
         du = 1e-6
-        a = self._at_u(np.clip(u - du, 0.0, 1.0))
-        b = self._at_u(np.clip(u + du, 0.0, 1.0))
-        d = b - a
+        # Both ends in one evaluation (elementwise, so the same numbers as two).
+        ab = self._at_u(np.clip(np.stack([u - du, u + du]), 0.0, 1.0))
+        d = ab[1] - ab[0]
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
     def heading_rad(self, s_m: ArrayLike) -> NDArray[np.float64]:

@@ -156,10 +156,12 @@ class FlightPlan:
         s1 = np.where(moving, s1, s0)
         v1 = np.where(moving, v1, 0.0)
         # The master's offset from the plan as it was sent, carried along.
-        p0, p1 = self.path.position_ned(s0), self.path.position_ned(s1)
-        tangent1 = self.path.tangent_ned(s1)
-        heading1 = np.arctan2(tangent1[..., 1], tangent1[..., 0])
-        turned = np.where(moving, wrap_pi(heading1 - self.path.heading_rad(s0)), 0.0)
+        # Positions and tangents at s0 and s1, each pair in one (elementwise) evaluation.
+        s01 = np.stack(np.broadcast_arrays(s0, s1))
+        p01, t01 = self.path.position_ned(s01), self.path.tangent_ned(s01)
+        p0, p1, tangent1 = p01[0], p01[1], t01[1]
+        heading01 = np.arctan2(t01[..., 1], t01[..., 0])
+        turned = np.where(moving, wrap_pi(heading01[1] - heading01[0]), 0.0)
         plan_pos = pos - p0 + p1
         plan_vel = tangent1 * v1[..., None]
         straight_pos = pos + vel * age[..., None]

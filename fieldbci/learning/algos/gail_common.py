@@ -401,6 +401,10 @@ class AdversarialTrainer:
         )
         return figures
 
+    def skip_warm_start(self) -> None:
+        """The actor was loaded from a warm-started checkpoint (`fieldbci train --init`)."""
+        self._warm_started = True
+
     def warm_start(self) -> float:
         """The BC warm start (once); returns the final BC loss, or nan if switched off."""
         if self._warm_started or self.config.bc_warmstart_steps <= 0:
