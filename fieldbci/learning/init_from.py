@@ -13,7 +13,6 @@ trainer's own BC warm start is skipped: the actor is already one.
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 from typing import Any
 
@@ -21,14 +20,7 @@ from torch import nn
 
 from fieldbci.errors import FieldbciError
 from fieldbci.learning.checkpoint import load_checkpoint
-
-
-def file_sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
+from fieldbci.learning.policy import file_sha256
 
 
 def read_init(path: str | Path, *, algo: str, obs: str, n_followers: int) -> tuple[dict[str, Any], nn.Module]:

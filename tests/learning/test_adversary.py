@@ -21,7 +21,7 @@ from fieldbci.learning.env import EnvConfig, FormationEnv
 from fieldbci.mission import Mission, load_mission
 
 HORIZON = 200
-ITERS = 50
+ITERS = 25
 FLIPPED_ITERS = 20
 FROM_SCRATCH = {
     "bc_warmstart_steps": 0, "bc_reg_steps": 0, "init_log_std": 0.0, "trpo": {"max_kl": 0.05},
@@ -69,17 +69,18 @@ def _train(mission: Mission, demos: Demos, sign: float, iters: int = ITERS
 
 def test_magail_learns_from_the_discriminator_reward_alone(slow_tiny: Mission, slow_demos: Demos) -> None:
     before, after, hist = _train(slow_tiny, slow_demos, +1.0)
-    # Measured (seed 0): slot error 9.99 -> 3.80 m, action error 5.01 -> 3.55 m/s.
-    # Measured 9.99 -> 3.80 m / 5.01 -> 3.55 m/s on the learn branch, 10.01 -> 6.71 m /
-    # 5.02 -> 4.62 m/s once the env drew its radio from the channel's own stream (one seed of
-    # an RL run: the same law, other noise); the sign-flipped run below is the contrast.
+    # Measured (seed 0), slot error and action error of the policy mean every 5 iterations:
+    # 10.01 m / 5.02 m/s untrained, 8.12 / 4.70 at 15, 6.53 / 4.42 at 20, 6.55 / 4.49 at 25,
+    # 6.49 / 4.56 at 50 (the test's length until session 19: the second half adds nothing);
+    # with 4 envs instead of 8 it does not learn (9.95 m at 60). The sign-flipped run below is
+    # the contrast.
     assert after["slot_error_m"] < 0.75 * before["slot_error_m"], (before, after)
     assert after["action_error_mps"] < 0.95 * before["action_error_mps"], (before, after)
     # The discriminator is informative throughout (it is not at chance).
     assert min(f["disc_acc"] for f in hist[5:]) > 0.75, [round(f["disc_acc"], 2) for f in hist]
     # Flipped sign: the same run pushed away from the expert gets worse, not better; a shorter
-    # run (FLIPPED_ITERS) is enough to show it. Measured at 50 iterations: slot error
-    # 9.99 -> 19.9 m, action error 5.01 -> 7.16 m/s.
+    # run (FLIPPED_ITERS) is enough to show it. Measured at 20 iterations: slot error
+    # 10.01 -> 14.03 m, action error 5.02 -> 5.93 m/s.
     before_f, after_f, _ = _train(slow_tiny, slow_demos, -1.0, FLIPPED_ITERS)
     assert before_f == before  # same untrained start
     assert after_f["slot_error_m"] > before["slot_error_m"], (before, after_f)

@@ -12,7 +12,7 @@ import torch
 from fieldbci.learning.checkpoint import load_checkpoint
 from fieldbci.learning.demos import generate_demos
 from fieldbci.learning.env import EnvConfig
-from fieldbci.learning.init_from import file_sha256
+from fieldbci.learning.policy import file_sha256
 from fieldbci.learning.train import TrainOptions, train_and_save
 from fieldbci.mission import load_mission
 
