@@ -24,6 +24,7 @@ kind of follower alike, so a comparison of policies flown with it stays a fair o
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -58,7 +59,8 @@ def limit_closing(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float6
     p = np.asarray(pos_ned_m, dtype=np.float64)
     keep_m = distance_m + margin_m
     for_lag = None if own_vel_ned_mps is None else np.asarray(own_vel_ned_mps, dtype=np.float64)
-    acted: list[int] = []
+    # One constraint per other vehicle: its direction, velocity, the gap left and distance.
+    cons: list[tuple[int, NDArray[np.float64], NDArray[np.float64], float, float]] = []
     for j, (o, ov) in enumerate(zip(np.asarray(others_ned_m, dtype=np.float64).reshape(-1, 3),
                                      np.asarray(others_vel_ned_mps, dtype=np.float64).reshape(-1, 3),
                                      strict=True)):
@@ -67,20 +69,87 @@ def limit_closing(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float6
         if dist < 1e-6:
             continue
         u = d / dist
-        rel = v - ov
         # The gap left once the vehicle has taken up a new command: what it closes meanwhile
         # at its present closing speed is gone already.
         gap_m = dist - keep_m
         if for_lag is not None:
             gap_m -= max(float((for_lag - ov) @ u), 0.0) * RESPONSE_LAG_S
+        cons.append((j, u, ov, gap_m, dist))
+    acted: list[int] = []
+    v = _project(v, cons, acted, tol=0.0)
+    if not _violated(v, cons):
+        return v, acted
+    # Each limit is a projection that can break one made before it: a follower backed away from
+    # a neighbour below is pushed up into the master above (spiral_5-s9100-000 in 3 s bursts,
+    # docs/collision.md). Then the command is the one nearest to what was asked that keeps every
+    # limit at once (a small quadratic programme, solved exactly over its active sets).
+    asked = np.array(vel_ned_mps, dtype=np.float64)
+    best = _nearest_feasible(asked, cons)
+    if best is None:
+        # No command keeps every limit (boxed in): the nearest vehicles' limits are applied last,
+        # so the nearest one holds.
+        return _project(v, sorted(cons, key=lambda c: -c[4]), acted, tol=_TOL_MPS), acted
+    for j, u, ov, gap_m, _dist in cons:  # the limits it was held to: broken as asked, or binding now
+        most = _most(gap_m)
+        if (float((asked - ov) @ u) > most + _TOL_MPS or float((best - ov) @ u) > most - 1e-7) and j not in acted:
+            acted.append(j)
+    return best, acted
+
+
+_TOL_MPS = 1e-9
+
+
+def _nearest_feasible(asked: NDArray[np.float64],
+                      cons: Sequence[tuple[int, NDArray[np.float64], NDArray[np.float64], float, float]]
+                      ) -> NDArray[np.float64] | None:
+    """The velocity nearest to `asked` with (v - ov_j) . u_j <= most_j for every limit j, or None
+    if there is none. In three dimensions the answer lies on at most three limits at equality:
+    each set of one to three is tried (the projection onto where they hold), the nearest feasible
+    one wins (a swarm of nine: 92 sets of 3 x 3 algebra, only when the limits conflict)."""
+    a = np.array([c[1] for c in cons])
+    b = np.array([_most(c[3]) + float(c[2] @ c[1]) for c in cons])
+    best, best_d2 = None, math.inf
+    for size in (1, 2, 3):
+        for rows in itertools.combinations(range(len(cons)), size):
+            ar = a[list(rows)]
+            gram = ar @ ar.T
+            if abs(float(np.linalg.det(gram))) < 1e-9:
+                continue  # limits along (nearly) the same direction
+            v = asked - ar.T @ np.linalg.solve(gram, ar @ asked - b[list(rows)])
+            d2 = float((v - asked) @ (v - asked))
+            if d2 < best_d2 and bool((a @ v <= b + 1e-7).all()):
+                best, best_d2 = v, d2
+    return best
+
+
+def _most(gap_m: float) -> float:
+    """The closing speed a limit allows (negative: back away)."""
+    return gap_m / STOP_HORIZON_S if gap_m >= 0.0 else -min(BACK_AWAY_GAIN_PER_S * -gap_m, MAX_BACK_AWAY_MPS)
+
+
+def _project(v: NDArray[np.float64], cons: Sequence[tuple[int, NDArray[np.float64], NDArray[np.float64], float, float]],
+             acted: list[int], tol: float) -> NDArray[np.float64]:
+    """One pass: each limit in turn takes off the closing speed it does not allow."""
+    for j, u, ov, gap_m, _dist in cons:
+        rel = v - ov
         if gap_m >= float(np.linalg.norm(rel)) * STOP_HORIZON_S:
             continue  # out of reach of this command within the stop horizon
         closing = float(rel @ u)  # > 0: toward the other vehicle
-        most = gap_m / STOP_HORIZON_S if gap_m >= 0.0 else -min(BACK_AWAY_GAIN_PER_S * -gap_m, MAX_BACK_AWAY_MPS)
-        if closing > most:
-            v -= (closing - most) * u
-            acted.append(j)
-    return v, acted
+        most = _most(gap_m)
+        if closing > most + tol:
+            v = v - (closing - most) * u
+            if j not in acted:
+                acted.append(j)
+    return v
+
+
+def _violated(v: NDArray[np.float64], cons: Sequence[tuple[int, NDArray[np.float64], NDArray[np.float64], float, float]]
+              ) -> bool:
+    for _j, u, ov, gap_m, _dist in cons:
+        rel = v - ov
+        if gap_m < float(np.linalg.norm(rel)) * STOP_HORIZON_S and float(rel @ u) > _most(gap_m) + _TOL_MPS:
+            return True
+    return False
 
 
 def estimate_margin_m(gps_noise_m: float) -> float:

@@ -99,6 +99,38 @@ def test_the_guard_reports_each_episode_once_with_how_long_and_how_close() -> No
     assert g.finish(3_000_000_000) == []  # nothing left open
 
 
+def _closing(out: np.ndarray, u: np.ndarray) -> float:
+    return float(out @ (u / np.linalg.norm(u)))
+
+
+def test_backing_away_from_one_vehicle_does_not_push_into_another() -> None:
+    """The geometry of spiral_5-s9100-000 in 3 s bursts (run seed 5001, session 18's 0.82 m):
+    the master 2.2 m above and ahead, a neighbour 3 m below and behind, the follower closing on
+    the neighbour at 3 m/s and commanded on at 5 m/s. Backing away from the neighbour alone
+    points the command at the master (one pass over the limits: +0.65 m/s toward it, where
+    0.2 m/s is what its limit allows); every limit holds together."""
+    u_master = np.array([-0.04, 0.63, -0.78])
+    u_other = np.array([0.1, -0.93, 0.36])
+    u_m, u_o = u_master / np.linalg.norm(u_master), u_other / np.linalg.norm(u_other)
+    out, acted = limit_closing(np.zeros(3), 5.0 * u_o, np.array([2.2 * u_m, 3.0 * u_o]), np.zeros((2, 3)), 2.0,
+                               own_vel_ned_mps=3.0 * u_o)
+    # The neighbour: gap 3 - 2 - 3 m/s x 0.5 s = -0.5 m, so it must open at 0.75 m/s; the
+    # master: gap 0.2 m (we do not close on it now), so at most 0.2 m/s toward it.
+    assert _closing(out, u_o) <= -0.75 + 1e-6 and _closing(out, u_m) <= 0.2 + 1e-6, out
+    assert sorted(acted) == [0, 1]
+    # The single pass's answer, for the record: the neighbour's projection alone.
+    one_pass = 5.0 * u_o - (5.0 + 0.75) * u_o
+    assert _closing(one_pass, u_m) > 0.6
+
+
+def test_boxed_in_the_nearest_vehicle_s_limit_holds() -> None:
+    # The master 1.8 m straight above (0.2 m short: open at 0.3 m/s, i.e. descend), a neighbour
+    # 2.1 m straight below (may be closed on at 0.1 m/s): no command keeps both.
+    out, acted = _lim([0, 0, 0], [0, 0, 0], [[0, 0, -1.8], [0, 0, 2.1]], [[0, 0, 0], [0, 0, 0]])
+    assert out[2] >= 0.3 - 1e-9, out  # away from the master, the nearer one
+    assert sorted(acted) == [0, 1]
+
+
 def _tiny(**swarm: object) -> str:
     spec = yaml.safe_load((REPO / "missions" / "tiny.yaml").read_text())
     spec["swarm"].update(swarm)
