@@ -89,3 +89,56 @@ def test_shipped_bci_8_on_an_unseen_mission(tmp_path: Path) -> None:
     mission = list(generate_missions(FAMILIES / "spiral_8.yaml", 1, 9001))[0]
     assert mission.swarm.link_timeout_s == 2.0 and mission.swarm.collision_prevention_m == 2.0
     _assert_the_bar(mission, POLICIES / "bci_8.pt", tmp_path)
+
+
+# Session 19's ablation of BCI's adversarial phase: each variant continues the stored warm start
+# (`fieldbci train --init ablation/bci_5_warmstart.pt`) with one term switched off, and
+# `bci_5_init_full.pt` with none (the reference they are paired against: the same start).
+ABLATIONS = {
+    "bci_5_init_full": {},
+    "bci_5_no_forward": {"zeta_forward": 0.0},
+    "bci_5_no_backward": {"zeta_backward": 0.0},
+    "bci_5_no_mi": {"zeta_mi": 0.0},
+    "bci_5_no_adv": {"adv_belief_weight": 0.0},
+}
+
+
+@pytest.mark.parametrize("name", sorted(ABLATIONS))
+def test_shipped_bci_5_ablations_start_from_one_warm_start(name: str) -> None:
+    from fieldbci.learning.policy import file_sha256
+
+    header, _ = load_checkpoint(POLICIES / "ablation" / f"{name}.pt")
+    full, _ = load_checkpoint(POLICIES / "bci_5.pt")
+    init = header["config"]["init"]
+    assert init["sha256"] == file_sha256(POLICIES / "ablation" / "bci_5_warmstart.pt"), init
+    # The shipped bci_5.pt's configuration but for the switched-off term: same budget, env,
+    # demonstrations.
+    algo, ref = header["config"]["algo"], full["config"]["algo"]
+    assert {k for k in ref if algo.get(k) != ref[k]} == set(ABLATIONS[name]), name
+    assert all(algo[k] == v for k, v in ABLATIONS[name].items())
+    for key in ("total_env_steps", "seed", "env", "demo_sequences"):
+        assert header["config"][key] == full["config"][key], key
+    assert header["config"]["demos_meta"] == full["config"]["demos_meta"]
+
+
+def test_shipped_raw_layout_and_bc_rnn_policies() -> None:
+    """`bci_5_raw.pt` and `bc_5_raw.pt` (the raw observation: no dead-reckoning, master command
+    or phase) learn from the same 256 episodes as the plan_cmd policies, seen raw; `bc_rnn_5.pt`
+    (recurrent BC, plan_cmd) from the very same demonstrations; each with BCI's supervised budget
+    (1500 x 16 windows of 400 steps = 9.6 M labelled samples)."""
+    bci, _ = load_checkpoint(POLICIES / "bci_5.pt")
+    ref_demos = bci["config"]["demos_meta"]
+    for name, algo, obs in (("bci_5_raw", "bci", "raw"), ("bc_5_raw", "bc", "raw"), ("bc_rnn_5", "bc_rnn", "plan_cmd")):
+        header, _ = load_checkpoint(POLICIES / f"{name}.pt")
+        assert header["algorithm"] == algo and header["obs"] == obs, name
+        demos = header["config"]["demos_meta"]
+        assert demos["obs"] == obs and demos["n_episodes"] == 256 and demos["seed"] == 0, name
+        # The same episodes: the expert flew them identically, whatever the layout recorded.
+        assert demos["expert_imitation_hit"] == ref_demos["expert_imitation_hit"], name
+        assert demos["expert_slot_error_m"] == ref_demos["expert_slot_error_m"], name
+        assert header["envelope"] == bci["envelope"], name
+        cfg = header["config"]["algo"]
+        samples = {"bci": lambda c: c["bc_warmstart_steps"] * c["bc_batch"] * c["bc_window"],
+                   "bc": lambda c: c["updates_per_iter"] * 5 * c["batch_size"],
+                   "bc_rnn": lambda c: c["updates_per_iter"] * 5 * c["rnn_batch_sequences"] * 400}[algo](cfg)
+        assert samples == 9_600_000, (name, samples)
