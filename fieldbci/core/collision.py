@@ -44,6 +44,10 @@ MAX_BACK_AWAY_MPS = 3.0
 # A guard episode ends after this long without acting (its end event says how long it acted):
 # estimate noise makes it act on and off within one close pass.
 EPISODE_GAP_S = 1.0
+# One limit of `limit_closing`: the other vehicle's index, the unit vector to it, its velocity,
+# the gap left (m) and its distance (m).
+_Limit = tuple[int, NDArray[np.float64], NDArray[np.float64], float, float]
+_TOL_MPS = 1e-9  # a limit broken by less than this is kept (the repair's float noise)
 
 
 def limit_closing(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float64],
@@ -60,7 +64,7 @@ def limit_closing(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float6
     keep_m = distance_m + margin_m
     for_lag = None if own_vel_ned_mps is None else np.asarray(own_vel_ned_mps, dtype=np.float64)
     # One constraint per other vehicle: its direction, velocity, the gap left and distance.
-    cons: list[tuple[int, NDArray[np.float64], NDArray[np.float64], float, float]] = []
+    cons: list[_Limit] = []
     for j, (o, ov) in enumerate(zip(np.asarray(others_ned_m, dtype=np.float64).reshape(-1, 3),
                                      np.asarray(others_vel_ned_mps, dtype=np.float64).reshape(-1, 3),
                                      strict=True)):
@@ -77,8 +81,8 @@ def limit_closing(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float6
         cons.append((j, u, ov, gap_m, dist))
     acted: list[int] = []
     v = _project(v, cons, acted, tol=0.0)
-    if not _violated(v, cons):
-        return v, acted
+    if not acted or not any(_excess(v, c) > _TOL_MPS for c in cons):
+        return v, acted  # nothing limited (the usual step), or every limit kept by the one pass
     # Each limit is a projection that can break one made before it: a follower backed away from
     # a neighbour below is pushed up into the master above (spiral_5-s9100-000 in 3 s bursts,
     # docs/collision.md). Then the command is the one nearest to what was asked that keeps every
@@ -89,19 +93,13 @@ def limit_closing(pos_ned_m: NDArray[np.float64], vel_ned_mps: NDArray[np.float6
         # No command keeps every limit (boxed in): the nearest vehicles' limits are applied last,
         # so the nearest one holds.
         return _project(v, sorted(cons, key=lambda c: -c[4]), acted, tol=_TOL_MPS), acted
-    for j, u, ov, gap_m, _dist in cons:  # the limits it was held to: broken as asked, or binding now
-        most = _most(gap_m)
-        if (float((asked - ov) @ u) > most + _TOL_MPS or float((best - ov) @ u) > most - 1e-7) and j not in acted:
-            acted.append(j)
+    for c in cons:  # the limits it was held to: broken as asked, or binding now
+        if (_excess(asked, c) > _TOL_MPS or _excess(best, c) > -1e-7) and c[0] not in acted:
+            acted.append(c[0])
     return best, acted
 
 
-_TOL_MPS = 1e-9
-
-
-def _nearest_feasible(asked: NDArray[np.float64],
-                      cons: Sequence[tuple[int, NDArray[np.float64], NDArray[np.float64], float, float]]
-                      ) -> NDArray[np.float64] | None:
+def _nearest_feasible(asked: NDArray[np.float64], cons: Sequence[_Limit]) -> NDArray[np.float64] | None:
     """The velocity nearest to `asked` with (v - ov_j) . u_j <= most_j for every limit j, or None
     if there is none. In three dimensions the answer lies on at most three limits at equality:
     each set of one to three is tried (the projection onto where they hold), the nearest feasible
@@ -127,29 +125,25 @@ def _most(gap_m: float) -> float:
     return gap_m / STOP_HORIZON_S if gap_m >= 0.0 else -min(BACK_AWAY_GAIN_PER_S * -gap_m, MAX_BACK_AWAY_MPS)
 
 
-def _project(v: NDArray[np.float64], cons: Sequence[tuple[int, NDArray[np.float64], NDArray[np.float64], float, float]],
-             acted: list[int], tol: float) -> NDArray[np.float64]:
+def _excess(v: NDArray[np.float64], c: _Limit) -> float:
+    """How much faster than limit `c` allows the command `v` closes (m/s; <= 0: kept); -inf
+    where the other vehicle is out of reach of `v` within the stop horizon."""
+    _j, u, ov, gap_m, _dist = c
+    rel = v - ov
+    if gap_m >= float(np.linalg.norm(rel)) * STOP_HORIZON_S:
+        return -math.inf
+    return float(rel @ u) - _most(gap_m)  # rel @ u > 0: toward the other vehicle
+
+
+def _project(v: NDArray[np.float64], cons: Sequence[_Limit], acted: list[int], tol: float) -> NDArray[np.float64]:
     """One pass: each limit in turn takes off the closing speed it does not allow."""
-    for j, u, ov, gap_m, _dist in cons:
-        rel = v - ov
-        if gap_m >= float(np.linalg.norm(rel)) * STOP_HORIZON_S:
-            continue  # out of reach of this command within the stop horizon
-        closing = float(rel @ u)  # > 0: toward the other vehicle
-        most = _most(gap_m)
-        if closing > most + tol:
-            v = v - (closing - most) * u
-            if j not in acted:
-                acted.append(j)
+    for c in cons:
+        excess = _excess(v, c)
+        if excess > tol:
+            v = v - excess * c[1]
+            if c[0] not in acted:
+                acted.append(c[0])
     return v
-
-
-def _violated(v: NDArray[np.float64], cons: Sequence[tuple[int, NDArray[np.float64], NDArray[np.float64], float, float]]
-              ) -> bool:
-    for _j, u, ov, gap_m, _dist in cons:
-        rel = v - ov
-        if gap_m < float(np.linalg.norm(rel)) * STOP_HORIZON_S and float(rel @ u) > _most(gap_m) + _TOL_MPS:
-            return True
-    return False
 
 
 def estimate_margin_m(gps_noise_m: float) -> float:

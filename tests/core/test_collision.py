@@ -118,9 +118,10 @@ def test_backing_away_from_one_vehicle_does_not_push_into_another() -> None:
     # master: gap 0.2 m (we do not close on it now), so at most 0.2 m/s toward it.
     assert _closing(out, u_o) <= -0.75 + 1e-6 and _closing(out, u_m) <= 0.2 + 1e-6, out
     assert sorted(acted) == [0, 1]
-    # The single pass's answer, for the record: the neighbour's projection alone.
-    one_pass = 5.0 * u_o - (5.0 + 0.75) * u_o
-    assert _closing(one_pass, u_m) > 0.6
+    # The conflict is real: the neighbour's limit alone points the command at the master.
+    alone, _ = limit_closing(np.zeros(3), 5.0 * u_o, np.array([3.0 * u_o]), np.zeros((1, 3)), 2.0,
+                             own_vel_ned_mps=3.0 * u_o)
+    assert _closing(alone, u_m) > 0.6, alone
 
 
 def test_boxed_in_the_nearest_vehicle_s_limit_holds() -> None:

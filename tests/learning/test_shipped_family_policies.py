@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from fieldbci.learning.checkpoint import load_checkpoint
-from fieldbci.learning.policy import load_policy
+from fieldbci.learning.policy import file_sha256, load_policy
 from fieldbci.mission import Mission
 from fieldbci.mission.family import load_family
 from fieldbci.scoring.lost import followers_lost_in_flight
@@ -105,8 +105,6 @@ ABLATIONS = {
 
 @pytest.mark.parametrize("name", sorted(ABLATIONS))
 def test_shipped_bci_5_ablations_start_from_one_warm_start(name: str) -> None:
-    from fieldbci.learning.policy import file_sha256
-
     header, _ = load_checkpoint(POLICIES / "ablation" / f"{name}.pt")
     full, _ = load_checkpoint(POLICIES / "bci_5.pt")
     init = header["config"]["init"]
