@@ -105,11 +105,26 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
+def single_thread_inference() -> None:
+    """Run torch on one thread in this process.
+
+    A follower step is a handful of (N <= 9) x 128 products: one thread does it fastest, and
+    torch's default of one thread per core only makes each step spin against the physics and
+    the other workers for the same cores (bci_5.pt on a busy 2-core machine: 0.44 ms a step on
+    one thread, 2.9 ms on two). It also makes a flight's numbers independent of the machine's
+    core count, as the campaign runner's workers already were.
+    """
+    if torch.get_num_threads() != 1:
+        torch.set_num_threads(1)
+
+
 def load_policy(
     path: str | Path, *, mission_sha256: str | None = None, deterministic: bool = True, seed: int = 0
 ) -> LearnedPolicy:
-    """Load a checkpoint as a runtime policy (errors as `load_checkpoint`)."""
+    """Load a checkpoint as a runtime policy (errors as `load_checkpoint`); torch in this
+    process then runs on one thread (`single_thread_inference`)."""
     header, actor = load_checkpoint(path, mission_sha256=mission_sha256)
+    single_thread_inference()
     return LearnedPolicy(actor, header, file_sha256(path), deterministic=deterministic, seed=seed)
 
 

@@ -120,3 +120,17 @@ def test_fly_names_a_non_checkpoint_policy_without_torch_advice(tmp_path: Path) 
     assert f"checkpoint {bad}: not a fieldbci checkpoint: it holds a Python object (pathlib." in r.stderr, r.stderr
     assert "weights_only" not in r.stderr and "arbitrary code" not in r.stderr and "Traceback" not in r.stderr
     assert not (tmp_path / "x.mcap").exists()  # refused before anything was started or written
+
+
+def test_a_loaded_policy_runs_torch_on_one_thread(tiny: Mission, tmp_path: Path) -> None:
+    # `fieldbci eval` (and any script) loads its policy with torch at one thread per core: a
+    # follower step then spins against the physics for the cores, and a matmul's sums change
+    # order with the thread count, so eval's numbers would not be the campaign worker's.
+    path = save_checkpoint(tmp_path / "a.pt", MlpActor(OBS_DIM, hidden=(16,)), _header(tiny))
+    before = torch.get_num_threads()
+    torch.set_num_threads(2)
+    try:
+        load_policy(path)
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
