@@ -159,6 +159,9 @@ class Fleet:
         # out of it that are on the ground (their `touchdown` / `crashed` record): no zone left.
         self.departed: set[int] = set()
         self.down: set[int] = set()
+        # Vehicle -> message, for a vehicle the world wrecked without a fault of its own (written
+        # from the vehicles' thread; `check_link` turns it into a `crashed` failure).
+        self.wrecks: dict[int, str] = {}
         self.zone_radius_m = zone_radius_m(mission.swarm.min_separation_m)
         self.neighbour_clear_m = neighbour_clear_m(mission.swarm.min_separation_m)
         self._keep_clear_logged: set[tuple[int, int]] = set()

@@ -61,12 +61,16 @@ def link_lost(fleet: Fleet, link: VehicleLink) -> bool:
 
 
 def check_link(fleet: Fleet, link: VehicleLink, *, offboard: bool) -> None:
-    """Raise VehicleFailure if the vehicle went silent, or left offboard on its own.
+    """Raise VehicleFailure if the world wrecked the vehicle, it went silent, or it left
+    offboard on its own.
 
     Silent: no position for `link_loss_s` of wall time; in lockstep, its telemetry stale
     (the world went on and the vehicle's did not follow within the lockstep's wall bound).
     """
     tel = link.tel
+    wreck = fleet.wrecks.get(link.k)
+    if wreck is not None:  # what the headless runner records for the same crash
+        raise VehicleFailure("crashed", wreck)
     if link_lost(fleet, link):
         lock = fleet.lockstep
         how = (f"telemetry stale: none for {lock.stale_wall_s:g} s (wall) while the world went on"

@@ -21,6 +21,8 @@ process (`fieldbci sitl --lockstep-port P`).
 
 Hooks for a trial logger in the same process, called from the loop's thread:
 `on_step(state)` with the `SwarmState` after each chunk, `on_event(k, kind, message)`.
+A vehicle the world wrecked (it hit the ground hard: `JSBSimSwarm.wrecked`) is reported once
+as a `crashed` event, before the `on_step` of the chunk it happened in.
 """
 
 from __future__ import annotations
@@ -92,6 +94,7 @@ class SitlServer:
         self._lock = threading.Lock()
         self.swarm: Any = None
         self.vehicles: list[Vehicle] = []
+        self._wrecks_reported: set[int] = set()
         self.endpoints: list[UdpEndpoint] = []
         n = mission.n_vehicles
         # Base port 0: the vehicles' ports are the OS's choice (port-0 binds), the ground stations'
@@ -427,6 +430,7 @@ class SitlServer:
         self.faults.apply_pending(self.swarm, self.vehicles)
         self.swarm.step(self.chunk_steps)
         self.stats.physics_s += time.thread_time() - t0
+        self._report_wrecks()
         st = self.swarm.state()
         dt_s = ns_to_s(self.chunk_steps * self.swarm.dt_ns)
         self._step_nav(chunk_start_ns)
@@ -451,6 +455,20 @@ class SitlServer:
             self.lockstep_link.tick(int(st.t_ns))
         if self._hooks.on_step is not None:
             self._hooks.on_step(st)
+
+    def _report_wrecks(self) -> None:
+        """Each vehicle the world wrecked in this chunk, once, as a `crashed` event: its motors
+        are dead and it lies where it hit, which nothing in its MAVLink stream says (PX4 SITL's
+        ground station learns it from the simulator too). Before the chunk's `on_step`, so a
+        trial sees the crash no later than the sim time it happened at."""
+        wrecked = getattr(self.swarm, "wrecked", None)  # a test's world may have none
+        if wrecked is None or not wrecked.any():
+            return
+        for k in (int(i) for i in np.flatnonzero(wrecked)):
+            if k not in self._wrecks_reported:
+                self._wrecks_reported.add(k)
+                speed = float(self.swarm.wreck_speed_mps[k])
+                self._emitter(k)("crashed", f"flown into the ground at {speed:.1f} m/s")
 
     def _set_engaged(self, engaged: bool) -> None:
         self._engaged = engaged

@@ -92,7 +92,7 @@ class TrialFaults:
     async def bring_down(self, fleet: Any, link: Any, plan: Any) -> bool:
         """The trial's landing of one vehicle: home and land, except a vehicle landing on its own
         failsafe (it lands where it is) and a wreck (nothing to land: it stays, not landed)."""
-        if self.watch.outcome.get(link.k) == "crashed":
+        if self.watch.outcome.get(link.k) == "crashed" or link.k in fleet.wrecks:
             fleet.pass_stage("rtl_layer", link.k)
             fleet.pass_stage("rtl_transit", link.k)
             fleet.log.event(fleet.now_ns(), link.k, "warning", "crashed: not landed", "warning")

@@ -1,7 +1,8 @@
 """Followers that fail mid-flight are reported and the trial finishes with the others, on a
 short five-follower spiral through the real stack: vehicle 1's policy climbs out of the
-geofence (the vehicle fails safe into HOLD), vehicle 3 stops answering MAVLink (`silence`),
-vehicle 4's policy raises. Vehicles 2 and 5 fly the whole mission in formation."""
+geofence (the vehicle fails safe into HOLD), vehicle 2's policy flies it into the ground (the
+world wrecks it), vehicle 3 stops answering MAVLink (`silence`), vehicle 4's policy raises.
+Vehicle 5 flies the whole mission in formation."""
 
 from __future__ import annotations
 
@@ -25,7 +26,8 @@ from fieldbci.telemetry import read_log
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 FAIL_AFTER_STEPS = 60
 CLIMB_AFTER_STEPS = 20
-CLIMBER, SILENT, CRASHER = 1, 3, 4  # vehicle indices (follower index + 1)
+CLIMBER, DIVER, SILENT, CRASHER = 1, 2, 3, 4  # vehicle indices (follower index + 1)
+DIVE_NED_MPS = (6.0, 0.0, 2.0)  # 6 m/s along the ground, 2 m/s down: no landing moves so
 
 
 def _short_spiral5() -> Mission:
@@ -40,7 +42,8 @@ def _short_spiral5() -> Mission:
 
 class BroadcastFollower:
     """A non-privileged follower: the expert law on the newest delivered broadcast,
-    extrapolated by its age. The CRASHER's copy raises after a while; the CLIMBER's climbs."""
+    extrapolated by its age. The CRASHER's copy raises after a while; the CLIMBER's climbs;
+    the DIVER's flies into the ground."""
 
     algo = "test-broadcast"
     sha256 = ""
@@ -59,6 +62,9 @@ class BroadcastFollower:
                 raise RuntimeError("simulated policy crash")
             if v.follower_index == CLIMBER - 1 and self.calls > CLIMB_AFTER_STEPS:
                 out[i] = (0.0, 0.0, -4.0)  # straight up, through the fence
+                continue
+            if v.follower_index == DIVER - 1 and self.calls > CLIMB_AFTER_STEPS:
+                out[i] = DIVE_NED_MPS
                 continue
             b = v.last_broadcast
             if b is None:
@@ -95,11 +101,15 @@ def test_failsafe_silence_and_crashed_policy_are_reported_and_the_rest_finish(tm
     result = asyncio.run(main())
     assert result.completed, result.summary()
     kinds = {f.k: f.kind for f in result.failures}
-    assert kinds == {CLIMBER: "failsafe", SILENT: "vehicle_lost", CRASHER: "policy_failed"}, result.summary()
+    assert kinds == {CLIMBER: "failsafe", DIVER: "crashed", SILENT: "vehicle_lost", CRASHER: "policy_failed"}, \
+        result.summary()
     assert "simulated policy crash" in next(f.message for f in result.failures if f.k == CRASHER)
-    # The silent vehicle cannot be landed from here; everyone else is on the ground, including
-    # the failsafed and the crashed followers, which held position and then came home.
-    assert result.landed == {0: True, 1: True, 2: True, 3: False, 4: True, 5: True}, result.summary()
+    # The wreck is named as the headless runner names it, with the speed it was flown at.
+    assert "flown into the ground at 6." in next(f.message for f in result.failures if f.k == DIVER)
+    # The silent vehicle cannot be landed from here, nor the wreck; everyone else is on the
+    # ground, including the failsafed and the crashed-policy followers, which held position and
+    # then came home.
+    assert result.landed == {0: True, 1: True, 2: False, 3: False, 4: True, 5: True}, result.summary()
 
     data = read_log(log_path)
     assert not data.truncated
@@ -112,16 +122,36 @@ def test_failsafe_silence_and_crashed_policy_are_reported_and_the_rest_finish(tm
     assert any(e["vehicle"] == CLIMBER and "geofence" in e["kind"] + e["message"] for e in events)
     climber_alt = max(-m["pos_ned_m"][2] for m in data.vehicle(CLIMBER, "truth").messages)
     assert 36.0 <= climber_alt < 45.0, climber_alt  # it crossed the fence and was stopped
-    for k in (0, 1, 2, 4, 5):
+    for k in (0, 1, 4, 5):  # the wreck (2) may lie on its side: its height is checked below
         assert data.vehicle(k, "truth").messages[-1]["on_ground"], k
+    # The wreck: the world's record and the controller's failure at the same sim time (within
+    # one 50 ms control step), and it stayed where it hit (within 1 m of the ground and of
+    # the point it came down at) until the end, as in the headless runner.
+    ev = data.topic("/events")
+    world_t = [int(t) for t, e in zip(ev.t_ns, ev.messages, strict=True)
+               if e["vehicle"] == DIVER and e["kind"] == "vehicle:crashed"]
+    fail_t = [int(t) for t, e in zip(ev.t_ns, ev.messages, strict=True)
+              if e["vehicle"] == DIVER and e["kind"] == "crashed"]
+    assert len(world_t) == 1 and len(fail_t) == 1 and 0 <= fail_t[0] - world_t[0] <= 50_000_000, (world_t, fail_t)
+    truth = data.vehicle(DIVER, "truth")
+    pos = truth.vectors("pos_ned_m")
+    after = truth.t_ns >= world_t[0]
+    assert after.sum() > 100
+    ground_down_m = float(pos[0, 2])  # on its pad at the start
+    assert float((ground_down_m - pos[after, 2]).max()) < 1.0
+    assert float(np.linalg.norm(pos[after, :2] - pos[after][0, :2], axis=1).max()) < 1.0
     # The master stopped waiting for the failed followers at the hover points: no hover ran
     # into its settle timeout (hover_s + 10 s; the climber alone would never settle), and
     # the healthy followers stayed in formation.
     score = result.score
     assert score is not None
+    # Scored as the failure it is (not a vehicle that "did not land" after a 90 s wait).
+    diver_reasons = [r["message"] for r in score["incomplete_reasons"] if r["message"].startswith(f"vehicle {DIVER} ")]
+    assert len(diver_reasons) == 1 and diver_reasons[0].startswith(f"vehicle {DIVER} crashed: flown into the ground at 6."), \
+        score["incomplete_reasons"]
     hovers = score["phases_s"]["hovers"]
     assert all(b - a < hover_s + 10.0 - 0.5 for (a, b), hover_s in zip(hovers, (3.0, 2.0), strict=True)), hovers
-    for k in (2, 5):
+    for k in (5,):
         row = score["per_vehicle"][k]
         # Within half a slot spacing (3 m) of its slot: a non-privileged follower on noisy GPS.
         # The reward (time within the velocity tolerance of the master) of one follower on one
