@@ -156,8 +156,10 @@ async def fly_to(fleet: Fleet, link: VehicleLink, pos_ned_m: tuple[float, float,
                 return False
 
 
-async def assemble(fleet: Fleet, link: VehicleLink, plan: AssemblyPlan) -> None:
-    """Takeoff, then the layered assembly with a barrier between stages (see assembly.py)."""
+async def assemble(fleet: Fleet, link: VehicleLink, plan: AssemblyPlan,
+                   on_transit_done: Callable[[], None] | None = None) -> None:
+    """Takeoff, then the layered assembly with a barrier between stages (see assembly.py);
+    `on_transit_done()` is called once every vehicle is over its slot, before the descent to it."""
     k, to = link.k, fleet.timeouts
     await preflight_and_takeoff(fleet, link, plan)
     await fleet.stage("airborne", k, wall_bound_s(fleet, to.takeoff_sim_s), sim_s=to.takeoff_sim_s)
@@ -169,6 +171,8 @@ async def assemble(fleet: Fleet, link: VehicleLink, plan: AssemblyPlan) -> None:
     if not await fly_to(fleet, link, plan.transit_ned_m(k), yaw0, to.stage_sim_s):
         fleet.log.event(fleet.now_ns(), k, "warning", "transit layer not reached in time", "warning")
     await fleet.stage("transit", k, wall_bound_s(fleet, to.stage_sim_s), sim_s=to.stage_sim_s)
+    if on_transit_done is not None:
+        on_transit_done()
     if not await fly_to(fleet, link, plan.slot(k), yaw0, to.stage_sim_s):
         fleet.log.event(fleet.now_ns(), k, "warning", "slot not reached in time", "warning")
     await fleet.stage("slot", k, wall_bound_s(fleet, to.stage_sim_s), sim_s=to.stage_sim_s)

@@ -63,14 +63,26 @@ class MasterController:
 
     async def run(self) -> None:
         fleet = self.fleet
-        await assemble(fleet, self.link, self.plan)
         async with asyncio.TaskGroup() as tg:
-            broadcaster = tg.create_task(self._broadcast_loop())
-            if fleet.lockstep is not None:  # before the world can move: it acts on sim time too
-                fleet.lockstep.join(broadcaster)
+            tasks: list[asyncio.Task[None]] = []
+
+            def start_broadcasting() -> None:
+                # From the descent to the slots on, as the headless runner's master: the followers
+                # then hear it for the seconds of the approach and the settle, and start the cruise
+                # with its state fresh. Started after the slot barrier instead, the first broadcast
+                # went out with the cruise (the settle is over by then), and a follower on a poor
+                # link flew its first seconds of cruise blind (spiral_8 family seed 63873, mission
+                # 001: vehicle 5 heard none of 123 broadcasts, flew off and hit the geofence).
+                task = tg.create_task(self._broadcast_loop())
+                if fleet.lockstep is not None:  # before the world can move: it acts on sim time too
+                    fleet.lockstep.join(task)
+                tasks.append(task)
+
+            await assemble(fleet, self.link, self.plan, on_transit_done=start_broadcasting)
             await self._hold_until_settled()
             await self._cruise()
-            broadcaster.cancel()
+            for task in tasks:
+                task.cancel()
 
     async def _hold_until_settled(self) -> None:
         fleet, link = self.fleet, self.link

@@ -170,6 +170,15 @@ class SlotHoldFallback:
             ramp_s = (min(speed_mps, self.plan.cruise_speed_mps) - DEPARTED_MPS) / max(self.plan.accel_mps2, 1e-6)
             self._left_age_s = age_s - max(ramp_s, 0.0)
 
+    def _go_broadcast(self) -> MasterBroadcast:
+        """The master as it held at the plan's start before the go (no plan point: `_effective`
+        then has it leave from rest at the go)."""
+        assert self.plan is not None
+        s0 = np.zeros(1)
+        pos = tuple(float(x) for x in self.plan.path.position_ned(s0)[0])
+        return MasterBroadcast(0, pos, (0.0, 0.0, 0.0), float(self.plan.path.heading_rad(s0)[0]),  # type: ignore[arg-type]
+                               (0.0, 0.0, 0.0), int(Phase.CRUISE), path_s_m=math.nan)
+
     def _planned(self, b: MasterBroadcast) -> bool:
         """Whether `b` places the master along a plan this follower has."""
         return self.plan is not None and math.isfinite(b.path_s_m)
@@ -179,13 +188,19 @@ class SlotHoldFallback:
         """One control step: `age_s` of the newest broadcast `newest`, the follower's own position,
         the time since the go (the cruise's start, None before it), and the velocities of the other
         followers still in the formation (the ground station's telemetry; None: not known)."""
+        if newest is None:
+            if self.plan is None or since_go_s is None:  # nothing to go on but its own policy
+                return FallbackStep(None)
+            # Never heard the master, and the cruise has begun: it left its hold at the plan's
+            # start at the go, which is as good as a broadcast of that hold sent then. Left to
+            # its policy on an empty observation, a follower flew off at 9 m/s, out of radio
+            # range for good, into the geofence (spiral_8 family seed 63873, mission 001, SITL).
+            newest, age_s = self._go_broadcast(), since_go_s
         if age_s <= self.timeout_s:
             if not self.active:
                 return FallbackStep(None)
             self.active = False
             return FallbackStep(None, None, "link_regained", f"broadcasts back (newest {age_s:.2f} s old): rejoining")
-        if newest is None:  # never heard the master: nothing to go on but its own policy
-            return FallbackStep(None)
         if not self.active:
             self._hover, self._left_age_s = None, None
         eff = self._effective(newest, age_s, since_go_s)

@@ -186,6 +186,25 @@ def test_after_the_go_a_hold_broadcast_is_the_master_leaving_from_rest_at_the_pl
     assert still is not None and float(np.linalg.norm(still - _slot_at(plan, off, 0.0))) < 1e-6
 
 
+def test_a_follower_that_never_heard_the_master_follows_the_plan_from_the_go() -> None:
+    # Nothing heard at all (SITL, spiral_8 family seed 63873, mission 001: the follower flew its
+    # policy on an empty observation at 9 m/s into the geofence). Before the go and within the
+    # timeout after it: its policy (it is still in its assembled slot). Then: the plan's slot,
+    # the master having left its hold at the plan's start at the go.
+    plan, off = _setup()
+    fb = SlotHoldFallback(TIMEOUT_S, off, plan)
+    assert fb.step(math.inf, None, np.zeros(3)).vel_ned_mps is None  # before the go
+    assert fb.step(math.inf, None, np.zeros(3), since_go_s=TIMEOUT_S - 0.05).vel_ned_mps is None
+    first = fb.step(math.inf, None, np.zeros(3), since_go_s=TIMEOUT_S + 0.05)
+    assert first.event == "link_timeout" and "flight plan" in first.message and first.vel_ned_mps is not None
+    st = fb.step(math.inf, None, np.zeros(3), since_go_s=4.0)
+    assert st.slot_ned_m is not None and st.event is None
+    want = _slot_at(plan, off, 0.5 * plan.accel_mps2 * 4.0**2)  # 12 m along at 1.5 m/s^2
+    assert float(np.linalg.norm(st.slot_ned_m - want)) < 0.05
+    # Without a plan nothing is known of the master: the policy flies.
+    assert SlotHoldFallback(TIMEOUT_S, off, None).step(math.inf, None, np.zeros(3), since_go_s=5.0).vel_ned_mps is None
+
+
 def test_in_a_hover_it_leaves_when_the_other_followers_do_and_not_before_the_nominal_time() -> None:
     from fieldbci.faults.fallback import CUE_LAG_S, DEPARTED_MPS
 

@@ -18,6 +18,7 @@ import yaml
 from fieldbci.learning.env import EnvConfig
 from fieldbci.learning.train import TrainOptions, train_and_save
 from fieldbci.mission import load_mission, parse_mission
+from fieldbci.telemetry import read_log
 from fieldbci.trial.compare import compare_sim_to_sitl
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -58,3 +59,16 @@ def test_checkpoint_scores_alike_headless_and_through_sitl(tmp_path: Path) -> No
     # headless runner does not model. The bound catches a broken stack, not that open gap.
     assert gap["mean_position_error_m"] <= 0.5, out
     assert gap["completion_time_s"] <= 0.25, out
+    # Both masters are on the radio from the descent to the slots on, so the followers start
+    # the cruise having heard it for seconds (SITL's first broadcast once went out with the
+    # cruise: 0.1 s before it, against 4-5 s headless, and a follower on a poor link flew
+    # its first seconds of cruise blind).
+    leads = {}
+    for way in ("headless", "sitl"):
+        data = read_log(out[f"{way}_log"])
+        mission_topic = data.topic("/mission")
+        go_ns = next(int(t) for t, m in zip(mission_topic.t_ns, mission_topic.messages, strict=True)
+                     if m["phase"] == "cruise_start")
+        leads[way] = (go_ns - int(data.topic("/radio").t_ns[0])) / 1e9
+    print("broadcast lead before the cruise (s):", leads)
+    assert min(leads.values()) > 2.0 and abs(leads["sitl"] - leads["headless"]) < 3.0, leads
