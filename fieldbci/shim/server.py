@@ -458,9 +458,9 @@ class SitlServer:
 
     def _report_wrecks(self) -> None:
         """Each vehicle the world wrecked in this chunk, once, as a `crashed` event: its motors
-        are dead and it lies where it hit, which nothing in its MAVLink stream says (PX4 SITL's
-        ground station learns it from the simulator too). Before the chunk's `on_step`, so a
-        trial sees the crash no later than the sim time it happened at."""
+        are dead and it lies where it hit, which nothing in its MAVLink stream says (a field crew
+        sees it; a trial learns it from the world). Before the chunk's `on_step`, so a trial sees
+        the crash no later than the sim time it happened at."""
         wrecked = getattr(self.swarm, "wrecked", None)  # a test's world may have none
         if wrecked is None or not wrecked.any():
             return
