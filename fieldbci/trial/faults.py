@@ -89,6 +89,19 @@ class TrialFaults:
                 else:
                     fleet.log.event(t_ns, k, kind, message, "error" if kind == "crashed" else "info")
 
+    def wrecked(self, fleet: Any, flight_log: Any | None, k: int, message: str) -> None:
+        """The world wrecked vehicle k (the shim's `crashed` event, from the vehicles' thread). A
+        faulted vehicle's crash is judged from truth (`poll`), as the headless runner judges it.
+        Any other was flown into the ground (its policy, a lost link): the world's record, and
+        its controller fails it at its next step (`check_link`), as the headless runner takes a
+        wreck out of the formation."""
+        if k in self.watch.watched:
+            return
+        if flight_log is not None:
+            flight_log.event(self.truth.now_ns(), k, "vehicle:crashed", message, "info")
+        fleet.wrecks.setdefault(k, message)
+        fleet.down.add(k)  # on the ground: no keep-clear zone for the others (faults.keepclear)
+
     async def bring_down(self, fleet: Any, link: Any, plan: Any) -> bool:
         """The trial's landing of one vehicle: home and land, except a vehicle landing on its own
         failsafe (it lands where it is) and a wreck (nothing to land: it stays, not landed)."""

@@ -247,24 +247,11 @@ class Trial:
             self._vehicles.grant(t_ns, setpoints)
 
     def _on_shim_event(self, k: int, kind: str, message: str) -> None:
-        if kind == "crashed":
-            self._on_wreck(k, message)
-            return
+        if kind == "crashed":  # the world wrecked it (`TrialFaults.wrecked`); no fleet yet: nothing flies
+            return None if self.fleet is None else self.faults.wrecked(self.fleet, self._flight_log, k, message)
         if self._flight_log is not None:
             self._flight_log.event(self.truth.now_ns(), k, f"vehicle:{kind}", message,
                                    "warning" if "failsafe" in kind else "info")
-
-    def _on_wreck(self, k: int, message: str) -> None:
-        """The world wrecked vehicle k. A faulted vehicle's crash is judged from truth by the
-        fault driver (`TrialFaults.poll`), as the headless runner judges it. Any other was
-        flown into the ground (its policy, a lost link): the world's record, and its controller
-        fails it at its next step (`check_link`), as the headless runner takes out a wreck."""
-        if self.fleet is None or k in self.faults.watch.watched:
-            return
-        if self._flight_log is not None:
-            self._flight_log.event(self.truth.now_ns(), k, "vehicle:crashed", message, "info")
-        self.fleet.wrecks.setdefault(k, message)
-        self.fleet.down.add(k)  # on the ground: no keep-clear zone for the others (faults.keepclear)
 
     def _on_vehicles_exit(self, returncode: int) -> None:
         """The vehicles' process ended on its own (reader thread): hand over to the loop."""
