@@ -25,13 +25,6 @@ def single_thread() -> None:
     os.environ["OMP_NUM_THREADS"] = "1"
 
 
-def _single_thread_torch() -> None:
-    import torch
-
-    if torch.get_num_threads() != 1:
-        torch.set_num_threads(1)
-
-
 def _headless(mission: Any, policy_name: str, seed: int, log_path: Path,
               max_sim_s: float | None) -> tuple[dict[str, Any], bool]:
     """Score of one headless flight, and whether the runner saw it through (landed)."""
@@ -88,7 +81,9 @@ def run_one(task: dict[str, Any]) -> dict[str, Any]:
     extra_cpu = 0.0
     status, error = "failed", ""
     try:
-        _single_thread_torch()
+        from fieldbci.learning.policy import single_thread_inference
+
+        single_thread_inference()
         from fieldbci.mission.loader import parse_mission
 
         mission = parse_mission(task["mission_yaml"], source=task["mission_source"])

@@ -104,11 +104,10 @@ class Trial:
         self.vehicles_mode = vehicles
         self.policy = resolve_policy(policy)
         check_policy_fits(self.policy, self.mission, allow_other_mission)
-        if not isinstance(self.policy, ExpertPolicy):
-            import torch
+        if not isinstance(self.policy, ExpertPolicy):  # a policy object of the API's user too
+            from fieldbci.learning.policy import single_thread_inference
 
-            # One thread per policy step: the cores are for the vehicles' physics.
-            torch.set_num_threads(1)
+            single_thread_inference()  # one thread per policy step: the cores are for the physics
         self.speed = float(speed)
         self.seed = int(seed)
         self.log_path = None if log_path is None else Path(log_path)
@@ -247,8 +246,8 @@ class Trial:
             self._vehicles.grant(t_ns, setpoints)
 
     def _on_shim_event(self, k: int, kind: str, message: str) -> None:
-        if kind == "crashed":  # the world wrecked it (`TrialFaults.wrecked`); no fleet yet: nothing flies
-            return None if self.fleet is None else self.faults.wrecked(self.fleet, self._flight_log, k, message)
+        if kind == "crashed" and self.fleet is not None:  # the world wrecked it (`TrialFaults.wrecked`)
+            return self.faults.wrecked(self.fleet, self._flight_log, k, message)
         if self._flight_log is not None:
             self._flight_log.event(self.truth.now_ns(), k, f"vehicle:{kind}", message,
                                    "warning" if "failsafe" in kind else "info")
